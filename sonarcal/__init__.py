@@ -1,0 +1,23 @@
+"""sonarcal: learn a range sensor's inverse sensor model P(cell occupied | reading) from logs.
+
+After van Dam, Kröse and Groen, "Neural Network Applications in Sensor Fusion for an Autonomous
+Mobile Robot". The commands (``sonarcal --help``) are thin layers over the functions exported here.
+"""
+
+from ._version import __version__
+from .errors import ConfigError, InputError, LogError, OutputError, SonarcalError
+from .grid import Grid
+from .samples import Samples, load_samples, save_samples
+
+__all__ = [
+    "ConfigError",
+    "Grid",
+    "InputError",
+    "LogError",
+    "OutputError",
+    "Samples",
+    "SonarcalError",
+    "__version__",
+    "load_samples",
+    "save_samples",
+]

@@ -1,0 +1,144 @@
+"""The typer application object and what every command shares.
+
+Commands live one per module (``sonarcal/cli/<command>.py``) and register on :data:`app`. Each
+wraps its body in :func:`friendly`, which turns a :class:`~sonarcal.errors.SonarcalError` into one
+line ``error: …`` on stderr and exit code 1 (``--debug`` shows the traceback instead).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import json
+import math
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from typing import Annotated, Any, ParamSpec, TypeVar
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
+
+from .._version import __version__
+from ..errors import SonarcalError
+from ..reporting import ProgressFn, no_progress
+
+app = typer.Typer(
+    name="sonarcal",
+    help="Learn a range sensor's inverse sensor model from a robot's own ROS 2 logs.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+
+stdout = Console(highlight=False, soft_wrap=True)
+stderr = Console(stderr=True, highlight=False, soft_wrap=True)
+_debug = {"on": False}
+
+P = ParamSpec("P")
+R = TypeVar("R")
+
+
+def _version_callback(value: bool) -> None:
+    if value:
+        typer.echo(f"sonarcal {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_version_callback, is_eager=True, help="Print the version."
+        ),
+    ] = False,
+    debug: Annotated[
+        bool, typer.Option("--debug", help="Show a traceback instead of a one-line error.")
+    ] = False,
+) -> None:
+    """sonarcal: simulate → extract → train → convert, plot."""
+    _debug["on"] = debug
+
+
+def friendly(command: Callable[P, R]) -> Callable[P, R]:
+    """Run a command body, turning a SonarcalError into ``error: …`` and exit code 1."""
+
+    @functools.wraps(command)
+    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
+        try:
+            return command(*args, **kwargs)
+        except SonarcalError as err:
+            if _debug["on"]:
+                raise
+            message = " ".join(str(err).split()) or type(err).__name__
+            stderr.print(f"error: {message}", markup=False)
+            raise typer.Exit(1) from None
+        except KeyboardInterrupt:
+            stderr.print("error: interrupted; no output was written", markup=False)
+            raise typer.Exit(130) from None
+
+    return wrapper
+
+
+def warn(messages: Sequence[str]) -> None:
+    """Print each warning on stderr as ``warning: …``."""
+    for message in messages:
+        stderr.print(f"warning: {message}", markup=False)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+def print_json(summary: Mapping[str, Any]) -> None:
+    """The ``--json`` summary: one JSON object on stdout (non-finite numbers become null)."""
+    typer.echo(json.dumps(_jsonable(summary), sort_keys=False))
+
+
+def print_table(title: str, rows: Sequence[tuple[str, Any]]) -> None:
+    """A two-column summary table on stdout."""
+    table = Table(title=title, show_header=False, title_justify="left")
+    table.add_column("what", style="bold")
+    table.add_column("value", justify="right")
+    for name, value in rows:
+        table.add_row(name, _format(value))
+    stdout.print(table)
+
+
+def _format(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, int):
+        return f"{value:,}"
+    return str(value)
+
+
+@contextlib.contextmanager
+def progress_bar(description: str, *, enabled: bool = True) -> Iterator[ProgressFn]:
+    """A rich progress bar on stderr, yielded as a core :data:`ProgressFn`."""
+    if not enabled:
+        yield no_progress
+        return
+    columns = (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.percentage:>3.0f}%"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        TextColumn("{task.fields[status]}"),
+    )
+    with Progress(*columns, console=stderr, transient=True) as bar:
+        task = bar.add_task(description, total=None, status="")
+
+        def update(completed: float, total: float, status: str = "") -> None:
+            bar.update(task, completed=completed, total=total, status=status)
+
+        yield update

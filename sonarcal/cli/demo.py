@@ -1,0 +1,17 @@
+"""`sonarcal demo`: not yet available (its issue has not landed)."""
+
+from __future__ import annotations
+
+import typer
+
+from ..errors import SonarcalError
+from ._app import app, friendly
+
+_EXTRA = {"allow_extra_args": True, "ignore_unknown_options": True}
+
+
+@app.command("demo", context_settings=_EXTRA)
+@friendly
+def demo_command(ctx: typer.Context) -> None:
+    """Not yet available."""
+    raise SonarcalError("`sonarcal demo` is not yet available in this version")

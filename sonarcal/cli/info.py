@@ -1,0 +1,17 @@
+"""`sonarcal info`: not yet available (its issue has not landed)."""
+
+from __future__ import annotations
+
+import typer
+
+from ..errors import SonarcalError
+from ._app import app, friendly
+
+_EXTRA = {"allow_extra_args": True, "ignore_unknown_options": True}
+
+
+@app.command("info", context_settings=_EXTRA)
+@friendly
+def info_command(ctx: typer.Context) -> None:
+    """Not yet available."""
+    raise SonarcalError("`sonarcal info` is not yet available in this version")
