@@ -1,0 +1,72 @@
+"""Batch CDR encoding with numpy for messages of a fixed layout (see :mod:`.layout`).
+
+A batch of ``k`` messages of one type with the same strings is one ``(k, size)`` byte array: the
+template (CDR header, string prefixes and bytes) is tiled and each numeric field written into its
+column range at once. The result equals ``typestore.serialize_cdr`` message by message (tested).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .layout import FixedLayout, fixed_layout
+
+_CDR_LE = b"\x00\x01\x00\x00"
+
+
+class BatchEncoder:
+    """Encodes batches of one message type whose strings (and sequence lengths) never change."""
+
+    def __init__(
+        self,
+        typestore: Any,
+        msgtype: str,
+        *,
+        strings: Mapping[str, str],
+        sequences: Mapping[str, int] | None = None,
+        constants: Mapping[str, ArrayLike] | None = None,
+    ):
+        """``constants``: values of fields that are the same in every message (others default 0)."""
+        self.layout: FixedLayout = fixed_layout(
+            typestore, msgtype, strings=strings, sequences=sequences
+        )
+        template = np.zeros(self.layout.size, dtype=np.uint8)
+        template[:4] = np.frombuffer(_CDR_LE, dtype=np.uint8)
+        for path, (offset, length) in self.layout.strings.items():
+            template[offset : offset + 4] = np.frombuffer(np.uint32(length).tobytes(), np.uint8)
+            encoded = strings[path].encode() + b"\x00"
+            template[offset + 4 : offset + 4 + length] = np.frombuffer(encoded, dtype=np.uint8)
+        for offset, length in self.layout.sequences.values():
+            template[offset : offset + 4] = np.frombuffer(np.uint32(length).tobytes(), np.uint8)
+        self._template = template
+        for path, value in (constants or {}).items():
+            self._write(template[np.newaxis, :], path, value)
+
+    def _write(self, rows: NDArray[np.uint8], path: str, values: ArrayLike) -> None:
+        field = self.layout.fields[path]
+        width = field.dtype.itemsize * field.count
+        column = np.ascontiguousarray(
+            np.broadcast_to(np.asarray(values, dtype=field.dtype), (rows.shape[0], field.count))
+            if field.count > 1
+            else np.broadcast_to(np.asarray(values, dtype=field.dtype), (rows.shape[0],))
+        )
+        rows[:, field.offset : field.offset + width] = column.view(np.uint8).reshape(-1, width)
+
+    def encode(self, k: int, values: Mapping[str, ArrayLike]) -> list[bytes]:
+        """``k`` payloads; ``values[path]`` is a scalar or (k,) (or (k, count) for arrays)."""
+        rows = np.tile(self._template, (k, 1))
+        for path, value in values.items():
+            self._write(rows, path, value)
+        flat = rows.tobytes()
+        size = self.layout.size
+        return [flat[i : i + size] for i in range(0, k * size, size)]
+
+
+def yaw_quaternion(yaw: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(z, w) of the unit quaternion of a rotation by ``yaw`` radians about +z (x = y = 0)."""
+    half = 0.5 * np.asarray(yaw, dtype=np.float64)
+    return np.sin(half), np.cos(half)
