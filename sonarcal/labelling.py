@@ -111,8 +111,8 @@ def _point_segment_distance(points: FloatArray, a: FloatArray, b: FloatArray) ->
     t = np.where(
         length2 > 0, np.sum((points - a) * d, axis=-1) / np.where(length2 > 0, length2, 1), 0
     )
-    closest = a + np.clip(t, 0.0, 1.0)[..., None] * d
-    return np.hypot(*np.moveaxis(points - closest, -1, 0))
+    offset = points - (a + np.clip(t, 0.0, 1.0)[..., None] * d)
+    return np.asarray(np.hypot(offset[..., 0], offset[..., 1]), dtype=np.float64)
 
 
 def swept_cells(path: FloatArray, radius: float, grid: Grid) -> NDArray[np.bool_]:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from rosbags.typesys.store import Nodetype
+from rosbags.typesys.base import Nodetype
 
 CDR_HEADER = 4
 
