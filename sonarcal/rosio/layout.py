@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from rosbags.typesys.base import Nodetype
+from rosbags.interfaces import Nodetype
 
 CDR_HEADER = 4
 
