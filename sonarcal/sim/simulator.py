@@ -1,0 +1,471 @@
+"""Sense-and-drive (SPEC "simulate"): a reading, then random turns and straight drives until a bump.
+
+Each episode: the robot rests ``drive.pause`` s, takes one sonar reading at rest, then drives up to
+``drive.segments`` segments, each a turn in place by a uniformly random angle in [-π, π) followed
+by a straight drive of uniformly random length, and stops at the first collision. After a
+collision, ``drive.after_collision = "relocate"`` carries the robot to a random free pose (the true
+pose jumps, odometry sees nothing); ``"reverse"`` backs it off ``reverse_distance`` straight back
+(odometry sees it; the back-off stops 1 mm short of anything behind). Without a collision the next
+episode starts where this one ended. A new random world (and a random free pose in it) comes every
+``world.world_every`` episodes, unless a fixed world is given.
+
+Odometry is sampled on a global clock at ``drive.odom_rate_hz`` while moving, plus exactly at every
+event: the reading, the end of every turn and drive, the contact. Episodes are computed in chunks
+of up to 256 with every per-sample step vectorised over the chunk; only collision checking runs
+episode by episode (vectorised over the episode's segments and the world's segments).
+
+Randomness: one :class:`numpy.random.SeedSequence` spawned into five streams: worlds, start poses,
+paths, sonar noise, odometry noise. Draws are made chunk by chunk in episode order, so a shorter
+run with the same seed is exactly a prefix of a longer one.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import InputError
+from . import geometry, motion, sonar
+from .config import SimConfig
+from .world import World, load_world, random_world, sample_free_pose, sample_free_poses
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+MIN_DT = 1e-6
+"""s: turns and drives shorter than this are dropped (keeps sample times strictly increasing)."""
+TICK_GAP = 2.5e-7
+"""s: clock ticks closer than this to an event are left out (the event sample stands for them)."""
+BACKOFF_MARGIN = 1e-3
+"""m: a reverse back-off stops this far short of whatever is behind."""
+CHUNK = 256
+"""Episodes computed together (memory bound; draws are made per chunk)."""
+WINDOW = 8
+"""Episodes whose paths are tested as one polyline while none of them collides."""
+
+
+@dataclass(frozen=True, eq=False)
+class Episode:
+    """One reading and the motion after it, as the log writer needs them.
+
+    In ``reverse`` mode a colliding episode's arrays go on after ``contact_time`` with the back-off
+    (so ``contact_time`` is then not the last sample). ``twist_base[k]`` is the mean velocity the
+    odometry measured over ``(motion_time[k-1], motion_time[k]]`` (0 at the reading, at rest).
+    """
+
+    index: int
+    world: World | None
+    reading_time: float
+    reading_range: float
+    motion_time: FloatArray
+    pose_odom: FloatArray
+    twist_base: FloatArray
+    pose_true: FloatArray
+    contact_time: float | None
+    contact_base: FloatArray | None
+    sensor_pose_true: FloatArray
+    segments: int
+    contact_map: FloatArray | None = None
+
+
+@dataclass
+class SimulationStats:
+    """Counters over the episodes seen (for the summary of ``sonarcal simulate``)."""
+
+    episodes: int = 0
+    worlds: int = 0
+    collisions: int = 0
+    no_echo: int = 0
+    too_close: int = 0
+    segments: int = 0
+    odometry_samples: int = 0
+    duration: float = 0.0
+
+    def add(self, episode: Episode) -> None:
+        """Count one episode."""
+        self.episodes += 1
+        self.worlds += episode.world is not None
+        self.collisions += episode.contact_time is not None
+        self.no_echo += episode.reading_range == math.inf
+        self.too_close += episode.reading_range == -math.inf
+        self.segments += episode.segments
+        self.odometry_samples += int(episode.motion_time.shape[0])
+        self.duration = float(episode.motion_time[-1])
+
+    def to_dict(self) -> dict[str, Any]:
+        """The counters as JSON-able data."""
+        return {
+            "episodes": self.episodes,
+            "worlds": self.worlds,
+            "collisions": self.collisions,
+            "no_echo": self.no_echo,
+            "too_close": self.too_close,
+            "segments": self.segments,
+            "odometry_samples": self.odometry_samples,
+            "duration_s": self.duration,
+        }
+
+
+@dataclass
+class _State:
+    time: float
+    odom: FloatArray
+    pose: FloatArray
+
+
+@dataclass(frozen=True, eq=False)
+class _Plan:
+    """A chunk's true motion before timing; phases are rows [x0 y0 yaw0 x1 y1 yaw1 ds dyaw dur]."""
+
+    readings: FloatArray  # (e, 3) pose at each reading
+    phases: FloatArray  # (p, 9) turns and drives of all episodes, in order
+    n_phases: IntArray  # (e,)
+    contact_event: IntArray  # (e,) event index of the contact (0 = the reading), -1 none
+    contact_base: FloatArray  # (e, 2) NaN where no contact
+    contact_map: FloatArray  # (e, 2) NaN where no contact
+    segments: IntArray  # (e,) straight segments started
+
+
+def run_simulation(
+    config: SimConfig,
+    *,
+    episodes: int,
+    seed: int | np.random.SeedSequence | None = 0,
+    world: World | None = None,
+) -> Iterator[Episode]:
+    """Simulate ``episodes`` sense-and-drive episodes, yielding them in time order.
+
+    Args:
+        config: the simulator configuration.
+        episodes: how many (≥ 0).
+        seed: an int, a SeedSequence, or None for fresh entropy. To record an unseeded run, make
+            ``ss = SeedSequence()`` yourself and pass ``ss.entropy``: that reproduces it.
+        world: a fixed world for every episode; default: ``config.world.file`` if set, else a new
+            random world every ``config.world.world_every`` episodes.
+
+    Raises:
+        InputError: a negative episode count, an unreadable world file, or a world without room
+            for the robot.
+    """
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 0:
+        raise InputError(f"episodes must be a non-negative integer, got {episodes!r}")
+    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    world_rng, pose_rng, path_rng, sonar_rng, odom_rng = (
+        np.random.default_rng(s) for s in ss.spawn(5)
+    )
+    if world is None and config.world.file:
+        world = load_world(config.world.file)
+    every = episodes if world is not None else config.world.world_every
+    state = _State(time=0.0, odom=np.zeros(3), pose=np.zeros(3))
+    for w_start in range(0, episodes, max(every, 1)):
+        current = world if world is not None else random_world(config.world, rng=world_rng)
+        state.pose = sample_free_pose(
+            current, config.robot.radius, rng=pose_rng, clearance=config.drive.clearance
+        )
+        w_end = min(w_start + every, episodes)
+        for c_start in range(w_start, w_end, CHUNK):
+            count = min(CHUNK, w_end - c_start)
+            plan = _plan_chunk(config, current, state, count, path_rng=path_rng, pose_rng=pose_rng)
+            yield from _time_chunk(
+                config,
+                current,
+                state,
+                plan,
+                first_index=c_start,
+                new_world=c_start == w_start,
+                sonar_rng=sonar_rng,
+                odom_rng=odom_rng,
+            )
+
+
+def _polylines(
+    world: World, starts: FloatArray, turns: FloatArray, lengths: FloatArray, radius: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Collision test of k polylines of n turn-then-drive segments each, all at once.
+
+    Args:
+        starts: (k, 3) poses; turns, lengths: (k, n) rad and m.
+
+    Returns:
+        ``(dist, contact, yaws, origins)``: (k, n) travel to contact in each segment (inf none);
+        (k, n, 2) contact points; (k, n) heading of each drive; (k, n, 2) start of each drive.
+    """
+    k, n = turns.shape
+    yaws = starts[:, 2:3] + np.cumsum(turns, axis=1)
+    dirs = np.empty((k, n, 2))
+    dirs[..., 0], dirs[..., 1] = np.cos(yaws), np.sin(yaws)
+    steps = lengths[..., None] * dirs
+    origins = starts[:, None, :2] + np.cumsum(steps, axis=1) - steps
+    dist, contact = geometry.swept_disc_contact(
+        origins.reshape(-1, 2), dirs.reshape(-1, 2), lengths.reshape(-1), radius, world.table
+    )
+    return dist.reshape(k, n), contact.reshape(k, n, 2), yaws, origins
+
+
+def _plan_chunk(
+    cfg: SimConfig,
+    world: World,
+    state: _State,
+    count: int,
+    *,
+    path_rng: np.random.Generator,
+    pose_rng: np.random.Generator,
+) -> _Plan:
+    """True motion of ``count`` episodes.
+
+    Collisions make episodes depend on one another, so the start poses are found in order, but
+    in few vectorised tests: the episodes after a collision start at pre-drawn random poses
+    (relocate) and are all tested at once up front; runs of episodes without a collision are
+    tested as one long polyline of up to ``WINDOW`` episodes.
+    """
+    radius, speed, turn_rate = cfg.robot.radius, cfg.robot.speed, cfg.robot.turn_rate
+    drv = cfg.drive
+    n_seg = drv.segments
+    u = path_rng.random((count, n_seg, 2))
+    turns = (2.0 * u[..., 0] - 1.0) * math.pi
+    turns[np.abs(turns) < turn_rate * MIN_DT] = 0.0
+    lengths = drv.segment_length_min + (drv.segment_length_max - drv.segment_length_min) * u[..., 1]
+    lengths[lengths < speed * MIN_DT] = 0.0
+    relocate = drv.after_collision == "relocate"
+    pool = (
+        sample_free_poses(world, radius, CHUNK, rng=pose_rng, clearance=drv.clearance)
+        if relocate
+        else np.zeros((0, 3))
+    )
+    start = np.empty((count, 3))
+    used = np.full(count, n_seg, dtype=np.int64)
+    hit_at = np.full(count, np.inf)  # travel in the colliding segment
+    contact = np.full((count, 2), np.nan)
+    back = np.zeros(count)  # back-off distance (reverse mode)
+    if relocate and count > 1:  # every episode as if its predecessor had collided
+        spec = _polylines(world, pool[: count - 1], turns[1:], lengths[1:], radius)
+
+    pose = state.pose
+    e = 0
+    while e < count:
+        if relocate and e > 0 and np.isfinite(hit_at[e - 1]):
+            dist, cont, yaws, origins = (a[e - 1] for a in spec)
+            start[e] = pool[e - 1]
+            seg_of = np.zeros(n_seg, dtype=np.int64)
+            first = e
+        else:
+            w = min(WINDOW, count - e)
+            dist, cont, yaws, origins = (
+                a[0]
+                for a in _polylines(
+                    world,
+                    pose[None],
+                    turns[e : e + w].reshape(1, -1),
+                    lengths[e : e + w].reshape(1, -1),
+                    radius,
+                )
+            )
+            seg_of = np.repeat(np.arange(w), n_seg)
+            first = e
+            for j in range(w):
+                i = j * n_seg
+                start[e + j] = (origins[i, 0], origins[i, 1], yaws[i] - turns[e + j, 0])
+        hits = np.flatnonzero(np.isfinite(dist))
+        if not hits.size:  # the whole polyline is free
+            done = int(seg_of[-1]) + 1
+            end_yaw = float(motion.wrap_angle(yaws[-1]))
+            last = lengths[first + done - 1, -1]
+            pose = np.array([origins[-1, 0], origins[-1, 1], 0.0])
+            pose[:2] += last * np.array([math.cos(yaws[-1]), math.sin(yaws[-1])])
+            pose[2] = end_yaw
+            e = first + done
+            continue
+        g = int(hits[0])
+        c = first + int(seg_of[g])
+        used[c] = g - int(seg_of[g]) * n_seg + 1
+        hit_at[c] = dist[g]
+        contact[c] = cont[g]
+        heading = np.array([math.cos(yaws[g]), math.sin(yaws[g])])
+        stop = np.array([*(origins[g] + dist[g] * heading), yaws[g]])
+        if not relocate:
+            back[c] = _back_off(cfg, world, stop)
+            pose = np.array([*(stop[:2] - back[c] * heading), float(motion.wrap_angle(yaws[g]))])
+        e = c + 1
+    state.pose = pool[count - 1] if relocate and np.isfinite(hit_at[-1]) else pose
+    return _assemble(
+        cfg,
+        start=start,
+        turns=turns,
+        lengths=lengths,
+        used=used,
+        hit_at=hit_at,
+        contact=contact,
+        back=back,
+    )
+
+
+def _back_off(cfg: SimConfig, world: World, stop: FloatArray) -> float:
+    """How far to back straight off from ``stop`` (reverse mode), short of whatever is behind."""
+    behind = -np.array([[math.cos(stop[2]), math.sin(stop[2])]])
+    want = cfg.drive.reverse_distance
+    free, _ = geometry.swept_disc_contact(
+        stop[None, :2], behind, np.array([want]), cfg.robot.radius, world.table
+    )
+    dist = want if not np.isfinite(free[0]) else max(float(free[0]) - BACKOFF_MARGIN, 0.0)
+    return dist if dist >= cfg.robot.speed * MIN_DT else 0.0
+
+
+def _assemble(
+    cfg: SimConfig,
+    *,
+    start: FloatArray,
+    turns: FloatArray,
+    lengths: FloatArray,
+    used: IntArray,
+    hit_at: FloatArray,
+    contact: FloatArray,
+    back: FloatArray,
+) -> _Plan:
+    """The phases of every episode from its start pose and outcome, vectorised over the chunk."""
+    count, n_seg = turns.shape
+    speed, turn_rate, radius = cfg.robot.speed, cfg.robot.turn_rate, cfg.robot.radius
+    collided = np.isfinite(hit_at)
+    active = np.arange(n_seg)[None, :] < used[:, None]
+    turn = np.where(active, turns, 0.0)
+    length = np.where(active, lengths, 0.0)
+    last = (np.arange(n_seg)[None, :] == (used - 1)[:, None]) & collided[:, None]
+    truncated = np.where(hit_at >= speed * MIN_DT, hit_at, 0.0)
+    length = np.where(last, truncated[:, None], length)
+    yaws = start[:, 2:3] + np.cumsum(turn, axis=1)
+    cos, sin = np.cos(yaws), np.sin(yaws)
+    sx = start[:, 0:1] + np.cumsum(length * cos, axis=1) - length * cos
+    sy = start[:, 1:2] + np.cumsum(length * sin, axis=1) - length * sin
+    rows = np.zeros((count, 2 * n_seg + 1, 9))
+    rot, drv = rows[:, 0 : 2 * n_seg : 2], rows[:, 1 : 2 * n_seg : 2]
+    rot[..., 0], rot[..., 1], rot[..., 2] = sx, sy, yaws - turn
+    rot[..., 3], rot[..., 4], rot[..., 5] = sx, sy, yaws
+    rot[..., 7], rot[..., 8] = turn, np.abs(turn) / turn_rate
+    drv[..., 0], drv[..., 1], drv[..., 2] = sx, sy, yaws
+    drv[..., 3], drv[..., 4], drv[..., 5] = sx + length * cos, sy + length * sin, yaws
+    drv[..., 6], drv[..., 8] = length, length / speed
+    k = np.maximum(used - 1, 0)
+    idx = np.arange(count)
+    stop = np.stack([drv[idx, k, 3], drv[idx, k, 4], drv[idx, k, 5]], axis=1)
+    heading = np.stack([cos[idx, k], sin[idx, k]], axis=1)
+    bk = rows[:, -1]
+    bk[:, 0:3] = stop
+    bk[:, 3:5] = stop[:, :2] - back[:, None] * heading
+    bk[:, 5] = stop[:, 2]
+    bk[:, 6], bk[:, 8] = -back, back / speed
+    keep = rows[..., 8] > 0.0
+    # the contact in base_link: rotate into the robot's frame, then put exactly on the perimeter
+    rel = contact - stop[:, :2]
+    c, s = np.cos(stop[:, 2]), np.sin(stop[:, 2])
+    base = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        base *= radius / np.hypot(base[:, 0], base[:, 1])[:, None]
+    return _Plan(
+        readings=start,
+        phases=rows[keep],
+        n_phases=keep.sum(axis=1),
+        contact_event=np.where(collided, keep[:, : 2 * n_seg].sum(axis=1), -1),
+        contact_base=base,
+        contact_map=contact,
+        segments=used,
+    )
+
+
+def _time_chunk(
+    cfg: SimConfig,
+    world: World,
+    state: _State,
+    plan: _Plan,
+    *,
+    first_index: int,
+    new_world: bool,
+    sonar_rng: np.random.Generator,
+    odom_rng: np.random.Generator,
+) -> Iterator[Episode]:
+    """Times, odometry samples, odometry errors and readings of a planned chunk, all vectorised."""
+    count = plan.readings.shape[0]
+    readings, phases, n_phases = plan.readings, plan.phases, plan.n_phases
+    n_events = n_phases + 1
+    ev_first = np.cumsum(n_events) - n_events
+    reading_pos = ev_first
+    is_phase = np.ones(int(n_events.sum()), dtype=bool)
+    is_phase[reading_pos] = False
+    phase_pos = np.flatnonzero(is_phase)
+    durations = np.empty(n_events.sum())
+    durations[reading_pos] = cfg.drive.pause
+    durations[phase_pos] = phases[:, 8]
+    times = state.time + np.cumsum(durations)
+    reading_time = times[reading_pos]
+    phase_end = times[phase_pos]
+    phase_start = times[phase_pos - 1]
+    phase_episode = np.repeat(np.arange(count), n_phases)
+
+    # odometry clock ticks strictly inside every turn and drive
+    rate = cfg.drive.odom_rate_hz
+    k_lo = np.floor((phase_start + TICK_GAP) * rate) + 1.0
+    k_hi = np.ceil((phase_end - TICK_GAP) * rate) - 1.0
+    n_ticks = np.maximum(k_hi - k_lo + 1.0, 0.0).astype(np.int64)
+    tick_phase = np.repeat(np.arange(phases.shape[0]), n_ticks)
+    offset = np.arange(n_ticks.sum()) - np.repeat(np.cumsum(n_ticks) - n_ticks, n_ticks)
+    tick_time = (k_lo[tick_phase] + offset) / rate
+
+    t = np.concatenate([reading_time, phase_end, tick_time])
+    ph = np.concatenate([np.full(count, -1), np.arange(phases.shape[0]), tick_phase])
+    order = np.argsort(t, kind="stable")
+    t, ph = t[order], ph[order]
+    episode = np.where(ph >= 0, phase_episode[np.maximum(ph, 0)], 0)
+    is_reading = ph < 0
+    episode[is_reading] = np.arange(count)  # readings are in episode order
+
+    # true pose: linear in time within each phase; increments for the odometry
+    p = np.maximum(ph, 0)
+    span = phase_end[p] - phase_start[p]
+    frac = np.where(is_reading, 0.0, (t - phase_start[p]) / span)
+    prev_t = np.concatenate([[state.time], t[:-1]])
+    prev_frac = np.where(is_reading, 0.0, (prev_t - phase_start[p]) / span)
+    start, stop = phases[p, 0:3], phases[p, 3:6]
+    pose_true = np.where(
+        is_reading[:, None], readings[episode], start + frac[:, None] * (stop - start)
+    )
+    pose_true[:, 2] = motion.wrap_angle(pose_true[:, 2])
+    step = frac - prev_frac
+    ds = np.where(is_reading, 0.0, phases[p, 6] * step)
+    dyaw = np.where(is_reading, 0.0, phases[p, 7] * step)
+    ds_odom, dyaw_odom = motion.odometry_increments(ds, dyaw, cfg.odometry, rng=odom_rng)
+    pose_odom = motion.dead_reckon(ds_odom, dyaw_odom, state.odom)
+    dt = t - prev_t
+    twist = np.zeros((t.shape[0], 3))
+    twist[~is_reading, 0] = ds_odom[~is_reading] / dt[~is_reading]
+    twist[~is_reading, 2] = dyaw_odom[~is_reading] / dt[~is_reading]
+
+    # the readings, all at once
+    sensor_true = motion.compose(readings, np.asarray(cfg.sonar.mount))
+    ranges = sonar.read_ranges(world, sensor_true, cfg.sonar, rng=sonar_rng)
+
+    for arr in (t, pose_odom, twist, pose_true, sensor_true):
+        arr.setflags(write=False)
+    state.time = float(t[-1])
+    state.odom = pose_odom[-1].copy()
+    bounds = np.concatenate([[0], np.cumsum(np.bincount(episode, minlength=count))])
+    for e in range(count):
+        sl = slice(int(bounds[e]), int(bounds[e + 1]))
+        ce = int(plan.contact_event[e])
+        yield Episode(
+            index=first_index + e,
+            world=world if (new_world and e == 0) else None,
+            reading_time=float(reading_time[e]),
+            reading_range=float(ranges[e]),
+            motion_time=t[sl],
+            pose_odom=pose_odom[sl],
+            twist_base=twist[sl],
+            pose_true=pose_true[sl],
+            contact_time=float(times[ev_first[e] + ce]) if ce >= 0 else None,
+            contact_base=plan.contact_base[e] if ce >= 0 else None,
+            sensor_pose_true=sensor_true[e],
+            segments=int(plan.segments[e]),
+            contact_map=plan.contact_map[e] if ce >= 0 else None,
+        )
