@@ -138,7 +138,7 @@ class WorldConfig(_Section):
     reflection_min: float = _p(0.2, "lowest random reflection coefficient", lo=0.0, hi=1.0)
     reflection_max: float = _p(1.0, "highest random reflection coefficient", lo=0.0, hi=1.0)
     specular_probability: float = _p(
-        0.7, "chance that a random surface is smooth (specular) rather than rough", lo=0.0, hi=1.0
+        0.5, "chance that a random surface is smooth (specular) rather than rough", lo=0.0, hi=1.0
     )
     map_resolution: float = _p(0.05, "cell size of the rasterised ground-truth map, m", lo=0.001)
 

@@ -142,7 +142,7 @@ def swept_disc_contact(
     px, py = starts[:, 0:1], starts[:, 1:2]
     dx, dy = directions[:, 0:1], directions[:, 1:2]
     length = lengths[:, None]
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         # interiors: signed distance d0 along the normal (-uy, ux), approach rate du
         relx, rely = px - tab.ax, py - tab.ay
         d0 = rely * tab.ux - relx * tab.uy

@@ -252,9 +252,9 @@ def rasterise(world: World, resolution: float) -> tuple[NDArray[np.int8], FloatA
 
     Occupied: every cell whose closed square touches a segment (the supercover of the edges) and
     every cell whose centre lies inside a closed obstacle; outside: cells whose centre is outside
-    the room outline and touch no segment. The grid covers the room with a margin of 1.5 cells,
-    its origin on a multiple of ``resolution`` minus 1.5 cells (so walls on round coordinates run
-    through cell centres and are one cell thick).
+    the room outline and touch no segment. The grid covers the room's bounds with at least one
+    cell to spare on every side; its origin lies 1.5 cells below a multiple of ``resolution``, so
+    walls on round coordinates run through cell centres and are one cell thick.
 
     Returns:
         ``(data, origin_xy)``: int8 (rows, cols) indexed ``[row=y, col=x]`` (row-major like
@@ -264,7 +264,7 @@ def rasterise(world: World, resolution: float) -> tuple[NDArray[np.int8], FloatA
         raise InputError(f"map resolution must be a positive number, got {resolution!r}")
     lo, hi = world.bounds[:2], world.bounds[2:]
     origin = (np.floor(lo / resolution) - 1.5) * resolution
-    cols, rows = (np.ceil((hi - origin) / resolution) + 2).astype(np.int64)
+    cols, rows = (np.floor((hi - origin) / resolution) + 2).astype(np.int64)
     shape = (int(rows), int(cols))
     interior = geometry.polygon_interior_cells(
         world.segments,
