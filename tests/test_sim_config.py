@@ -163,3 +163,15 @@ def test_every_key_is_documented() -> None:
     rows = describe_fields()
     assert len(rows) == sum(len(v) for v in config_to_dict(default_config()).values())
     assert all(doc for _, doc, _ in rows)
+
+
+def test_docs_list_every_key_with_its_default() -> None:
+    text = (Path(__file__).parents[1] / "docs" / "simulator.md").read_text(encoding="utf-8")
+    for key, _, default in describe_fields():
+        row = next((line for line in text.splitlines() if line.startswith(f"| `{key}` |")), None)
+        assert row is not None, f"docs/simulator.md lacks a row for {key}"
+        cell = row.split("|")[2].strip().replace("−", "-")
+        if isinstance(default, bool):
+            assert cell == str(default).lower()
+        elif isinstance(default, int | float):
+            assert float(cell.split()[0]) == pytest.approx(default, abs=1e-4), key
