@@ -100,16 +100,18 @@ def test_swept_disc_against_dense_sampling(
     assert (clearance[before] >= radius - 1e-9).all()
 
 
-@given(segments, coord, coord, angle, st.floats(0.05, 0.6))
+@given(segments, st.tuples(coord, coord), st.floats(0.0, 1.0), st.floats(0.05, 0.4))
 def test_touching_disc_moving_away_is_free_moving_in_hits_at_zero(
-    segs: np.ndarray, x: float, y: float, a: float, radius: float
+    segs: np.ndarray, xy: tuple[float, float], along: float, radius: float
 ) -> None:
-    # drive until contact, then try to move away (reverse) and further in
-    start = np.array([x, y])
+    # aim at a point of the first segment (so it must touch), drive to the contact, then try to
+    # move back the way it came and further in
+    start = np.array(xy)
     assume(_min_dist(start, segs) > radius + 1e-6)
-    d = np.array([[math.cos(a), math.sin(a)]])
+    target = segs[0, :2] + along * (segs[0, 2:] - segs[0, :2])
+    d = (target - start)[None] / np.linalg.norm(target - start)
     dist, _ = geometry.swept_disc_contact(start[None], d, np.array([10.0]), radius, segs)
-    assume(np.isfinite(dist[0]))
+    assert dist[0] <= np.linalg.norm(target - start)
     at = start + dist[0] * d[0]
     s_back, _ = geometry.swept_disc_contact(at[None], -d, np.array([dist[0]]), radius, segs)
     assert np.isinf(s_back[0]) or s_back[0] >= dist[0] - 1e-7

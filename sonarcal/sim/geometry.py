@@ -43,7 +43,7 @@ def ray_segment_hits(
     wy = ay[None, :] - origins[:, 1:2]
     dx, dy = directions[:, 0:1], directions[:, 1:2]
     denom = dx * ey - dy * ex
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         t = _cross(wx, wy, ex, ey) / denom
         u = _cross(wx, wy, dx, dy) / denom
     hit = (t > TOUCH) & (u >= 0.0) & (u <= 1.0)
@@ -182,7 +182,7 @@ def point_segment_distance(points: FloatArray, segments: FloatArray) -> FloatArr
     len2 = ex * ex + ey * ey
     relx = points[:, 0:1] - ax
     rely = points[:, 1:2] - ay
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         t = np.clip((relx * ex + rely * ey) / len2, 0.0, 1.0)
     t = np.where(len2 > 0.0, t, 0.0)
     return np.asarray(np.hypot(relx - t * ex, rely - t * ey))
@@ -207,7 +207,7 @@ def inside_polygons(
     x0, x1 = segments[:, 0], segments[:, 2]
     py, px = points[:, 1:2], points[:, 0:1]
     straddle = (y0 > py) != (y1 > py)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         x_cross = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
     crossing = straddle & (x_cross > px)
     member = (polygon[:, None] == np.arange(n_polygons)[None, :]).astype(np.int64)
@@ -287,7 +287,8 @@ def polygon_interior_cells(
     straddle = (y0 > yc) != (y1 > yc)  # (rows, m)
     r_idx, s_idx = np.nonzero(straddle)
     s = seg[s_idx]
-    x_cross = s[:, 0] + (centre_y[r_idx] - s[:, 1]) * (s[:, 2] - s[:, 0]) / (s[:, 3] - s[:, 1])
+    with np.errstate(over="ignore"):  # a nearly horizontal edge: its crossing is far away
+        x_cross = s[:, 0] + (centre_y[r_idx] - s[:, 1]) * (s[:, 2] - s[:, 0]) / (s[:, 3] - s[:, 1])
     c0 = np.clip(np.floor((x_cross - origin[0]) / resolution - 0.5) + 1, 0, cols).astype(np.int64)
     flat = (pid[s_idx] * rows + r_idx) * (cols + 1) + c0
     toggles = np.bincount(flat, minlength=n_polygons * rows * (cols + 1))
