@@ -16,6 +16,7 @@ from typing import Annotated, Any, ParamSpec, TypeVar
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -105,11 +106,11 @@ def print_json(summary: Mapping[str, Any]) -> None:
 
 def print_table(title: str, rows: Sequence[tuple[str, Any]]) -> None:
     """A two-column summary table on stdout."""
-    table = Table(title=title, show_header=False, title_justify="left")
+    table = Table(title=escape(title), show_header=False, title_justify="left")
     table.add_column("what", style="bold")
     table.add_column("value", justify="right")
     for name, value in rows:
-        table.add_row(name, _format(value))
+        table.add_row(escape(name), escape(_format(value)))
     stdout.print(table)
 
 

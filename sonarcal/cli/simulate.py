@@ -1,17 +1,71 @@
-"""`sonarcal simulate`: not yet available (its issue has not landed)."""
+"""``sonarcal simulate``: a physical sonar robot doing sense-and-drive into a ROS 2 MCAP log."""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
 
-from ..errors import SonarcalError
-from ._app import app, friendly
+from ..outputs import check_output
+from ..sim.config import default_config, load_config, with_overrides
+from ..simlog import write_simulation_log
+from ._app import app, friendly, print_json, print_table, progress_bar
 
-_EXTRA = {"allow_extra_args": True, "ignore_unknown_options": True}
 
-
-@app.command("simulate", context_settings=_EXTRA)
+@app.command("simulate")
 @friendly
-def simulate_command(ctx: typer.Context) -> None:
-    """Not yet available."""
-    raise SonarcalError("`sonarcal simulate` is not yet available in this version")
+def simulate_command(
+    output: Annotated[Path, typer.Option("-o", "--output", help="The MCAP log to write.")],
+    episodes: Annotated[
+        int, typer.Option("--episodes", min=1, help="Sense-and-drive episodes (readings).")
+    ] = 2000,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of every random choice.")] = 0,
+    config: Annotated[
+        Path | None, typer.Option("--config", help="TOML file overriding simulator parameters.")
+    ] = None,
+    world: Annotated[
+        Path | None, typer.Option("--world", help="TOML world file used for every episode.")
+    ] = None,
+    odom_rate: Annotated[
+        float | None, typer.Option("--odom-rate", help="Odometry rate while moving, Hz [10].")
+    ] = None,
+    segments: Annotated[
+        int | None, typer.Option("--segments", help="Most straight segments per path [5].")
+    ] = None,
+    world_every: Annotated[
+        int | None, typer.Option("--world-every", help="Episodes per random world [100].")
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+) -> None:
+    """Simulate a sonar robot doing sense-and-drive and write the ROS 2 MCAP log."""
+    check_output(output, force=force)
+    cfg = load_config(config) if config is not None else default_config()
+    overrides = {
+        "drive.odom_rate_hz": odom_rate,
+        "drive.segments": segments,
+        "world.world_every": world_every,
+        "world.file": None if world is None else str(world),
+    }
+    cfg = with_overrides(cfg, **{k: v for k, v in overrides.items() if v is not None})
+    with progress_bar("simulating", enabled=not as_json) as progress:
+        stats, messages = write_simulation_log(
+            output, cfg, episodes=episodes, seed=seed, force=force, progress=progress
+        )
+    result = {"output": str(output), **stats.to_dict(), "messages": messages}
+    if as_json:
+        print_json(result)
+        return
+    print_table(
+        f"simulated {output}",
+        [
+            ("episodes", stats.episodes),
+            ("collisions", stats.collisions),
+            ("no-echo readings", stats.no_echo),
+            ("too-close readings", stats.too_close),
+            ("worlds", stats.worlds),
+            ("messages", messages),
+            ("log duration [s]", stats.duration),
+        ],
+    )
