@@ -28,9 +28,10 @@ def _box_room(size: float = 4.0) -> World:
 
 def test_drive_stops_at_the_wall_with_the_contact_on_the_perimeter() -> None:
     world = _box_room()
-    result = drive(world, np.array([1.0, 2.0, 0.0]), 5.0, radius=0.25)
+    result = drive(world, np.array([1.0, 2.0, 0.0]), 5.0, radius=0.25, speed=0.5)
     assert result.collided
     assert result.distance == pytest.approx(2.75)
+    assert result.duration == pytest.approx(5.5)
     np.testing.assert_allclose(result.pose, [3.75, 2.0, 0.0])
     assert result.contact_map is not None
     assert result.contact_base is not None

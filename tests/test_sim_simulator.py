@@ -333,3 +333,64 @@ def test_one_segment_episodes_and_slow_odometry() -> None:
     for ep in episodes:
         assert (np.diff(ep.motion_time) > 0).all()
         assert ep.motion_time.size <= 2 + 1 + int((ep.motion_time[-1] - ep.reading_time) * 0.5) + 1
+
+
+@pytest.mark.parametrize(("mode", "count"), [("relocate", 256), ("relocate", 37), ("reverse", 120)])
+def test_batched_planning_equals_driving_one_segment_at_a_time(mode: str, count: int) -> None:
+    """The speculative, windowed collision tests give exactly the naive sequential outcome."""
+    from sonarcal.sim import drive, random_world, sample_free_pose
+    from sonarcal.sim import simulator as sim
+    from sonarcal.sim.world import sample_free_poses
+
+    cfg = with_overrides(default_config(), drive__after_collision=mode)
+    world = random_world(cfg.world, rng=np.random.default_rng(21))
+    start = sample_free_pose(world, 0.25, rng=np.random.default_rng(22))
+    state = sim._State(time=0.0, odom=np.zeros(3), pose=start.copy())
+    plan = sim._plan_chunk(
+        cfg, world, state, count,
+        path_rng=np.random.default_rng(1), pose_rng=np.random.default_rng(2),
+    )  # fmt: skip
+    # the same draws, replayed by hand
+    u = np.random.default_rng(1).random((count, cfg.drive.segments, 2))
+    turns = (2.0 * u[..., 0] - 1.0) * math.pi
+    lengths = 0.2 + 1.3 * u[..., 1]
+    pool = (
+        sample_free_poses(world, 0.25, sim.CHUNK, rng=np.random.default_rng(2), clearance=0.05)
+        if mode == "relocate"
+        else None
+    )
+    pose = start.copy()
+    for e in range(count):
+        np.testing.assert_allclose(plan.readings[e, :2], pose[:2], atol=1e-9)
+        assert wrap_angle(plan.readings[e, 2] - pose[2]) == pytest.approx(0.0, abs=1e-9)
+        hit = None
+        for i in range(cfg.drive.segments):
+            pose = np.array([pose[0], pose[1], pose[2] + turns[e, i]])
+            result = drive(world, pose, lengths[e, i], radius=0.25)
+            pose = result.pose
+            if result.collided:
+                hit = (i, result)
+                break
+        if hit is None:
+            assert plan.contact_event[e] == -1
+            assert plan.segments[e] == cfg.drive.segments
+            continue
+        i, result = hit
+        assert plan.segments[e] == i + 1
+        assert result.contact_map is not None
+        assert result.contact_base is not None
+        np.testing.assert_allclose(plan.contact_map[e], result.contact_map, atol=1e-9)
+        np.testing.assert_allclose(plan.contact_base[e], result.contact_base, atol=1e-9)
+        if mode == "relocate":
+            assert pool is not None
+            pose = pool[e].copy()
+        else:
+            back = drive(world, pose, -cfg.drive.reverse_distance, radius=0.25)
+            dist = back.distance - sim.BACKOFF_MARGIN if back.collided else back.distance
+            pose = np.array(
+                [
+                    *(pose[:2] - max(dist, 0.0) * np.array([math.cos(pose[2]), math.sin(pose[2])])),
+                    pose[2],
+                ]
+            )
+    assert (plan.contact_event >= 0).sum() > count // 3

@@ -52,6 +52,7 @@ class DriveResult:
     collided: bool
     contact_map: FloatArray | None  # (2,) contact point in map, on a segment
     contact_base: FloatArray | None  # (2,) the same in base_link, |p| == radius
+    duration: float | None = None  # s from the start to the stop (the contact), if speed given
 
 
 def contact_in_base(contact_map: FloatArray, pose: FloatArray, radius: float) -> FloatArray:
@@ -61,10 +62,13 @@ def contact_in_base(contact_map: FloatArray, pose: FloatArray, radius: float) ->
     return p * (radius / norm) if norm > 0 else np.array([radius, 0.0])
 
 
-def drive(world: World, pose: FloatArray, distance: float, *, radius: float) -> DriveResult:
+def drive(
+    world: World, pose: FloatArray, distance: float, *, radius: float, speed: float | None = None
+) -> DriveResult:
     """Drive the disc straight from ``pose`` by ``distance`` m (negative: backwards).
 
-    Stops at the first contact with a segment (exact swept-disc test).
+    Stops at the first contact with a segment (exact swept-disc test). With ``speed`` (m/s) the
+    result also says how long the drive took, i.e. the time of the contact after the start.
     """
     pose = np.asarray(pose, dtype=np.float64)
     sign = 1.0 if distance >= 0 else -1.0
@@ -75,11 +79,11 @@ def drive(world: World, pose: FloatArray, distance: float, *, radius: float) -> 
     hit = bool(np.isfinite(s[0]))
     travelled = float(s[0]) if hit else abs(distance)
     reached = np.array([*(pose[:2] + travelled * u[0]), pose[2]])
+    duration = None if speed is None else travelled / speed
     if not hit:
-        return DriveResult(reached, travelled, False, None, None)
-    return DriveResult(
-        reached, travelled, True, contact[0], contact_in_base(contact[0], reached, radius)
-    )
+        return DriveResult(reached, travelled, False, None, None, duration)
+    base = contact_in_base(contact[0], reached, radius)
+    return DriveResult(reached, travelled, True, contact[0], base, duration)
 
 
 def odometry_increments(

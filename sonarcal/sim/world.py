@@ -75,8 +75,16 @@ class World:
             raise InputError("world arrays disagree: specular/polygon must be (m,)")
         if np.count_nonzero(self.polygon == ROOM) < 3:
             raise InputError("a world needs a room outline of at least 3 edges")
-        for name in ("segments", "reflection", "specular", "polygon", "bounds"):
-            getattr(self, name).setflags(write=False)
+        kinds = {"segments": np.float64, "reflection": np.float64, "specular": np.bool_}
+        kinds |= {"polygon": np.int64, "bounds": np.float64}
+        for name, kind in kinds.items():  # private read-only copies
+            value: NDArray[Any] = np.array(getattr(self, name), dtype=kind)
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        if not np.isfinite(self.segments).all():
+            raise InputError("world segments must be finite numbers")
+        if ((self.reflection < 0) | (self.reflection > 1) | np.isnan(self.reflection)).any():
+            raise InputError("world reflection coefficients must lie in [0, 1]")
         object.__setattr__(self, "n_polygons", int(self.polygon.max()) + 1)
         object.__setattr__(self, "table", geometry.SegmentTable.from_segments(self.segments))
 
