@@ -4,7 +4,7 @@
 file (``--config``) overrides any of their keys. Every value is checked once, when its section is
 constructed (also by :func:`dataclasses.replace`): a wrong type or an out-of-range value raises
 :class:`~sonarcal.errors.ConfigError` naming the dotted key (``sonar.max_range``). Units are SI:
-metres, seconds, radians; the docstring of each field says which.
+metres, seconds, radians; each field's documentation (:func:`describe_fields`) says which.
 """
 
 from __future__ import annotations
