@@ -7,6 +7,7 @@ Mobile Robot". The commands (``sonarcal --help``) are thin layers over the funct
 from ._version import __version__
 from .errors import ConfigError, InputError, LogError, OutputError, SonarcalError
 from .grid import Grid
+from .modelfile import TrainedModel, load_model
 from .samples import Samples, load_samples, save_samples
 
 __all__ = [
@@ -17,7 +18,9 @@ __all__ = [
     "OutputError",
     "Samples",
     "SonarcalError",
+    "TrainedModel",
     "__version__",
+    "load_model",
     "load_samples",
     "save_samples",
 ]

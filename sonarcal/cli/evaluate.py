@@ -1,17 +1,73 @@
-"""`sonarcal evaluate`: not yet available (its issue has not landed)."""
+"""`sonarcal evaluate`: Brier, log-loss and ECE of a model and its baselines on a samples file."""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated, Any
+
 import typer
+from rich.table import Table
 
-from ..errors import SonarcalError
-from ._app import app, friendly
+from ..modelfile import load_model
+from ..samples import load_samples
+from ..training import evaluate_model
+from ._app import app, friendly, print_json, stdout
 
-_EXTRA = {"allow_extra_args": True, "ignore_unknown_options": True}
+_METRICS = (("brier", "Brier"), ("log_loss", "log-loss"), ("ece", "ECE"))
 
 
-@app.command("evaluate", context_settings=_EXTRA)
+@app.command("evaluate")
 @friendly
-def evaluate_command(ctx: typer.Context) -> None:
-    """Not yet available."""
-    raise SonarcalError("`sonarcal evaluate` is not yet available in this version")
+def evaluate_command(
+    model_path: Annotated[
+        Path, typer.Argument(metavar="MODEL.npz", help="Model file written by `sonarcal train`.")
+    ],
+    samples_path: Annotated[
+        Path, typer.Argument(metavar="SAMPLES.npz", help="Samples file to score it on.")
+    ],
+    json_output: Annotated[
+        bool, typer.Option("--json", help="Print the scores as one JSON object.")
+    ] = False,
+) -> None:
+    """Score the network and the gaussian, histogram and prior baselines, overall and per range."""
+    model = load_model(model_path)
+    samples = load_samples(samples_path)
+    report = evaluate_model(model, samples)
+    if json_output:
+        print_json(report)
+        return
+    _print_report(report, samples_path)
+
+
+def _number(value: float | None) -> str:
+    return "–" if value is None else f"{value:.4f}"
+
+
+def _print_report(report: dict[str, Any], samples_path: Path) -> None:
+    models = list(report["models"])
+    overall = Table(
+        title=f"{samples_path}: {report['n_samples']:,} samples, {report['n_labels']:,} labelled "
+        "cells (lower is better)",
+        title_justify="left",
+    )
+    overall.add_column("model", style="bold")
+    for _, heading in _METRICS:
+        overall.add_column(heading, justify="right")
+    for name in models:
+        overall.add_row(name, *(_number(report["models"][name][key]) for key, _ in _METRICS))
+    stdout.print(overall)
+    for key, heading in _METRICS:
+        table = Table(title=f"{heading} per range bin", title_justify="left")
+        table.add_column("range", style="bold")
+        table.add_column("samples", justify="right")
+        table.add_column("labels", justify="right")
+        for name in models:
+            table.add_column(name, justify="right")
+        for row in report["per_range_bin"]:
+            values = [
+                None if row["models"][name] is None else row["models"][name][key] for name in models
+            ]
+            table.add_row(
+                row["range"], f"{row['n_samples']:,}", f"{row['n_labels']:,}", *map(_number, values)
+            )
+        stdout.print(table)
