@@ -37,7 +37,6 @@ Optimizer = Literal["fast", "delta"]
 
 BIAS = 0.5
 _MIN_WIDTH = 0.02  # widths stay within [_MIN_WIDTH, max_width(H)] centre spacings
-_MAX_ROUNDS = 4
 _BLOCK = 256  # delta rule: samples between weight-decay and width-floor updates
 DEFAULT_RIDGE = 10.0
 DEFAULT_LEARNING_RATE = 0.002
@@ -49,7 +48,7 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
 
 
 @dataclass(frozen=True)
-class _Sparse:
+class SparseSamples:
     """Training samples for the per-sample rule: positions and each sample's labelled cells."""
 
     z: FloatArray  # (n,) positions in centre spacings from the axis' low end
@@ -58,19 +57,21 @@ class _Sparse:
     targets: FloatArray  # (nnz,)
 
 
-def _sparse(
+def sparse_samples(
     axis: InputAxis,
     ranges: NDArray[np.floating],
     mask: NDArray[np.bool_],
     targets: NDArray[np.floating] | NDArray[np.int8],
-) -> _Sparse:
+) -> SparseSamples:
     n = mask.shape[0]
     flat = np.flatnonzero(mask)
     rows, cells = np.divmod(flat, mask.size // max(n, 1))
     indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])
     values = np.asarray(targets).reshape(-1)[flat]
     z = (axis.positions(np.asarray(ranges)) - axis.low) / axis.spacing
-    return _Sparse(z, indptr.astype(np.int64), cells.astype(np.int64), values.astype(np.float64))
+    return SparseSamples(
+        z, indptr.astype(np.int64), cells.astype(np.int64), values.astype(np.float64)
+    )
 
 
 def max_width(hidden: int) -> float:
@@ -270,7 +271,9 @@ class RBFNetwork:
                 train, val, (z_centres, z_widths), self, start=start, progress=progress
             )
         else:
-            data = _sparse(axis, ranges[train_part], mask[train_part], dense_targets[train_part])
+            data = sparse_samples(
+                axis, ranges[train_part], mask[train_part], dense_targets[train_part]
+            )
             params, history = _fit_delta(
                 data, train, val, (z_centres, z_widths), self, start=start, progress=progress
             )
@@ -373,9 +376,9 @@ class RBFNetwork:
                 f"partial_fit needs targets and mask of shape ({len(ranges)}, {cells}, {cells})"
             )
         t = np.clip(np.asarray(targets, dtype=np.float64), 0.0, 1.0)
-        data = _sparse(self.axis_, np.asarray(ranges), np.asarray(mask, dtype=bool), t)
+        data = sparse_samples(self.axis_, np.asarray(ranges), np.asarray(mask, dtype=bool), t)
         centres, widths, weights = self._z_params()
-        state = _DeltaState(centres.copy(), widths.copy(), weights.T.copy())
+        state = DeltaState(centres.copy(), widths.copy(), weights.T.copy())
         state.epoch(data, np.arange(data.z.shape[0]), float(learning_rate), self.learn_centres)
         self._set(self.axis_, self.grid_, state.params())
         return self
@@ -384,7 +387,7 @@ class RBFNetwork:
 # ---------------------------------------------------------------------- fast
 
 
-class _Reduced:
+class ReducedObjective:
     """The variable-projection objective: weights solved exactly, gradient in the widths."""
 
     def __init__(self, stats: RangeStats, centres: FloatArray, learn_centres: bool) -> None:
@@ -419,38 +422,58 @@ class _Reduced:
         e = np.exp(np.minimum(theta[: self.centres.shape[0]], 700.0))
         return e * span**2 / (e + span) ** 2
 
-    def equations(self, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
-        return normal_equations(design(self.z, *self.unpack(theta)), self.stats)
+    def data_loss(self, value: float, weights: FloatArray) -> float:
+        """The mean squared error alone: ``value`` without its ridge term."""
+        return value - self.ridge * float(np.sum(weights * weights)) * self.scale
 
-    def __call__(self, theta: FloatArray) -> tuple[float, FloatArray, FloatArray]:
-        """(squared error per label, gradient, weights (H, C)) at theta = [log widths, centres?].
-
-        The value is the mean squared error plus ``ridge·‖W‖² / n_labels``; by the envelope
-        theorem its gradient is the partial gradient at the optimal weights.
-        """
+    def prepare(self, theta: FloatArray) -> _Prepared:
+        """Activations and normal equations at theta (the costly part, independent of the ridge)."""
         centres, widths = self.unpack(theta)
         hidden = design(self.z, centres, widths)
-        weights = solve_ridge(*normal_equations(hidden, self.stats), self.ridge)
-        outputs = BIAS + hidden @ weights
-        value = self.stats.sse(outputs) + self.ridge * float(np.sum(weights * weights))
+        return _Prepared(theta, centres, widths, hidden, *normal_equations(hidden, self.stats))
+
+    def finish(self, prep: _Prepared, ridge: float) -> tuple[float, FloatArray, FloatArray]:
+        """(objective per label, gradient, weights (H, C)) from prepared equations.
+
+        The objective is the mean squared error plus ``ridge·‖W‖² / n_labels`` at the exact
+        weights; by the envelope theorem its gradient is the partial gradient at those weights.
+        """
+        weights = solve_ridge(prep.gram, prep.rhs, ridge)
+        outputs = BIAS + prep.hidden @ weights
+        value = self.stats.sse(outputs) + ridge * float(np.sum(weights * weights))
         d_out = 2.0 * (outputs * self.stats.counts - self.stats.sums)  # (U, C)
-        d_hidden = (d_out @ weights.T) * hidden  # (U, H)
-        offset = self.z[:, None] - centres[None, :]
-        grad = [np.sum(d_hidden * offset**2, axis=0) / widths**3 * self.width_slope(theta)]
+        d_hidden = (d_out @ weights.T) * prep.hidden  # (U, H)
+        offset = self.z[:, None] - prep.centres[None, :]
+        slope = self.width_slope(prep.theta)
+        grad = [np.sum(d_hidden * offset**2, axis=0) / prep.widths**3 * slope]
         if self.learn_centres:
-            grad.append(np.sum(d_hidden * offset, axis=0) / widths**2)
+            grad.append(np.sum(d_hidden * offset, axis=0) / prep.widths**2)
         return value * self.scale, np.concatenate(grad) * self.scale, weights
 
+    def __call__(self, theta: FloatArray) -> tuple[float, FloatArray, FloatArray]:
+        """(objective per label, gradient, weights (H, C)) at theta = [θ widths, centres?]."""
+        return self.finish(self.prepare(theta), self.ridge)
 
-def _select_ridge(objective: _Reduced, theta: FloatArray, tracker: _Tracker) -> float:
-    """The ridge of :data:`RIDGE_GRID` with the lowest validation loss at these widths."""
-    centres, widths = objective.unpack(theta)
-    gram, rhs = objective.equations(theta)
-    losses = [
-        tracker.validation_loss((centres, widths, solve_ridge(gram, rhs, ridge)))
-        for ridge in RIDGE_GRID
-    ]
-    return float(RIDGE_GRID[int(np.argmin(losses))])
+
+@dataclass(frozen=True)
+class _Prepared:
+    theta: FloatArray
+    centres: FloatArray
+    widths: FloatArray
+    hidden: FloatArray  # (U, H)
+    gram: FloatArray  # (C, H, H)
+    rhs: FloatArray  # (C, H)
+
+
+def _best_ridge(prep: _Prepared, candidates: FloatArray, tracker: _Tracker) -> tuple[float, float]:
+    """(ridge, validation loss) of the candidate with the lowest validation loss."""
+    best = (0.0, np.inf)
+    for ridge in candidates:
+        weights = solve_ridge(prep.gram, prep.rhs, float(ridge))
+        loss = tracker.validation_loss((prep.centres, prep.widths, weights))
+        if loss < best[1]:
+            best = (float(ridge), loss)
+    return best
 
 
 def _fit_fast(
@@ -462,55 +485,48 @@ def _fit_fast(
     start: float,
     progress: ProgressFn,
 ) -> tuple[tuple[FloatArray, ...], dict[str, list[float]], float]:
-    """Rounds of (choose the ridge on validation, BFGS on the widths until early stopping)."""
-    objective = _Reduced(train, init[0], net.learn_centres)
+    """BFGS on the widths with exact weights; the ridge follows the widths on validation.
+
+    With ``ridge=None`` and a validation part, the ridge starts as the best of
+    :data:`RIDGE_GRID` at the initial widths; after every step its two neighbours on the grid
+    are tried on the validation part and the best of the three is kept (BFGS restarts when it
+    changes, since the objective did).
+    """
+    objective = ReducedObjective(train, init[0], net.learn_centres)
     tracker = _Tracker(val, net.patience, net.epochs, start, progress)
-    theta = objective.pack(*init)
     auto = net.ridge is None and val is not None
-    objective.ridge = (
-        _select_ridge(objective, theta, tracker) if auto else (net.ridge or DEFAULT_RIDGE)
+    theta = objective.pack(*init)
+    prep = objective.prepare(theta)
+    if auto:
+        objective.ridge = _best_ridge(prep, RIDGE_GRID, tracker)[0]
+    else:
+        objective.ridge = DEFAULT_RIDGE if net.ridge is None else net.ridge
+    value, grad, weights = objective.finish(prep, objective.ridge)
+    tracker.record(
+        0,
+        objective.data_loss(value, weights),
+        (prep.centres, prep.widths, weights),
+        tag=objective.ridge,
     )
-    step = 0
-    for _ in range(_MAX_ROUNDS):
-        step = _bfgs(objective, theta, tracker, first_step=step, last_step=net.epochs)
-        centres, widths, _ = tracker.best()
-        theta = objective.pack(centres, widths)
-        if not auto or step >= net.epochs:
-            break
-        ridge = _select_ridge(objective, theta, tracker)
-        if ridge == objective.ridge:
-            break
-        objective.ridge = ridge
-    return tracker.best(), tracker.history, tracker.best_tag
-
-
-def _bfgs(
-    objective: _Reduced, theta: FloatArray, tracker: _Tracker, *, first_step: int, last_step: int
-) -> int:
-    """BFGS with Armijo backtracking from theta; returns the last step number taken."""
-    value, grad, weights = objective(theta)
-    tracker.restart()
-    step = first_step + 1 if first_step else 0
-    tracker.record(step, value, (*objective.unpack(theta), weights), tag=objective.ridge)
     inverse: FloatArray | None = None
-    while step < last_step:
-        step += 1
+    for step in range(1, net.epochs + 1):
         direction = -grad if inverse is None else -(inverse @ grad)
         if float(grad @ direction) >= 0.0:
             inverse, direction = None, -grad
-        # at most 0.5 (first step) or 1.0 in any log width or centre per step
+        # at most 0.5 (a steepest-descent step) or 1.0 in any θ per step
         limit = 0.5 if inverse is None else 1.0
         direction = direction * min(1.0, limit / max(float(np.max(np.abs(direction))), 1e-300))
         slope = float(grad @ direction)
         t, accepted = 1.0, False
         for _ in range(30):
-            new_value, new_grad, new_weights = objective(theta + t * direction)
+            prep = objective.prepare(theta + t * direction)
+            new_value, new_grad, new_weights = objective.finish(prep, objective.ridge)
             if new_value <= value + 1e-4 * t * slope:
                 accepted = True
                 break
             t *= 0.5
         if not accepted:
-            return step - 1
+            break
         s, y = t * direction, new_grad - grad
         sy = float(s @ y)
         if sy > 1e-12 * float(np.linalg.norm(s) * np.linalg.norm(y)):
@@ -521,11 +537,21 @@ def _bfgs(
             inverse = left @ inverse @ left.T + rho * np.outer(s, s)
         theta, grad, weights = theta + s, new_grad, new_weights
         improvement, value = value - new_value, new_value
-        if tracker.record(step, value, (*objective.unpack(theta), weights), tag=objective.ridge):
+        loss = None
+        if auto:
+            k = int(np.argmin(np.abs(np.log(RIDGE_GRID / objective.ridge))))
+            ridge, loss = _best_ridge(prep, RIDGE_GRID[max(k - 1, 0) : k + 2], tracker)
+            if ridge != objective.ridge:
+                objective.ridge = ridge
+                value, grad, weights = objective.finish(prep, ridge)
+                inverse, improvement = None, np.inf
+        train_loss = objective.data_loss(value, weights)
+        params = (prep.centres, prep.widths, weights)
+        if tracker.record(step, train_loss, params, tag=objective.ridge, validation=loss):
             break
         if improvement <= 1e-12 * abs(value):
             break
-    return step
+    return tracker.best(), tracker.history, tracker.best_tag
 
 
 class _Tracker:
@@ -551,20 +577,28 @@ class _Tracker:
         self.best_tag = 0.0
         self.since_best = 0
 
-    def restart(self) -> None:
-        """A new round: patience counts afresh."""
-        self.since_best = 0
-
     def validation_loss(self, params: tuple[FloatArray, ...]) -> float:
         if self.val is None or self.val_z is None:
             return float("nan")
         return validation_loss(self.val_z, self.val, params)
 
     def record(
-        self, step: int, train_loss: float, params: tuple[FloatArray, ...], *, tag: float = 0.0
+        self,
+        step: int,
+        train_loss: float,
+        params: tuple[FloatArray, ...],
+        *,
+        tag: float = 0.0,
+        validation: float | None = None,
     ) -> bool:
-        """Log one step (``tag``: the ridge in use); True when patience is exhausted."""
-        loss = train_loss if self.val is None else self.validation_loss(params)
+        """Log one step (``tag``: the ridge in use); True when patience is exhausted.
+
+        A step counts as an improvement when it lowers the best loss by more than 1e-6 of it.
+        """
+        if self.val is None:
+            loss = train_loss
+        else:
+            loss = self.validation_loss(params) if validation is None else validation
         self.history["step"].append(float(step))
         self.history["train_loss"].append(float(train_loss))
         self.history["validation_loss"].append(
@@ -572,10 +606,10 @@ class _Tracker:
         )
         self.history["seconds"].append(time.perf_counter() - self.start)
         if loss < self.best_loss:
+            self.since_best = 0 if loss < self.best_loss * (1.0 - 1e-6) else self.since_best + 1
             self.best_loss = loss
             self.best_params = tuple(np.array(p, copy=True) for p in params)
             self.best_tag = tag
-            self.since_best = 0
         else:
             self.since_best += 1
         label = "validation" if self.val is not None else "training"
@@ -590,7 +624,7 @@ class _Tracker:
 
 
 @dataclass
-class _DeltaState:
+class DeltaState:
     """Mutable parameters for the per-sample rule (input in centre spacings)."""
 
     centres: FloatArray  # (H,)
@@ -602,7 +636,7 @@ class _DeltaState:
 
     def epoch(
         self,
-        data: _Sparse,
+        data: SparseSamples,
         order: NDArray[np.int64],
         rate: float,
         learn_centres: bool,
@@ -643,7 +677,7 @@ class _DeltaState:
 
 
 def _fit_delta(
-    data: _Sparse,
+    data: SparseSamples,
     train: RangeStats,
     val: RangeStats | None,
     init: tuple[FloatArray, FloatArray],
@@ -654,7 +688,7 @@ def _fit_delta(
 ) -> tuple[tuple[FloatArray, ...], dict[str, list[float]]]:
     rng = np.random.default_rng(net.seed)
     n_cells = train.counts.shape[1]
-    state = _DeltaState(init[0].copy(), init[1].copy(), np.zeros((n_cells, net.hidden)))
+    state = DeltaState(init[0].copy(), init[1].copy(), np.zeros((n_cells, net.hidden)))
     train_z = (train.positions - train.axis.low) / train.axis.spacing
     tracker = _Tracker(val, net.patience, net.epochs, start, progress)
 

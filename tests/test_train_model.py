@@ -1,0 +1,222 @@
+"""Training orchestration, the model file and evaluation (library level)."""
+
+from __future__ import annotations
+
+import json
+import math
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sonarcal
+from sonarcal import Grid, InputError
+from sonarcal.baselines import HistogramModel, PriorModel
+from sonarcal.modelfile import TrainedModel, save_model
+from sonarcal.network import RBFNetwork, time_split
+from sonarcal.npzfile import write_npz
+from sonarcal.rangestats import InputAxis
+from sonarcal.samples import Samples, SensorLimits, save_samples
+from sonarcal.synthetic import synthetic_samples
+from sonarcal.training import evaluate_model, range_bin_index, train_model
+
+SPEC_KEYS = {"n_samples", "n_labels", "models"}
+MODELS = {"network", "gaussian", "histogram", "prior"}
+METRICS = {"brier", "log_loss", "ece"}
+
+
+GRID = Grid(8, 0.5)  # the same 4 m as the default 16 × 16 grid, four times fewer outputs
+
+
+@pytest.fixture(scope="module")
+def samples() -> Samples:
+    return synthetic_samples(8000, rng=np.random.default_rng(0), grid=GRID)
+
+
+@pytest.fixture(scope="module")
+def model(samples: Samples) -> TrainedModel:
+    return train_model(samples, samples_sha256="ab" * 32)
+
+
+def test_model_file_round_trip(tmp_path: Path, model: TrainedModel) -> None:
+    path = tmp_path / "model.npz"
+    save_model(path, model, force=False)
+    back = sonarcal.load_model(path)
+    ranges = np.array([0.25, 1.0, 2.2, 3.0, np.inf, -np.inf])
+    np.testing.assert_array_equal(back.predict(ranges), model.predict(ranges))
+    for name in ("gaussian", "histogram", "prior"):
+        np.testing.assert_array_equal(
+            back.baselines[name].predict(ranges), model.baselines[name].predict(ranges)
+        )
+    assert back.grid == model.grid
+    assert back.sensor == model.sensor
+    meta = back.meta
+    assert meta["kind"] == "model"
+    assert meta["format_version"] == 1
+    assert meta["samples_sha256"] == "ab" * 32
+    assert meta["seed"] == 0
+    assert meta["network"]["hyper_parameters"]["hidden"] == 20
+    assert meta["input_axis"]["pos_inf_position"] == pytest.approx(3.0 + 2.8 / 17)
+    assert set(meta["scores"]["validation"]) == MODELS
+    curve = meta["training_curve"]
+    assert len(curve["step"]) == len(curve["validation_loss"]) >= 2
+    assert "seconds" not in curve  # wall time would break byte-identical files
+    assert set(meta["baselines"]["gaussian"]) >= {"sigma0", "sigma1", "beam", "detection"}
+
+
+def test_same_seed_gives_a_byte_identical_model_file(tmp_path: Path, samples: Samples) -> None:
+    small = samples.select(slice(0, 2000))
+    for optimizer in ("fast", "delta"):
+        paths = []
+        for run in range(2):
+            model = train_model(small, optimizer=optimizer, epochs=3, seed=7)  # type: ignore[arg-type]
+            paths.append(tmp_path / f"{optimizer}{run}.npz")
+            save_model(paths[-1], model, force=False)
+        assert paths[0].read_bytes() == paths[1].read_bytes(), optimizer
+
+
+def test_validation_scores_are_those_of_the_validation_split(
+    samples: Samples, model: TrainedModel
+) -> None:
+    _, validation = time_split(samples, 0.2)
+    assert model.meta["scores"]["validation"] == evaluate_model(model, validation)["models"]
+    assert model.meta["network"]["n_validation"] == len(validation) == 1600
+
+
+def test_network_beats_gaussian_beats_prior_on_held_out_samples(model: TrainedModel) -> None:
+    held_out = synthetic_samples(4000, rng=np.random.default_rng(99), grid=GRID)
+    report = evaluate_model(model, held_out)
+    brier = {name: report["models"][name]["brier"] for name in MODELS}
+    assert brier["network"] < brier["gaussian"] < brier["prior"] == pytest.approx(0.25)
+    assert brier["network"] < brier["histogram"]
+
+
+def test_evaluate_report_keys(model: TrainedModel, samples: Samples) -> None:
+    report = evaluate_model(model, samples.select(slice(0, 500)))
+    assert set(report) == SPEC_KEYS | {"per_range_bin"}
+    assert set(report["models"]) == MODELS
+    assert all(set(m) == METRICS for m in report["models"].values())
+    bins = report["per_range_bin"]
+    assert [b["range"] for b in bins[-2:]] == ["too close", "no echo"]
+    assert sum(b["n_samples"] for b in bins) == 500
+    assert sum(b["n_labels"] for b in bins) == report["n_labels"]
+
+
+def _fixed_model(grid: Grid, sensor: SensorLimits) -> TrainedModel:
+    """Zero network weights (0.5 everywhere); histogram 0.8 for finite readings, 0.1 at +inf."""
+    axis = InputAxis(sensor.min_range, sensor.max_range, 4)
+    network = RBFNetwork.from_parameters(
+        axis, grid, axis.centres(), np.full(4, axis.spacing / 2), np.zeros((4, 2, 2)), hidden=4
+    )
+    probabilities = np.stack([np.full((2, 2), 0.8), np.full((2, 2), 0.5), np.full((2, 2), 0.1)])
+    histogram = HistogramModel.from_parameters(
+        np.array([sensor.min_range, sensor.max_range]), probabilities, grid, sensor
+    )
+    baselines = {
+        "gaussian": PriorModel.for_grid(grid),
+        "histogram": histogram,
+        "prior": PriorModel.for_grid(grid),
+    }
+    return TrainedModel(grid, sensor, network, baselines)  # type: ignore[arg-type]
+
+
+def test_evaluate_by_hand_on_a_tiny_input() -> None:
+    grid, sensor = Grid(2, 0.5), SensorLimits(0.2, 3.0, 0.5)
+    model = _fixed_model(grid, sensor)
+    labels = np.full((2, 2, 2), -1, dtype=np.int8)
+    labels[0, 0, 0], labels[0, 1, 1] = 1, 1  # reading 1.0 m: two hits
+    labels[1, 0, 1] = 0  # no echo: one free cell
+    tiny = Samples(
+        np.array([1.0, np.inf], dtype=np.float32), labels, np.array([0.0, 1.0]), grid, sensor
+    )
+    report = evaluate_model(model, tiny)
+    assert report["n_samples"] == 2
+    assert report["n_labels"] == 3
+    network = report["models"]["network"]
+    assert network["brier"] == pytest.approx(0.25)
+    assert network["log_loss"] == pytest.approx(math.log(2))
+    assert network["ece"] == pytest.approx(abs(2 / 3 - 0.5))
+    histogram = report["models"]["histogram"]
+    assert histogram["brier"] == pytest.approx((0.2**2 + 0.2**2 + 0.1**2) / 3)
+    assert histogram["log_loss"] == pytest.approx(-(2 * math.log(0.8) + math.log(0.9)) / 3)
+    # bins: [0.8, 0.9) two hits at 0.8 (gap 0.2 each), [0.1, 0.2) one free at 0.1 (gap 0.1)
+    assert histogram["ece"] == pytest.approx((0.2 + 0.2 + 0.1) / 3)
+    bins = {b["range"]: b for b in report["per_range_bin"]}
+    assert bins["no echo"]["models"]["histogram"]["brier"] == pytest.approx(0.01)
+    assert bins["0.76–1.32 m"]["models"]["histogram"]["brier"] == pytest.approx(0.04)
+    assert bins["too close"]["models"]["network"] is None  # no labels there
+
+
+def test_range_bins() -> None:
+    sensor = SensorLimits(0.2, 3.0, 0.5)
+    got = range_bin_index(np.array([0.2, 0.75, 0.77, 3.0, 5.0, np.inf, -np.inf]), sensor)
+    np.testing.assert_array_equal(got, [0, 0, 1, 4, 4, 6, 5])
+
+
+def test_evaluate_refuses_another_grid_and_no_labels(model: TrainedModel, samples: Samples) -> None:
+    other = Samples(
+        samples.ranges[:10],
+        np.zeros((10, 8, 8), dtype=np.int8),
+        samples.stamps[:10],
+        Grid(8, 0.25),
+        samples.sensor,
+    )
+    with pytest.raises(InputError, match="grid"):
+        evaluate_model(model, other)
+    unlabelled = Samples(
+        samples.ranges[:10],
+        np.full((10, 8, 8), -1, dtype=np.int8),
+        samples.stamps[:10],
+        samples.grid,
+        samples.sensor,
+    )
+    with pytest.raises(InputError, match="no labelled cells"):
+        evaluate_model(model, unlabelled)
+    with pytest.raises(InputError, match="no labelled cells"):
+        train_model(unlabelled)
+
+
+def _rewrite(
+    source: Path, target: Path, *, drop: str = "", meta_update: dict[str, object] | None = None
+) -> None:
+    with np.load(source, allow_pickle=False) as archive:
+        arrays = {name: archive[name] for name in archive.files if name not in ("meta", drop)}
+        meta = json.loads(str(archive["meta"]))
+    meta.update(meta_update or {})
+    write_npz(target, arrays, meta, force=True)
+
+
+def test_load_refuses_wrong_kind_newer_version_missing_arrays_and_pickles(
+    tmp_path: Path, model: TrainedModel, samples: Samples
+) -> None:
+    good = tmp_path / "model.npz"
+    save_model(good, model, force=False)
+    save_samples(tmp_path / "samples.npz", samples.select(slice(0, 10)), meta={}, force=False)
+    with pytest.raises(InputError, match="not a sonarcal model file"):
+        sonarcal.load_model(tmp_path / "samples.npz")
+    _rewrite(good, tmp_path / "newer.npz", meta_update={"format_version": 2})
+    with pytest.raises(InputError, match="newer"):
+        sonarcal.load_model(tmp_path / "newer.npz")
+    _rewrite(good, tmp_path / "missing.npz", drop="network_weights")
+    with pytest.raises(InputError, match="network_weights"):
+        sonarcal.load_model(tmp_path / "missing.npz")
+    _rewrite(
+        good,
+        tmp_path / "badmeta.npz",
+        meta_update={"network": {"hyper_parameters": {"hidden": "x"}}},
+    )
+    with pytest.raises(InputError, match=r"malformed|hidden"):
+        sonarcal.load_model(tmp_path / "badmeta.npz")
+    pickled = tmp_path / "pickled.npz"
+    np.savez(
+        pickled,
+        meta=np.array(json.dumps({"kind": "model", "format_version": 1})),
+        network_weights=np.array([{"a": 1}], dtype=object),
+    )
+    with pytest.raises(InputError, match="object array"):
+        sonarcal.load_model(pickled)
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(InputError, match="not a readable"):
+        sonarcal.load_model(tmp_path / "junk.npz")
+    assert zipfile.is_zipfile(good)
