@@ -39,6 +39,13 @@ def _training_stats(samples: Samples) -> RangeStats:
     return stats_from_labels(axis, samples.ranges, samples.labels)
 
 
+def _readings(ranges: NDArray[np.floating]) -> FloatArray:
+    s = np.asarray(ranges, dtype=np.float64)
+    if s.ndim != 1 or np.isnan(s).any():
+        raise InputError("ranges must be a 1-D array without NaN")
+    return s
+
+
 def _not_fitted(name: str) -> InputError:
     return InputError(f"this {name} is not fitted yet; call fit() first")
 
@@ -252,10 +259,7 @@ class GaussianModel:
         """(n, cells, cells) ``P(occupied | s)`` for ranges (n,) metres."""
         if not hasattr(self, "params_"):
             raise _not_fitted("GaussianModel")
-        s = np.asarray(ranges, dtype=np.float64)
-        if s.ndim != 1 or np.isnan(s).any():
-            raise InputError("ranges must be a 1-D array without NaN")
-        return gaussian_probability(s, self.grid_, self.sensor_, self.params_)
+        return gaussian_probability(_readings(ranges), self.grid_, self.sensor_, self.params_)
 
 
 # -------------------------------------------------------------------- histogram
@@ -338,10 +342,7 @@ class HistogramModel:
         """(n, cells, cells) bin frequencies for ranges (n,) metres."""
         if not hasattr(self, "probabilities_"):
             raise _not_fitted("HistogramModel")
-        s = np.asarray(ranges, dtype=np.float64)
-        if s.ndim != 1 or np.isnan(s).any():
-            raise InputError("ranges must be a 1-D array without NaN")
-        return self.probabilities_[self._bins(s)]
+        return self.probabilities_[self._bins(_readings(ranges))]
 
 
 # ------------------------------------------------------------------------ prior

@@ -42,7 +42,7 @@ DEFAULT_RIDGE = 10.0
 DEFAULT_LEARNING_RATE = 0.002
 RIDGE_GRID = 10.0 ** np.arange(-2.0, 4.01, 0.5)  # candidates for the validation-chosen ridge
 _DEFAULTS: dict[str, dict[str, Any]] = {
-    "fast": {"epochs": 200, "patience": 10},
+    "fast": {"epochs": 200, "patience": 5},
     "delta": {"epochs": 40, "patience": 3},
 }
 
@@ -141,11 +141,19 @@ class RBFNetwork:
         learn_centres: also learn the centres (default: fixed, evenly spread).
         learning_rate: delta-rule step γ in ``Δw = 2γ (t − o) ∂o/∂w`` (input in centre spacings).
         epochs: most width steps (fast) or passes over the samples (delta); default 200 / 40.
-        ridge: penalty ``ridge·‖W‖²`` on the summed squared error (fast only); ``None`` chooses
-            it from :data:`RIDGE_GRID` by validation loss (:data:`DEFAULT_RIDGE` without one).
+        ridge: penalty ``ridge·‖W‖²`` on the summed squared error. fast: ``None`` chooses it on
+            the validation part from :data:`RIDGE_GRID` (:data:`DEFAULT_RIDGE` without one);
+            delta: ``None`` is the paper's rule (no penalty), a number adds the weight decay.
         validation_fraction: the last fraction of the samples, in time order, kept for validation.
-        patience: steps without a lower validation loss before stopping; default 10 / 3.
+        patience: steps without a lower validation loss before stopping; default 5 / 3.
         seed: seeds the delta rule's sample order.
+
+    Learned attributes (after :meth:`fit`): ``axis_`` (:class:`~sonarcal.rangestats.InputAxis`),
+    ``grid_``, ``centres_`` and ``widths_`` (H,) metres, ``weights_`` (H, cells, cells),
+    ``ridge_`` (the penalty used), ``history_`` (lists ``step``, ``train_loss`` (mean squared
+    error), ``validation_loss`` (Brier of the clipped outputs), ``seconds`` since ``fit()``
+    started), ``n_train_``, ``n_validation_``. The parameters kept are those of the step with the
+    lowest validation loss.
     """
 
     def __init__(
@@ -203,6 +211,7 @@ class RBFNetwork:
 
     def fit(self, samples: Samples, *, progress: ProgressFn = no_progress) -> Self:
         """Fit on binary labels; the validation part is the last samples by stamp."""
+        start = time.perf_counter()
         order = np.argsort(samples.stamps, kind="stable")
         labels = samples.labels[order]
         mask = labels != UNKNOWN
@@ -214,6 +223,7 @@ class RBFNetwork:
             grid=samples.grid,
             sensor=samples.sensor,
             progress=progress,
+            start=start,
         )
 
     def fit_targets(
@@ -227,6 +237,7 @@ class RBFNetwork:
         progress: ProgressFn = no_progress,
     ) -> Self:
         """Fit on real targets (n, cells, cells) in [0, 1] where ``mask``; arrays in time order."""
+        start = time.perf_counter()
         t = np.asarray(targets, dtype=np.float64)
         return self._fit(
             np.asarray(ranges),
@@ -236,6 +247,7 @@ class RBFNetwork:
             grid=grid,
             sensor=sensor,
             progress=progress,
+            start=start,
         )
 
     def _fit(
@@ -248,6 +260,7 @@ class RBFNetwork:
         grid: Grid,
         sensor: SensorLimits,
         progress: ProgressFn,
+        start: float,
     ) -> Self:
         n = ranges.shape[0]
         if mask.shape != (n, grid.cells, grid.cells):
@@ -265,7 +278,6 @@ class RBFNetwork:
             val = None
         z_centres = np.arange(self.hidden, dtype=np.float64)
         z_widths = np.full(self.hidden, 0.5)
-        start = time.perf_counter()
         if self.optimizer == "fast":
             params, history, self.ridge_ = _fit_fast(
                 train, val, (z_centres, z_widths), self, start=start, progress=progress
@@ -277,7 +289,7 @@ class RBFNetwork:
             params, history = _fit_delta(
                 data, train, val, (z_centres, z_widths), self, start=start, progress=progress
             )
-            self.ridge_ = 0.0
+            self.ridge_ = self.ridge or 0.0
         self._set(axis, grid, params)
         self.history_ = history
         self.n_train_ = n_train

@@ -11,7 +11,7 @@ from rich.table import Table
 from ..modelfile import load_model
 from ..samples import load_samples
 from ..training import evaluate_model
-from ._app import app, friendly, print_json, stdout
+from ._app import app, friendly, print_json, stdout, warn
 
 _METRICS = (("brier", "Brier"), ("log_loss", "log-loss"), ("ece", "ECE"))
 
@@ -32,6 +32,15 @@ def evaluate_command(
     """Score the network and the gaussian, histogram and prior baselines, overall and per range."""
     model = load_model(model_path)
     samples = load_samples(samples_path)
+    limits = (samples.sensor.min_range, samples.sensor.max_range)
+    if limits != (model.sensor.min_range, model.sensor.max_range):
+        warn(
+            [
+                f"the samples' sensor limits [{limits[0]}, {limits[1]}] m differ from the model's "
+                f"[{model.sensor.min_range}, {model.sensor.max_range}] m; readings outside the "
+                "model's limits are clipped onto them"
+            ]
+        )
     report = evaluate_model(model, samples)
     if json_output:
         print_json(report)
