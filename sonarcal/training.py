@@ -19,8 +19,9 @@ from .baselines import GaussianModel, HistogramModel, PriorModel
 from .errors import InputError
 from .metrics import ScoreAccumulator
 from .modelfile import Predictor, TrainedModel
-from .network import DEFAULT_LEARNING_RATE, Optimizer, RBFNetwork, time_split
+from .network import Optimizer, RBFNetwork, time_split
 from .rangestats import stats_from_labels
+from .rbf import DEFAULT_LEARNING_RATE
 from .reporting import ProgressFn, no_progress
 from .samples import Samples, SensorLimits
 
@@ -103,6 +104,7 @@ def train_model(
     }
     model = TrainedModel(samples.grid, samples.sensor, network, baselines)
     history = network.history_
+    finite_losses = [v for v in history["validation_loss"] if np.isfinite(v)]
     validation = evaluate_model(model, val)["models"] if val.n_labels else None
     meta = {
         "seed": seed,
@@ -115,7 +117,7 @@ def train_model(
             "n_train": network.n_train_,
             "n_validation": network.n_validation_,
             "steps": int(history["step"][-1]),
-            "best_validation_loss": min(history["validation_loss"], default=None),
+            "best_validation_loss": min(finite_losses, default=None),
         },
         "training_curve": {key: history[key] for key in ("step", "train_loss", "validation_loss")},
         "scores": {

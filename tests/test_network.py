@@ -6,14 +6,11 @@ import numpy as np
 import pytest
 
 from sonarcal import Grid, InputError
-from sonarcal.network import (
-    DeltaState,
-    RBFNetwork,
-    ReducedObjective,
-    SparseSamples,
-    design,
-)
+from sonarcal.deltarule import DeltaState, SparseSamples
+from sonarcal.fastfit import ReducedObjective
+from sonarcal.network import RBFNetwork
 from sonarcal.rangestats import InputAxis, stats_from_labels
+from sonarcal.rbf import design
 from sonarcal.samples import Samples, SensorLimits
 from sonarcal.synthetic import ConeArcModel
 

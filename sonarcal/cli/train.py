@@ -92,7 +92,7 @@ def train_command(
         ("optimizer", f"{summary['optimizer']}, {summary['hidden']} hidden units"),
         ("steps", summary["steps"]),
         ("ridge", summary["ridge"]),
-        ("best validation loss", summary["validation_loss"]),
+        ("best validation loss", summary["validation_loss"] or "– (no validation part)"),
         ("seconds", summary["seconds"]),
     ]
     scores = summary["validation"] or summary["training"]
