@@ -105,8 +105,8 @@ class RBFNetwork:
             )
         if epochs is not None and epochs < 0:
             raise InputError(f"--epochs must be >= 0, got {epochs!r}")
-        if ridge is not None and not (np.isfinite(ridge) and ridge >= 0):
-            raise InputError(f"ridge must be >= 0, got {ridge!r}")
+        if ridge is not None and not (np.isfinite(ridge) and ridge > 0):
+            raise InputError(f"ridge must be positive (or None), got {ridge!r}")
         self.hidden = hidden
         self.optimizer: Optimizer = optimizer
         self.learn_centres = learn_centres

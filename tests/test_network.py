@@ -254,6 +254,7 @@ def test_predict_refuses_an_unfitted_network() -> None:
         ({"learning_rate": 0.0}, "--learning-rate"),
         ({"validation_fraction": 1.0}, "--validation-fraction"),
         ({"epochs": -1}, "--epochs"),
+        ({"ridge": 0.0}, "ridge"),
     ],
 )
 def test_bad_hyper_parameters_are_input_errors(kwargs: dict[str, object], match: str) -> None:
