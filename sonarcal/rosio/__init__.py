@@ -1,0 +1,21 @@
+"""Reading ROS 2 logs (MCAP files, rosbag2 folders) and decoding their messages in bulk.
+
+:func:`open_log` opens a log, intact or damaged; :func:`decode_fields` turns a :class:`RawBatch`
+into numpy arrays of chosen fields. ``docs/logs.md`` describes what is accepted and promised.
+"""
+
+from ._damage import Damage
+from ._source import TopicInfo
+from .fastdecode import decode_fields, leaf_fields
+from .reader import LogFile, RawBatch, open_log, require_topics
+
+__all__ = [
+    "Damage",
+    "LogFile",
+    "RawBatch",
+    "TopicInfo",
+    "decode_fields",
+    "leaf_fields",
+    "open_log",
+    "require_topics",
+]
