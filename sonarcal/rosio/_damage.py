@@ -45,6 +45,7 @@ class DamageLog:
         self.unknown_loss = False
         self.by_topic: dict[str, int] = {}
         self.notes: list[str] = []
+        self.orphans: dict[str, int] = {}  # messages of channels defined in a lost chunk
         self._seen: set[object] = set()
 
     def note(self, sentence: str, *, key: object = None) -> bool:
@@ -77,18 +78,37 @@ class DamageLog:
                 self.messages_lost += n
                 self.by_topic[topic] = self.by_topic.get(topic, 0) + n
 
+    def orphan(self, counts: Mapping[str, int], *, key: object) -> None:
+        """Count messages (per channel) that cannot be read: their channel's record was lost."""
+        if key in self._seen:
+            return
+        self._seen.add(key)
+        for channel, n in counts.items():
+            self.orphans[channel] = self.orphans.get(channel, 0) + n
+
+    def all_notes(self) -> list[str]:
+        notes = list(self.notes)
+        if self.orphans:
+            notes.append(
+                f"{self.name}: {sum(self.orphans.values()):,} messages belong to channels whose "
+                "definition was lost with an earlier chunk, and were skipped"
+            )
+        return notes
+
 
 def combine(logs: list[DamageLog]) -> Damage:
     """One :class:`Damage` for several input files."""
     by_topic: dict[str, int] = {}
     for log in logs:
-        for topic, n in log.by_topic.items():
+        for topic, n in [*log.by_topic.items(), *log.orphans.items()]:
             by_topic[topic] = by_topic.get(topic, 0) + n
     unknown = any(log.unknown_loss for log in logs)
     return Damage(
         chunks_lost=sum(log.chunks_lost for log in logs),
-        messages_lost=None if unknown else sum(log.messages_lost for log in logs),
+        messages_lost=None
+        if unknown
+        else sum(log.messages_lost + sum(log.orphans.values()) for log in logs),
         bytes_unread=sum(log.bytes_unread for log in logs),
-        notes=tuple(n for log in logs for n in log.notes),
+        notes=tuple(n for log in logs for n in log.all_notes()),
         messages_lost_by_topic=MappingProxyType(by_topic),
     )

@@ -123,7 +123,10 @@ class McapSource:
         if problem:
             self.damage.note(f"{problem}: read by scanning the data section instead")
         elif ended == "data end":
-            self.damage.note("its summary or footer is damaged: read by scanning the data section")
+            self.damage.note(
+                f"its summary or footer is missing or damaged (the file ends at byte {size:,}): "
+                "read by scanning the data section, no data lost"
+            )
         elif ended == "end of file":
             self.damage.note(
                 f"file ends at byte {size:,} after its last complete record, without a summary "
@@ -489,7 +492,20 @@ class McapSource:
                 messages=self._lost_counts(block),
             )
             return None
+        if not self.indexed:
+            self._orphans(block, found)
         return data, found
+
+    def _orphans(self, block: Block, found: Found) -> None:
+        """Count messages whose channel is defined nowhere readable (its chunk was lost)."""
+        ids, counts = np.unique(found.channel, return_counts=True)
+        unknown = {
+            f"(channel {cid})": n
+            for cid, n in zip(ids.tolist(), counts.tolist(), strict=True)
+            if cid not in self.channels
+        }
+        if unknown:
+            self.damage.orphan(unknown, key=(block.record_offset, "orphans"))
 
     def _check_header(self, block: ChunkRef) -> None:
         try:

@@ -240,7 +240,7 @@ class _Walk:
             elif node == Nodetype.ARRAY:
                 pos, aligned = self._array(path, detail, pos, rows)
             else:
-                pos, aligned = self._sequence(path, detail, pos, aligned, rows)
+                pos, aligned = self._sequence(path, detail, pos, rows)
             if i + 1 < len(fields) and aligned < (nxt := _align(fields[i + 1][1], store)):
                 pos = (pos + nxt - 1) & -nxt
                 aligned = nxt
@@ -273,7 +273,7 @@ class _Walk:
             pos = self.struct(sub[1], pos, (*path, str(idx)), rows)
         return pos, after
 
-    def _sequence(self, path: tuple[str, ...], detail: Any, pos: Pos, aligned: int,
+    def _sequence(self, path: tuple[str, ...], detail: Any, pos: Pos,
                   rows: np.ndarray | None) -> tuple[Pos, int]:  # fmt: skip
         sub = detail[0]
         count = self._read(rows, pos, "uint32").astype(np.int64)
@@ -293,7 +293,7 @@ class _Walk:
         if sub[0] == Nodetype.BASE and not is_string:
             size = SIZE[sub[1][0]]
             before = _align(sub, self.store)
-            if aligned < before:
+            if before > 4:  # rosbags: 4-aligned after the count; pad only before elements
                 pos = np.where(count > 0, (pos + before - 1) & -before, pos)
             return self._collapse(pos + count * size), before
         pos = np.broadcast_to(pos, count.shape).astype(np.int64)
@@ -386,6 +386,16 @@ def decode_fields(
     out = {name: _empty(f, n) for name, f in plan.items()}
     if n == 0:
         return out
+    invalid = _fast_pass(batch, typestore, plan=plan, out=out)
+    if any(not f.fast for f in plan.values()) or np.any(invalid):
+        _slow(batch, typestore, plan=plan, invalid=invalid, out=out)
+    return out
+
+
+def _fast_pass(
+    batch: RawBatch, store: Typestore, *, plan: dict[str, _Field], out: dict[str, np.ndarray]
+) -> np.ndarray:
+    """Fill the fast fields of ``out``; the mask of messages left for rosbags."""
     buf, offsets, lengths = batch.buffer, batch.offsets, batch.lengths
     head_ok = lengths >= 4
     first = buf[np.where(head_ok, offsets, 0)]
@@ -397,11 +407,19 @@ def decode_fields(
         for little in (True, False):
             rows = np.nonzero(head_ok & ((endian == 1) == little))[0]
             if len(rows):
-                bad = _walk_rows(batch, typestore, rows=rows, little=little, fast=fast, out=out)
+                bad = _walk_rows(batch, store, rows=rows, little=little, fast=fast, out=out)
                 invalid[rows[bad]] = True
-    if len(fast) < len(plan) or np.any(invalid):
-        _slow(batch, typestore, plan=plan, invalid=invalid, out=out)
-    return out
+    return invalid
+
+
+def needs_rosbags(batch: RawBatch, typestore: Typestore, fields: Sequence[str]) -> np.ndarray:
+    """(k,) bool: messages whose ``fields`` the vectorised walk cannot decode (for tests, tools)."""
+    plan = dict(zip(fields, _plan(typestore, batch.msgtype, tuple(fields)), strict=True))
+    out = {name: _empty(f, len(batch)) for name, f in plan.items()}
+    invalid = _fast_pass(batch, typestore, plan=plan, out=out)
+    if any(not f.fast for f in plan.values()):
+        invalid[:] = True
+    return invalid
 
 
 def _walk_rows(

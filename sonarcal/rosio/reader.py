@@ -158,7 +158,7 @@ class LogFile:
         return info
 
     def _missing_message(self, topic: str, role: str = "") -> str:
-        what = f"the {role} topic {topic}" if role else f"topic {topic}"
+        what = f"topic {topic} (the {role} topic)" if role else f"topic {topic}"
         damage = self.damage
         hint = f" (the log is damaged: {damage.notes[0]})" if damage.notes else ""
         return f"{self.path} has no {what}; it has: {self.describe_topics()}{hint}"

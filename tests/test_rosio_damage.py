@@ -1,0 +1,228 @@
+"""Damaged logs: truncations, flipped bytes, broken summaries, out-of-order chunks.
+
+The oracle is ``mcap``'s own reading of the intact file (which messages sit in which chunk, where
+each chunk ends): a damaged copy must yield exactly the messages of the chunks it still holds whole.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from sonarcal.rosio import open_log
+
+from .test_rosio_support import (
+    JAZZY,
+    ChunkFacts,
+    Msg,
+    chunk_facts,
+    odom_msg,
+    read_all,
+    robot_messages,
+    write_mcap,
+    write_split_bag,
+)
+
+Facts = tuple[bytes, list[ChunkFacts]]
+
+
+@pytest.fixture(scope="module")
+def intact(tmp_path_factory: pytest.TempPathFactory) -> Facts:
+    path = write_mcap(
+        tmp_path_factory.mktemp("intact") / "log.mcap",
+        robot_messages(JAZZY, readings=40),
+        JAZZY,
+        chunk_size=2048,
+    )
+    return path.read_bytes(), chunk_facts(path)
+
+
+def complete_before(facts: list[ChunkFacts], cut: int) -> Counter:
+    return Counter(m for c in facts if c.end <= cut for m in c.messages)
+
+
+def write(tmp: Path, data: bytes, name: str = "cut.mcap") -> Path:
+    path = tmp / name
+    path.write_bytes(data)
+    return path
+
+
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(fraction=st.floats(0.0, 1.0, exclude_max=True))
+def test_truncated_file_yields_exactly_its_complete_chunks(
+    intact: Facts, tmp_path: Path, fraction: float
+) -> None:
+    data, facts = intact
+    cut = 1 + int(fraction * (len(data) - 1))
+    got = Counter(read_all(write(tmp_path, data[:cut])))
+    whole = Counter(m for c in facts for m in c.messages)
+    assert got == complete_before(facts, cut)
+    assert not got - whole  # never more than the intact file
+    with open_log(tmp_path / "cut.mcap") as log:
+        list(log.iter_windows(list(log.topics())))
+        assert log.damage, "a truncated file always says so"
+
+
+@pytest.mark.parametrize(
+    ("where", "words"),
+    [
+        ("header", "inside the MCAP header"),
+        ("chunk", "inside a chunk (which starts at byte"),
+        ("after last chunk", "after its last complete record, without a summary"),
+        ("summary", "its summary or footer is missing or damaged"),
+        ("footer", "its summary or footer is missing or damaged"),
+    ],
+)
+def test_truncation_points_and_their_notes(
+    intact: Facts, tmp_path: Path, where: str, words: str
+) -> None:
+    data, facts = intact
+    last = facts[-1]
+    data_end = data.index(b"\x0f\x04\x00\x00\x00\x00\x00\x00\x00", last.end)  # DataEnd record
+    cut = {
+        "header": 12,
+        "chunk": (facts[3].start + facts[3].end) // 2,
+        "after last chunk": data_end,
+        "summary": data_end + 13 + 40,
+        "footer": len(data) - 8 - 10,
+    }[where]
+    path = write(tmp_path, data[:cut])
+    got = Counter(read_all(path))
+    assert got == complete_before(facts, cut)
+    with open_log(path) as log:
+        list(log.iter_windows(list(log.topics())))
+        damage = log.damage
+    assert any(words in note for note in damage.notes), damage.notes
+    assert all(note.startswith("cut.mcap: ") for note in damage.notes)
+    if where == "chunk":
+        assert damage.chunks_lost == 1
+        assert damage.messages_lost is None
+        assert damage.bytes_unread == cut - facts[3].start
+        assert f"file ends at byte {cut:,} inside a chunk" in damage.notes[0]
+        assert "the last 1 chunk(s) were lost" in damage.notes[0]
+    else:
+        assert damage.chunks_lost == 0
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", ""])
+def test_flipped_byte_in_a_chunk_skips_that_chunk_only(tmp_path: Path, compression: str) -> None:
+    path = write_mcap(
+        tmp_path / "log.mcap", robot_messages(JAZZY, readings=30), JAZZY,
+        compression=compression, chunk_size=2048,
+    )  # fmt: skip
+    facts = chunk_facts(path)
+    bad = facts[2]
+    data = bytearray(path.read_bytes())
+    data[(bad.data_offset + bad.end) // 2] ^= 0x5A
+    broken = write(tmp_path, bytes(data), "flip.mcap")
+    got = Counter(read_all(broken))
+    assert got == Counter(m for c in facts if c is not bad for m in c.messages)
+    with open_log(broken) as log:
+        list(log.iter_windows(list(log.topics())))
+        damage = log.damage
+    assert damage.chunks_lost == 1
+    assert damage.messages_lost == len(bad.messages)
+    assert dict(damage.messages_lost_by_topic) == dict(Counter(t for t, _, _ in bad.messages))
+    assert f"the chunk at byte {bad.start:,}" in damage.notes[0]
+    assert f"({len(bad.messages):,} messages lost)" in damage.notes[0]
+
+
+def test_flipped_byte_in_the_summary_falls_back_to_scanning(intact: Facts, tmp_path: Path) -> None:
+    data, facts = intact
+    broken = bytearray(data)
+    broken[len(data) - 8 - 29 - 30] ^= 0xFF  # inside the summary offsets, under the summary CRC
+    path = write(tmp_path, bytes(broken))
+    assert Counter(read_all(path)) == Counter(m for c in facts for m in c.messages)
+    with open_log(path) as log:
+        assert "summary failed its CRC check" in log.damage.notes[0]
+        assert not log.damage.data_lost
+
+
+def test_truncated_and_corrupt_chunk_together(intact: Facts, tmp_path: Path) -> None:
+    data, facts = intact
+    cut = (facts[-2].start + facts[-2].end) // 2
+    bad = facts[len(facts) // 2]  # all channels are defined before it
+    broken = bytearray(data[:cut])
+    broken[(bad.data_offset + bad.end) // 2] ^= 0x01
+    path = write(tmp_path, bytes(broken))
+    want = Counter(m for c in facts if c.end <= cut and c is not bad for m in c.messages)
+    assert Counter(read_all(path)) == want
+    with open_log(path) as log:
+        list(log.iter_windows(list(log.topics())))
+        assert log.damage.chunks_lost == 2
+        assert log.damage.messages_lost is None  # the cut-off chunk's count is unknown
+        topics = log.topics()  # a damaged file's topics come from a scan of its complete chunks
+    assert topics["/odom"].count == sum(t == "/odom" for t, _, _ in want.elements())
+
+
+def test_lost_chunk_with_channel_definitions_counts_the_orphans(
+    intact: Facts, tmp_path: Path
+) -> None:
+    data, facts = intact
+    broken = bytearray(data[: len(data) - 20])  # no footer: channels only inside chunks
+    broken[(facts[0].data_offset + facts[0].end) // 2] ^= 0x01
+    path = write(tmp_path, bytes(broken))
+    got = read_all(path)
+    with open_log(path) as log:
+        list(log.iter_windows(list(log.topics())))
+        damage = log.damage
+    later = sum(len(c.messages) for c in facts[1:])
+    orphans = sum(n for t, n in damage.messages_lost_by_topic.items() if t.startswith("(channel"))
+    assert len(got) + orphans == later
+    assert damage.messages_lost == len(facts[0].messages) + orphans
+    assert any("whose definition was lost with an earlier chunk" in n for n in damage.notes)
+
+
+def _out_of_order(tmp_path: Path) -> tuple[Path, int]:
+    def block(t0: int) -> list[Msg]:
+        return [Msg("/odom", "nav_msgs/msg/Odometry", t0 + i, odom_msg(JAZZY, t0 + i, i, 0, 0))
+                for i in range(10)]  # fmt: skip
+
+    # chunks in file order: [100, 110), [200, 210), then [0, 10): older than what came before
+    messages = block(100) + block(200) + block(0)
+    return write_mcap(tmp_path / "ooo.mcap", messages, JAZZY, chunk_size=10**9, flush_every=10), 10
+
+
+def test_out_of_order_chunks_are_sorted_through_the_index(tmp_path: Path) -> None:
+    path, _ = _out_of_order(tmp_path)
+    got = read_all(path)
+    assert [t for _, t, _ in got] == sorted(t for _, t, _ in got)
+    with open_log(path) as log:
+        list(log.iter_windows(["/odom"]))
+        assert log.late_messages == 0
+
+
+def test_out_of_order_chunks_without_index_are_counted_late(tmp_path: Path) -> None:
+    path, n_old = _out_of_order(tmp_path)
+    data = path.read_bytes()
+    cut = write(tmp_path, data[: len(data) - 20])  # the footer is gone: read by scanning
+    got = read_all(cut)
+    assert len(got) == 30
+    with open_log(cut) as log:
+        windows = list(log.iter_windows(["/odom"]))
+        assert log.late_messages == n_old
+    assert all(list(w["/odom"].log_time) == sorted(w["/odom"].log_time) for w in windows)
+
+
+def test_split_bag_with_a_truncated_last_file(tmp_path: Path) -> None:
+    first = robot_messages(JAZZY, readings=10)
+    second = robot_messages(JAZZY, readings=500, t0=10**10)  # over rosbags' 1 MiB chunks
+    folder = write_split_bag(tmp_path / "bag", [first, second], JAZZY, tmp_path)
+    last = folder / "bag_1.mcap"
+    facts = chunk_facts(last)
+    assert len(facts) >= 2
+    data = last.read_bytes()
+    cut = facts[-1].start + 100
+    last.write_bytes(data[:cut])
+    got = Counter(read_all(folder))
+    n_first = len(first)
+    assert sum(got.values()) == n_first + sum(len(c.messages) for c in facts if c.end <= cut)
+    with open_log(folder) as log:
+        list(log.iter_windows(list(log.topics())))
+        assert log.damage.notes[0].startswith("bag_1.mcap: file ends at byte")
