@@ -12,7 +12,9 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from mcap.writer import Writer
 
+from sonarcal.errors import LogError
 from sonarcal.rosio import open_log
 
 from .test_rosio_support import (
@@ -23,6 +25,7 @@ from .test_rosio_support import (
     odom_msg,
     read_all,
     robot_messages,
+    write_bag,
     write_mcap,
     write_split_bag,
 )
@@ -226,3 +229,47 @@ def test_split_bag_with_a_truncated_last_file(tmp_path: Path) -> None:
     with open_log(folder) as log:
         list(log.iter_windows(list(log.topics())))
         assert log.damage.notes[0].startswith("bag_1.mcap: file ends at byte")
+
+
+def test_flipped_byte_in_a_chunk_header_skips_that_chunk(intact: Facts, tmp_path: Path) -> None:
+    data, facts = intact
+    broken = bytearray(data)
+    bad = facts[4]
+    broken[bad.start + 9 + 16] ^= 0x01  # the chunk's uncompressed size, not under any CRC
+    path = write(tmp_path, bytes(broken))
+    assert Counter(read_all(path)) == Counter(m for c in facts if c is not bad for m in c.messages)
+    with open_log(path) as log:
+        list(log.iter_windows(list(log.topics())))
+        assert log.damage.chunks_lost == 1
+        assert "disagrees with the summary's chunk index" in log.damage.notes[0]
+
+
+def test_summary_without_channels_is_completed_by_a_scan(tmp_path: Path) -> None:
+    messages = robot_messages(JAZZY, readings=10)
+    path = tmp_path / "nochan.mcap"
+    with path.open("wb") as f:
+        writer = Writer(f, chunk_size=2048, repeat_channels=False, repeat_schemas=False)
+        writer.start("ros2", "tests")
+        channels: dict[str, int] = {}
+        for m in messages:
+            if m.topic not in channels:
+                text = JAZZY.generate_msgdef(m.msgtype, ros_version=2)[0].encode()
+                sid = writer.register_schema(m.msgtype, "ros2msg", text)
+                channels[m.topic] = writer.register_channel(m.topic, "cdr", sid, {})
+            data = bytes(JAZZY.serialize_cdr(m.obj, m.msgtype))
+            writer.add_message(channels[m.topic], m.log_time, data, m.log_time)
+        writer.finish()
+    assert len(read_all(path)) == len(messages)
+    with open_log(path) as log:
+        assert log.topics()["/odom"].count == 50
+        assert not log.damage
+
+
+def test_truncated_db3_is_a_clear_error(tmp_path: Path) -> None:
+    folder = write_bag(
+        tmp_path / "bag", robot_messages(JAZZY, readings=50), JAZZY, storage="sqlite3"
+    )
+    db = next(folder.glob("*.db3"))
+    db.write_bytes(db.read_bytes()[: db.stat().st_size // 2])
+    with pytest.raises(LogError, match=r"bag\.db3 is not a readable rosbag2 sqlite3 file"):
+        open_log(folder)

@@ -173,8 +173,10 @@ class McapSource:
         stats = self.statistics
         if chunks and stats is not None:
             indexed = sum((c.index_end - c.record_end - 15 * len(c.indexes)) // 16 for c in chunks)
-            if indexed == stats.message_count and all(
-                c.index_end - c.record_end >= 15 * len(c.indexes) for c in chunks
+            if (
+                indexed == stats.message_count
+                and all(c.index_end - c.record_end >= 15 * len(c.indexes) for c in chunks)
+                and all(cid in self.channels for c in chunks for cid in c.indexes)
             ):
                 self.indexed = True
                 self.blocks = sorted(chunks, key=lambda c: (c.start_time, c.record_offset))
@@ -318,7 +320,11 @@ class McapSource:
     # --- what the file holds -------------------------------------------------------------------
 
     def _summary_describes(self) -> bool:
-        return self._summary_ok and (bool(self.channels) or self.statistics is not None)
+        """True if the summary names every channel it counts (else topics need a scan)."""
+        stats = self.statistics
+        if not self._summary_ok or stats is None:
+            return False
+        return all(cid in self.channels for cid in stats.channel_message_counts)
 
     def _full_scan(self) -> tuple[dict[int, int], tuple[int, int] | None]:
         """Counts per channel and time range of every message in a complete chunk (cached)."""

@@ -1,0 +1,1 @@
+"""Benchmarks: modules with a ``run(quick: bool) -> dict`` function each."""
