@@ -21,6 +21,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 from rosbags.typesys import Stores, get_typestore
@@ -61,7 +62,6 @@ def write_log(path: Path, readings: int) -> int:
         stamped = t["geometry_msgs/msg/TransformStamped"](hdr(ns, parent), child, transform)
         return t["tf2_msgs/msg/TFMessage"]([stamped])
 
-    cov = [0.0] * 36
     topics = {
         "/sonar/range": "sensor_msgs/msg/Range", "/odom": "nav_msgs/msg/Odometry",
         "/tf": "tf2_msgs/msg/TFMessage", "/ground_truth/pose": "geometry_msgs/msg/PoseStamped",
@@ -87,9 +87,7 @@ def write_log(path: Path, readings: int) -> int:
         put(STATIC, 0, tf(0, "base_link", "sonar", 0.1))
         ns = 10**9
         x = y = yaw = 0.0
-        import numpy as np
-
-        covariance = np.array(cov)
+        covariance = np.zeros(36)
         for i in range(readings):
             rng = t["sensor_msgs/msg/Range"](hdr(ns, "sonar"), 0, 0.5, 0.05, 4.0, 1.0 + i % 7, 0.0)
             put("/sonar/range", ns, rng)
