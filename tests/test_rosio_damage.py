@@ -75,7 +75,7 @@ def test_truncated_file_yields_exactly_its_complete_chunks(
 @pytest.mark.parametrize(
     ("where", "words"),
     [
-        ("header", "inside the MCAP header"),
+        ("header", "its MCAP header is cut off or damaged (the file has 12 bytes)"),
         ("chunk", "inside a chunk (which starts at byte"),
         ("after last chunk", "after its last complete record, without a summary"),
         ("summary", "its summary or footer is missing or damaged"),
@@ -241,7 +241,8 @@ def test_flipped_byte_in_a_chunk_header_skips_that_chunk(intact: Facts, tmp_path
     with open_log(path) as log:
         list(log.iter_windows(list(log.topics())))
         assert log.damage.chunks_lost == 1
-        assert "disagrees with the summary's chunk index" in log.damage.notes[0]
+        assert "chunk index disagrees with the chunks: read by scanning" in log.damage.notes[0]
+        assert f"the chunk at byte {bad.start:,} decompressed to" in log.damage.notes[1]
 
 
 def test_summary_without_channels_is_completed_by_a_scan(tmp_path: Path) -> None:

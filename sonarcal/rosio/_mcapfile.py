@@ -135,7 +135,7 @@ class McapSource:
 
     def _cut_before_data(self, size: int) -> None:
         self.damage.lose(
-            f"file ends at byte {size:,}, inside the MCAP header: it holds no data",
+            f"its MCAP header is cut off or damaged (the file has {size:,} bytes): no data read",
             key="header",
             chunks=0,
             nbytes=size,
@@ -178,8 +178,17 @@ class McapSource:
                 and all(c.index_end - c.record_end >= 15 * len(c.indexes) for c in chunks)
                 and all(cid in self.channels for c in chunks for cid in c.indexes)
             ):
-                self.indexed = True
-                self.blocks = sorted(chunks, key=lambda c: (c.start_time, c.record_offset))
+                try:
+                    for chunk in chunks:
+                        self._check_header(chunk)
+                except ChunkError:
+                    self.damage.note(
+                        "its summary's chunk index disagrees with the chunks: read by scanning "
+                        "the data section instead"
+                    )
+                else:
+                    self.indexed = True
+                    self.blocks = sorted(chunks, key=lambda c: (c.start_time, c.record_offset))
         return summary_start, ""
 
     def _parse_summary(self, start: int, stop: int) -> list[ChunkRef]:
@@ -475,8 +484,6 @@ class McapSource:
                 )
                 return None
         try:
-            if self.indexed:
-                self._check_header(block)
             raw = mm[block.data_offset : block.data_offset + block.data_length]
             data = inflate(raw, block)
             entries = self._entries(block, wanted)
@@ -514,6 +521,7 @@ class McapSource:
             self.damage.orphan(unknown, key=(block.record_offset, "orphans"))
 
     def _check_header(self, block: ChunkRef) -> None:
+        """Check an index entry against the chunk record it points to; take the chunk's CRC."""
         try:
             opcode, body, end = record_header(self._mm, block.record_offset, self.size_bytes)
             if opcode != OP_CHUNK or end != block.record_end:

@@ -44,8 +44,12 @@ def known_distro(name: str | None) -> str | None:
     return key if key in {s.value for s in Stores} and key.startswith("ros2_") else None
 
 
+@functools.lru_cache(maxsize=256)
 def typestore_from_schema(msgtype: str, encoding: str, text: str) -> Typestore:
     """A typestore holding ``msgtype`` and its dependencies as ``text`` defines them.
+
+    Cached by its arguments: logs with the same schemas share typestores (and rosbags' generated
+    deserialisers). Treat the result as read-only.
 
     Raises:
         TypesysError: the text does not parse or does not define ``msgtype``.
