@@ -19,12 +19,15 @@ from sonarcal.rosio import open_log
 
 from .test_rosio_support import (
     JAZZY,
+    ODOM,
+    TF,
     ChunkFacts,
     Msg,
     chunk_facts,
     odom_msg,
     read_all,
     robot_messages,
+    tf_msg,
     write_bag,
     write_mcap,
     write_split_bag,
@@ -274,3 +277,20 @@ def test_truncated_db3_is_a_clear_error(tmp_path: Path) -> None:
     db.write_bytes(db.read_bytes()[: db.stat().st_size // 2])
     with pytest.raises(LogError, match=r"bag\.db3 is not a readable rosbag2 sqlite3 file"):
         open_log(folder)
+
+
+def test_overlapping_chunks_of_an_intact_file_never_give_late_messages(tmp_path: Path) -> None:
+    def chunk(t_other: int, t_odom: int, n: int) -> list[Msg]:
+        other = Msg("/tf", TF, t_other, tf_msg(JAZZY, t_other, "odom", "base_link", 0.0))
+        return [other] + [
+            Msg("/odom", ODOM, t_odom + i, odom_msg(JAZZY, t_odom + i, i, 0, 0)) for i in range(n)
+        ]
+
+    # chunk starts 0, 10, 20 (because of /tf) while /odom jumps 100.., 200.., back to 105..
+    messages = chunk(0, 100, 10) + chunk(10, 200, 10) + chunk(20, 105, 4)
+    path = write_mcap(tmp_path / "lap.mcap", messages, JAZZY, chunk_size=10**9, flush_every=11)
+    assert len(chunk_facts(path)) == 3
+    with open_log(path) as log:
+        times = [t for w in log.iter_windows(["/odom"]) for t in w["/odom"].log_time.tolist()]
+        assert log.late_messages == 0
+    assert times == sorted(m.log_time for m in messages if m.topic == "/odom")

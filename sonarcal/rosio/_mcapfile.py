@@ -418,7 +418,11 @@ class McapSource:
         return wanted.isdisjoint(ids)
 
     def windows(self, topics: frozenset[str], advance: Advance) -> Iterator[Window]:
-        """Windows of wanted messages: consecutive blocks whose wanted log times overlap merge."""
+        """Windows of wanted messages: consecutive blocks whose wanted log times overlap merge.
+
+        Read through the index, a window closes only when the next chunk starts (all channels) at
+        or after its last message, so no later window holds an older message.
+        """
         pending: list[tuple[bytes, Found]] = []
         pending_bytes, pending_end = 0, 0
         for block in self.blocks:
@@ -435,6 +439,8 @@ class McapSource:
             if not len(found.log_time):
                 continue
             lo, hi = int(found.log_time.min()), int(found.log_time.max())
+            if self.indexed:  # chunks in order of start time: no later message is older than this
+                lo = min(lo, block.start_time)
             if pending and (lo >= pending_end or pending_bytes >= WINDOW_CAP):
                 yield self._window(pending)
                 pending, pending_bytes, pending_end = [], 0, 0
