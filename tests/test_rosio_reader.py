@@ -73,6 +73,16 @@ def test_each_topic_comes_out_in_log_time_order_with_only_wanted_topics(tmp_path
         assert seen == {"/odom", "/sonar/range"}
 
 
+def test_compact_batch_keeps_only_its_payloads(tmp_path: Path) -> None:
+    path = write_mcap(tmp_path / "log.mcap", robot_messages(JAZZY, readings=20), JAZZY)
+    with open_log(path) as log:
+        batch = next(iter(log.iter_windows(["/sonar/range", "/odom"])))["/sonar/range"]
+        small = batch.compact()
+    assert small.payloads() == batch.payloads()
+    assert len(small.buffer) == int(batch.lengths.sum()) < len(batch.buffer)
+    assert small.log_time.tolist() == batch.log_time.tolist()
+
+
 def test_unchunked_file_reads_whole(tmp_path: Path) -> None:
     messages = robot_messages(JAZZY, readings=20)
     path = write_mcap(tmp_path / "flat.mcap", messages, JAZZY, chunked=False)

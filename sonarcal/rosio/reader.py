@@ -35,7 +35,8 @@ class RawBatch:
 
     ``log_time``: (k,) int64 ns. Payload ``i`` (CDR, with its 4-byte encapsulation header) is
     ``buffer[offsets[i] : offsets[i] + lengths[i]]``; ``buffer`` is uint8 and may be shared with
-    other topics' batches of the same window.
+    other topics' batches of the same window (it is the window's whole decompressed chunk data: to
+    keep a batch beyond its window, keep :meth:`compact` of it, or better its decoded arrays).
     """
 
     topic: str
@@ -60,6 +61,16 @@ class RawBatch:
             bytes(view[o : o + n])
             for o, n in zip(self.offsets.tolist(), self.lengths.tolist(), strict=True)
         ]
+
+    def compact(self) -> RawBatch:
+        """The same batch with a buffer of its own payloads only."""
+        total = int(self.lengths.sum())
+        starts = np.zeros(len(self), np.int64)
+        np.cumsum(self.lengths[:-1], out=starts[1:])
+        index = np.repeat(self.offsets - starts, self.lengths) + np.arange(total, dtype=np.int64)
+        return RawBatch(
+            self.topic, self.msgtype, self.log_time, self.buffer[index], starts, self.lengths.copy()
+        )
 
     @staticmethod
     def from_payloads(
