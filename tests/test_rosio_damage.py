@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from mcap.writer import Writer
 
 from sonarcal.errors import LogError
-from sonarcal.rosio import open_log
+from sonarcal.rosio import decode_fields, open_log
 
 from .test_rosio_support import (
     JAZZY,
@@ -294,3 +294,37 @@ def test_overlapping_chunks_of_an_intact_file_never_give_late_messages(tmp_path:
         times = [t for w in log.iter_windows(["/odom"]) for t in w["/odom"].log_time.tolist()]
         assert log.late_messages == 0
     assert times == sorted(m.log_time for m in messages if m.topic == "/odom")
+
+
+@pytest.fixture(scope="module")
+def crcless(tmp_path_factory: pytest.TempPathFactory) -> dict[str, bytes]:
+    """Files without chunk CRCs (rosbags' writer, unchunked): damage shows only in structure."""
+    tmp = tmp_path_factory.mktemp("crcless")
+    bag = write_bag(tmp / "bag", robot_messages(JAZZY, readings=20), JAZZY)
+    flat = write_mcap(tmp / "flat.mcap", robot_messages(JAZZY, readings=8), JAZZY, chunked=False)
+    return {"rosbags": next(bag.glob("*.mcap")).read_bytes(), "flat": flat.read_bytes()}
+
+
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(which=st.sampled_from(["rosbags", "flat"]), spots=st.lists(st.floats(0, 1), min_size=1,
+       max_size=3), bits=st.integers(0, 7))  # fmt: skip
+def test_random_byte_flips_give_data_or_a_clear_error(
+    crcless: dict[str, bytes], tmp_path: Path, which: str, spots: list[float], bits: int
+) -> None:
+    data = bytearray(crcless[which])
+    for spot in spots:
+        data[min(int(spot * len(data)), len(data) - 1)] ^= 1 << bits
+    path = write(tmp_path, bytes(data))
+    error = ""
+    try:
+        with open_log(path) as log:
+            for topic in set(log.topics()) & {"/odom", "/sonar/range"}:
+                store = log.typestore_for(topic)
+                for window in log.iter_windows([topic]):
+                    decode_fields(window[topic], store, ["header.frame_id", "header.stamp.sec"])
+            assert isinstance(log.damage.notes, tuple)
+    except LogError as err:  # the only exception allowed, and a one-line one
+        error = str(err)
+    assert "\n" not in error

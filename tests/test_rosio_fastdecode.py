@@ -183,3 +183,18 @@ def test_unknown_field_names_the_fields_it_has() -> None:
     with pytest.raises(LogError, match=r"has no field 'header\.stamp\.secs'.*sec, nanosec"):
         decode_fields(batch, JAZZY, ["header.stamp.secs"])
     assert decode_fields(batch, JAZZY, ["range"])["range"].shape == (0,)
+
+
+def test_invalid_utf8_string_is_a_clear_error() -> None:
+    msg = JAZZY.types[POINT](
+        JAZZY.types["std_msgs/msg/Header"](JAZZY.types["builtin_interfaces/msg/Time"](1, 2), "ab"),
+        JAZZY.types["geometry_msgs/msg/Point"](1.0, 2.0, 3.0),
+    )
+    good = bytes(JAZZY.serialize_cdr(msg, POINT))
+    bad = bytearray(good)
+    bad[good.index(b"ab")] = 0xFF
+    batch = RawBatch.from_payloads("/p", POINT, [1, 2], [good, bytes(bad)])
+    with pytest.raises(LogError, match=r"message 1 of /p .* does not decode"):
+        decode_fields(batch, JAZZY, ["header.frame_id", "point.x"])
+    ok = RawBatch.from_payloads("/p", POINT, [1], [good])
+    assert decode_fields(ok, JAZZY, ["header.frame_id"])["header.frame_id"].tolist() == ["ab"]

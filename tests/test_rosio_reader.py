@@ -141,6 +141,23 @@ def test_empty_schema_falls_back_to_the_distro_that_fits(tmp_path: Path, store) 
         assert ("humble" if store is HUMBLE else "jazzy") in log.notices[0]
 
 
+def test_schema_with_an_undefined_type_falls_back_to_a_distro(tmp_path: Path) -> None:
+    messages = [
+        Msg("/sonar/range", RANGE, 10 + i, range_msg(JAZZY, 10 + i, 0.75)) for i in range(3)
+    ]
+    path = write_mcap(tmp_path / "r.mcap", messages, JAZZY, chunked=False)
+    data = path.read_bytes()
+    broken = data.replace(b"builtin_interfaces/Time stamp", b"builtin_interfaces/Tyme stamp")
+    assert broken != data
+    path.write_bytes(broken)  # the summary CRC breaks too: read by scanning
+    with open_log(path) as log:
+        ts = log.typestore_for("/sonar/range")
+        batch = next(iter(log.iter_windows(["/sonar/range"])))["/sonar/range"]
+        assert decode_fields(batch, ts, ["range"])["range"].tolist() == [0.75] * 3
+        assert "uses types it does not define: builtin_interfaces/msg/Tyme" in log.notices[0]
+        assert "jazzy" in log.notices[1]
+
+
 def test_big_endian_payloads_decode(tmp_path: Path) -> None:
     messages = robot_messages(JAZZY, readings=5)
     path = write_mcap(tmp_path / "be.mcap", messages, JAZZY, big_endian=True)

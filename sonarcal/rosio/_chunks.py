@@ -40,6 +40,7 @@ _MESSAGE_DTYPE = np.dtype(
 _PREFIX = 31
 _SPAN = np.arange(_PREFIX, dtype=np.int64)
 _ZSTD = zstandard.ZstdDecompressor()
+MAX_CHUNK = 4 * 2**30  # the most decompressed bytes a chunk may claim
 
 OnRecord = Callable[[Schema | Channel], None]
 
@@ -85,6 +86,8 @@ class Found:
 
 def inflate(raw: bytes, ref: ChunkRef) -> bytes:
     """The chunk's records, decompressed and checked against its size and CRC."""
+    if ref.uncompressed_size > MAX_CHUNK:
+        raise ChunkError(f"claims {ref.uncompressed_size:,} bytes of records (more than 4 GiB)")
     try:
         if ref.compression == "":
             data = raw
@@ -94,7 +97,7 @@ def inflate(raw: bytes, ref: ChunkRef) -> bytes:
             data = lz4.frame.decompress(raw)
         else:
             raise ChunkError(f"uses compression {ref.compression!r}, which sonarcal cannot read")
-    except (zstandard.ZstdError, RuntimeError, ValueError) as err:
+    except (zstandard.ZstdError, RuntimeError, ValueError, OverflowError, MemoryError) as err:
         raise ChunkError(f"could not be decompressed ({ref.compression}: {err})") from err
     if len(data) != ref.uncompressed_size:
         raise ChunkError(

@@ -65,7 +65,7 @@ class Cursor:
     __slots__ = ("buf", "end", "pos")
 
     def __init__(self, buf: Buf, pos: int, end: int) -> None:
-        self.buf, self.pos, self.end = buf, pos, end
+        self.buf, self.pos, self.end = buf, pos, min(end, len(buf))
 
     def _take(self, n: int) -> int:
         start = self.pos
@@ -184,7 +184,8 @@ Block = ChunkRef | RunRef
 
 def record_header(buf: Buf, pos: int, end: int) -> tuple[int, int, int]:
     """``(opcode, body_start, body_end)`` of the record at ``pos``; MalformedError past ``end``."""
-    if pos + 9 > end:
+    end = min(end, len(buf))
+    if pos < 0 or pos + 9 > end:
         raise MalformedError(f"a record header runs past byte {end}")
     opcode, length = RECORD_HEADER.unpack_from(buf, pos)
     body = pos + 9

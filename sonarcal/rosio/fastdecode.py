@@ -24,6 +24,7 @@ from rosbags.typesys.store import Typestore
 
 from ..errors import LogError
 from .reader import RawBatch
+from .schemas import undefined_types
 
 SIZE = {
     "bool": 1, "byte": 1, "char": 1, "int8": 1, "uint8": 1, "int16": 2, "uint16": 2,
@@ -321,11 +322,15 @@ class _Walk:
         return self._collapse(pos), min(4, _align_after(sub, self.store))
 
 
-def _strings(buf: np.ndarray, starts: np.ndarray, nbytes: np.ndarray) -> np.ndarray:
-    """UTF-8 strings ``buf[starts[i] : starts[i] + nbytes[i]]`` as a numpy str array."""
+def _strings(
+    buf: np.ndarray, starts: np.ndarray, nbytes: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """UTF-8 strings ``buf[starts[i] : starts[i] + nbytes[i]]`` as a numpy str array, and a mask
+    of those that are not valid UTF-8 (left empty)."""
     n = len(starts)
     widest = int(nbytes.max(initial=0))
     out = np.empty(n, dtype=f"<U{max(widest, 1)}")
+    bad = np.zeros(n, bool)
     for width in np.unique(nbytes).tolist():
         sel = nbytes == width
         if width == 0:
@@ -336,8 +341,11 @@ def _strings(buf: np.ndarray, starts: np.ndarray, nbytes: np.ndarray) -> np.ndar
         try:
             out[sel] = raw.astype(f"<U{width}")
         except UnicodeDecodeError:
-            out[sel] = np.char.decode(raw, "utf-8")
-    return out
+            try:
+                out[sel] = np.char.decode(raw, "utf-8")
+            except UnicodeDecodeError:
+                bad[sel] = True
+    return out, bad
 
 
 _PLANS: weakref.WeakKeyDictionary[Typestore, dict[tuple[str, tuple[str, ...]], list[_Field]]] = (
@@ -349,6 +357,11 @@ def _plan(store: Typestore, msgtype: str, fields: tuple[str, ...]) -> list[_Fiel
     cache = _PLANS.setdefault(store, {})
     key = (msgtype, fields)
     if key not in cache:
+        missing = undefined_types(store, msgtype)
+        if missing:
+            raise LogError(
+                f"the definition of {msgtype} uses undefined types: {', '.join(missing)}"
+            )
         cache[key] = [_resolve(store, msgtype, f) for f in fields]
     return cache[key]
 
@@ -447,8 +460,10 @@ def _walk_rows(
         value = walk.values[f.path]
         if f.kind == "string":
             starts, nbytes = value
-            keep = walk.ok
-            text = _strings(batch.buffer, starts[keep], nbytes[keep])
+            keep = walk.ok.copy()
+            text, bad = _strings(batch.buffer, starts[keep], nbytes[keep])
+            if bad.any():
+                walk.ok[np.nonzero(keep)[0][bad]] = False
             if text.dtype.itemsize > out[name].dtype.itemsize:
                 out[name] = out[name].astype(text.dtype)
             out[name][rows[keep]] = text

@@ -13,6 +13,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 
+from rosbags.interfaces import Nodetype
 from rosbags.serde import SerdeError
 from rosbags.typesys import (
     Stores,
@@ -70,7 +71,32 @@ def typestore_from_schema(msgtype: str, encoding: str, text: str) -> Typestore:
         raise TypesysError(f"the schema does not define {msgtype}")
     store = get_typestore(Stores.EMPTY)
     store.register(types)
+    missing = undefined_types(store, msgtype)
+    if missing:
+        raise TypesysError(f"the schema uses types it does not define: {', '.join(missing)}")
     return store
+
+
+def undefined_types(store: Typestore, msgtype: str) -> list[str]:
+    """Types that ``msgtype`` uses, directly or through its fields, that ``store`` lacks."""
+    seen: set[str] = set()
+    missing: list[str] = []
+    todo = [msgtype]
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        if name not in store.fielddefs:
+            missing.append(name)
+            continue
+        for _, field_desc in store.fielddefs[name][1]:
+            desc = field_desc
+            while desc[0] in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+                desc = desc[1][0]
+            if desc[0] == Nodetype.NAME:
+                todo.append(desc[1])
+    return sorted(missing)
 
 
 def _definition(store: Typestore, msgtype: str) -> str | None:
