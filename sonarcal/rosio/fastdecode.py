@@ -15,7 +15,7 @@ from __future__ import annotations
 import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 from rosbags.interfaces import Nodetype
@@ -23,25 +23,9 @@ from rosbags.serde import SerdeError
 from rosbags.typesys.store import Typestore
 
 from ..errors import LogError
+from ._cdrwalk import DTYPE, SIZE, UnsupportedError, Walk, fields_of, strings
 from .reader import RawBatch
 from .schemas import undefined_types
-
-SIZE = {
-    "bool": 1, "byte": 1, "char": 1, "int8": 1, "uint8": 1, "int16": 2, "uint16": 2,
-    "int32": 4, "uint32": 4, "int64": 8, "uint64": 8, "float32": 4, "float64": 8,
-}  # fmt: skip
-DTYPE = {
-    "bool": "u1", "byte": "i1", "char": "u1", "int8": "i1", "uint8": "u1", "int16": "i2",
-    "uint16": "u2", "int32": "i4", "uint32": "u4", "int64": "i8", "uint64": "u8",
-    "float32": "f4", "float64": "f8",
-}  # fmt: skip
-_AR = {n: np.arange(n, dtype=np.int64) for n in (1, 2, 4, 8)}
-
-Pos = int | np.ndarray
-
-
-class _UnsupportedError(Exception):
-    """A type the vectorised walk does not handle (wstring, float128): decode with rosbags."""
 
 
 @dataclass(frozen=True)
@@ -50,35 +34,6 @@ class _Field:
     kind: str  # "prim", "string", "array" (whole fixed primitive array), "object"
     base: str  # primitive type name for prim/array, "" otherwise
     fast: bool  # reachable without crossing a sequence
-
-
-def _align(desc: Any, store: Typestore) -> int:
-    node, detail = desc
-    if node == Nodetype.BASE:
-        return 4 if detail[0] == "string" else SIZE.get(detail[0], 1)
-    if node == Nodetype.NAME:
-        return _align(store.fielddefs[detail][1][0][1], store)
-    if node == Nodetype.ARRAY:
-        return _align(detail[0], store)
-    return 4
-
-
-def _align_after(desc: Any, store: Typestore) -> int:
-    node, detail = desc
-    if node == Nodetype.BASE:
-        return 1 if detail[0] == "string" else SIZE.get(detail[0], 1)
-    if node == Nodetype.NAME:
-        return _align_after(store.fielddefs[detail][1][-1][1], store)
-    if node == Nodetype.ARRAY:
-        return _align_after(detail[0], store)
-    return min(4, _align_after(detail[0], store))
-
-
-def _fields_of(store: Typestore, typename: str) -> list[tuple[str, Any]]:
-    try:
-        return cast("list[tuple[str, Any]]", store.fielddefs[typename][1])
-    except KeyError:
-        raise LogError(f"the typestore does not define {typename}") from None
 
 
 def _resolve(store: Typestore, msgtype: str, dotted: str) -> _Field:
@@ -90,7 +45,7 @@ def _resolve(store: Typestore, msgtype: str, dotted: str) -> _Field:
     for i, part in enumerate(parts):
         node, detail = desc
         if node == Nodetype.NAME:
-            fields = dict(_fields_of(store, detail))
+            fields = dict(fields_of(store, detail))
             name = part if part in fields else part.rstrip("_")
             if name not in fields:
                 raise LogError(
@@ -121,7 +76,7 @@ def leaf_fields(store: Typestore, msgtype: str) -> list[str]:
     out: list[str] = []
 
     def visit(typename: str, prefix: str) -> None:
-        for name, (node, detail) in _fields_of(store, typename):
+        for name, (node, detail) in fields_of(store, typename):
             path = f"{prefix}{name}"
             if node == Nodetype.NAME:
                 visit(detail, f"{path}.")
@@ -132,220 +87,6 @@ def leaf_fields(store: Typestore, msgtype: str) -> list[str]:
 
     visit(msgtype, "")
     return out
-
-
-class _Walk:
-    """One vectorised pass over messages of one endianness (rows of a batch)."""
-
-    def __init__(
-        self,
-        store: Typestore,
-        buf: np.ndarray,
-        base: np.ndarray,
-        dlen: np.ndarray,
-        *,
-        little: bool,
-        wanted: dict[tuple[str, ...], _Field],
-    ) -> None:
-        self.store, self.buf, self.base, self.dlen = store, buf, base, dlen
-        self.order = "<" if little else ">"
-        self.ok = np.ones(len(base), bool)
-        self.wanted = wanted
-        self.dmin = int(dlen.min()) if len(dlen) else 0
-        self.values: dict[tuple[str, ...], Any] = {}
-
-    # positions are relative to the end of the encapsulation header; rows=None means every message
-
-    def _check(self, rows: np.ndarray | None, end: Pos) -> None:
-        """Mark messages whose data ends before ``end``."""
-        if isinstance(end, int) and end <= (self.dmin if rows is None else 0):
-            return
-        dlen = self.dlen if rows is None else self.dlen[rows]
-        bad = end > dlen
-        if np.any(bad):
-            self._fail(rows, bad)
-
-    def _fail(self, rows: np.ndarray | None, bad: np.ndarray) -> None:
-        if rows is None:
-            self.ok &= ~bad
-        else:
-            self.ok[rows[bad]] = False
-
-    def _read(
-        self, rows: np.ndarray | None, pos: Pos, base_type: str, count: int = 1
-    ) -> np.ndarray:
-        size = SIZE[base_type] * count
-        self._check(rows, pos + size)
-        base = self.base if rows is None else self.base[rows]
-        starts = base + pos
-        limit = len(self.buf) - size
-        if len(starts) and int(np.max(starts)) > limit:
-            starts = np.minimum(starts, max(limit, 0))
-        if size == 1:
-            raw = self.buf[starts][:, None]
-        else:
-            span = _AR[size] if size in _AR else np.arange(size, dtype=np.int64)
-            raw = self.buf[starts[:, None] + span]
-        dtype = np.dtype(self.order + DTYPE[base_type])
-        values = raw.view(dtype)
-        if base_type == "bool":
-            values = values != 0
-        elif not dtype.isnative:
-            values = values.astype(dtype.newbyteorder("="))
-        result: np.ndarray = values if count > 1 else values[:, 0]
-        return result
-
-    @staticmethod
-    def _collapse(pos: Pos) -> Pos:
-        if isinstance(pos, np.ndarray) and len(pos) and pos.min() == pos.max():
-            return int(pos[0])
-        return pos
-
-    def _string(self, rows: np.ndarray | None, pos: Pos, path: tuple[str, ...]) -> Pos:
-        length = self._read(rows, pos, "uint32").astype(np.int64)
-        end = pos + 4 + length
-        self._check(rows, end)
-        base = self.base if rows is None else self.base[rows]
-        last = np.clip(base + end - 1, 0, len(self.buf) - 1)
-        bad = (length < 1) | (self.buf[last] != 0)
-        if np.any(bad):
-            self._fail(rows, bad)
-        if path in self.wanted:
-            self.values[path] = (base + pos + 4, np.maximum(length - 1, 0))
-        return self._collapse(end)
-
-    def struct(self, typename: str, pos: Pos, prefix: tuple[str, ...],
-               rows: np.ndarray | None) -> Pos:  # fmt: skip
-        """Walk one (nested) message starting at ``pos``; the position after it."""
-        store = self.store
-        fields = _fields_of(store, typename)
-        aligned = 8
-        for i, (name, desc) in enumerate(fields):
-            path = (*prefix, name)
-            node, detail = desc
-            if node == Nodetype.NAME:
-                pos = self.struct(detail, pos, path, rows)
-                aligned = _align_after(desc, store)
-            elif node == Nodetype.BASE:
-                if detail[0] == "string":
-                    pos = self._string(rows, pos, path)
-                    aligned = 1
-                elif detail[0] in SIZE:
-                    if path in self.wanted:
-                        self.values[path] = self._read(rows, pos, detail[0])
-                    size = SIZE[detail[0]]
-                    self._check(rows, pos + size)
-                    pos, aligned = pos + size, size
-                else:
-                    raise _UnsupportedError(detail[0])
-            elif node == Nodetype.ARRAY:
-                pos, aligned = self._array(path, detail, pos, rows)
-            else:
-                pos, aligned = self._sequence(path, detail, pos, rows)
-            if i + 1 < len(fields) and aligned < (nxt := _align(fields[i + 1][1], store)):
-                pos = (pos + nxt - 1) & -nxt
-                aligned = nxt
-        return pos
-
-    def _array(self, path: tuple[str, ...], detail: Any, pos: Pos,
-               rows: np.ndarray | None) -> tuple[Pos, int]:  # fmt: skip
-        sub, n = detail
-        if sub[0] == Nodetype.BASE and sub[1][0] == "string":
-            for idx in range(n):
-                if idx:
-                    pos = (pos + 3) & -4
-                pos = self._string(rows, pos, (*path, str(idx)))
-            return pos, 1
-        if sub[0] == Nodetype.BASE:
-            if sub[1][0] not in SIZE:
-                raise _UnsupportedError(sub[1][0])
-            size = SIZE[sub[1][0]]
-            if path in self.wanted:
-                self.values[path] = self._read(rows, pos, sub[1][0], n)
-            for idx in range(n):
-                if (*path, str(idx)) in self.wanted:
-                    self.values[(*path, str(idx))] = self._read(rows, pos + idx * size, sub[1][0])
-            self._check(rows, pos + n * size)
-            return pos + n * size, size
-        before, after = _align(sub, self.store), _align_after(sub, self.store)
-        for idx in range(n):
-            if before > after:
-                pos = (pos + before - 1) & -before
-            pos = self.struct(sub[1], pos, (*path, str(idx)), rows)
-        return pos, after
-
-    def _sequence(self, path: tuple[str, ...], detail: Any, pos: Pos,
-                  rows: np.ndarray | None) -> tuple[Pos, int]:  # fmt: skip
-        sub = detail[0]
-        count = self._read(rows, pos, "uint32").astype(np.int64)
-        pos = pos + 4
-        is_string = sub[0] == Nodetype.BASE and sub[1][0] == "string"
-        if is_string:
-            minimum = 5
-        elif sub[0] == Nodetype.BASE:
-            if sub[1][0] not in SIZE:
-                raise _UnsupportedError(sub[1][0])
-            minimum = SIZE[sub[1][0]]
-        else:
-            minimum = 1
-        self._check(rows, pos + count * minimum)
-        dlen = self.dlen if rows is None else self.dlen[rows]
-        count = np.where(pos + count * minimum <= dlen, count, 0)  # garbage counts: walk nothing
-        if sub[0] == Nodetype.BASE and not is_string:
-            size = SIZE[sub[1][0]]
-            before = _align(sub, self.store)
-            if before > 4:  # rosbags: 4-aligned after the count; pad only before elements
-                pos = np.where(count > 0, (pos + before - 1) & -before, pos)
-            return self._collapse(pos + count * size), before
-        pos = np.broadcast_to(pos, count.shape).astype(np.int64)
-        if is_string:
-            for e in range(int(count.max(initial=0))):
-                act = np.nonzero(count > e)[0]
-                sub_rows = act if rows is None else rows[act]
-                p = (pos[act] + 3) & -4
-                pos[act] = self._string(sub_rows, p, ())
-            return self._collapse(pos), 1
-        before = _align(sub, self.store)
-        static = self.store.get_msgdef(sub[1]).size_cdr
-        if static:
-            step = (static + before - 1) & -before
-            start = (pos + before - 1) & -before
-            end = start + (count - 1) * step + static
-            self._check(rows, np.where(count > 0, end, 0))
-            pos = np.where(count > 0, end, pos)
-        else:
-            for e in range(int(count.max(initial=0))):
-                act = np.nonzero(count > e)[0]
-                sub_rows = act if rows is None else rows[act]
-                p = (pos[act] + before - 1) & -before
-                pos[act] = np.broadcast_to(self.struct(sub[1], p, path, sub_rows), act.shape)
-        return self._collapse(pos), min(4, _align_after(sub, self.store))
-
-
-def _strings(
-    buf: np.ndarray, starts: np.ndarray, nbytes: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """UTF-8 strings ``buf[starts[i] : starts[i] + nbytes[i]]`` as a numpy str array, and a mask
-    of those that are not valid UTF-8 (left empty)."""
-    n = len(starts)
-    widest = int(nbytes.max(initial=0))
-    out = np.empty(n, dtype=f"<U{max(widest, 1)}")
-    bad = np.zeros(n, bool)
-    for width in np.unique(nbytes).tolist():
-        sel = nbytes == width
-        if width == 0:
-            out[sel] = ""
-            continue
-        rows = np.arange(width, dtype=np.int64)
-        raw = np.ascontiguousarray(buf[starts[sel][:, None] + rows]).view(f"S{width}")[:, 0]
-        try:
-            out[sel] = raw.astype(f"<U{width}")
-        except UnicodeDecodeError:
-            try:
-                out[sel] = np.char.decode(raw, "utf-8")
-            except UnicodeDecodeError:
-                bad[sel] = True
-    return out, bad
 
 
 _PLANS: weakref.WeakKeyDictionary[Typestore, dict[tuple[str, tuple[str, ...]], list[_Field]]] = (
@@ -448,12 +189,17 @@ def _walk_rows(
     all_rows = len(rows) == len(batch)
     base = batch.offsets[rows] + 4
     dlen = batch.lengths[rows] - 4
-    walk = _Walk(
-        store, batch.buffer, base, dlen, little=little, wanted={f.path: f for f in fast.values()}
+    walk = Walk(
+        store,
+        batch.buffer,
+        base,
+        dlen,
+        little=little,
+        wanted=frozenset(f.path for f in fast.values()),
     )
     try:
         end = walk.struct(batch.msgtype, 0, (), None)
-    except _UnsupportedError:
+    except UnsupportedError:
         return np.ones(len(rows), bool)
     walk.ok &= end + 3 >= dlen
     for name, f in fast.items():
@@ -461,7 +207,7 @@ def _walk_rows(
         if f.kind == "string":
             starts, nbytes = value
             keep = walk.ok.copy()
-            text, bad = _strings(batch.buffer, starts[keep], nbytes[keep])
+            text, bad = strings(batch.buffer, starts[keep], nbytes[keep])
             if bad.any():
                 walk.ok[np.nonzero(keep)[0][bad]] = False
             if text.dtype.itemsize > out[name].dtype.itemsize:
