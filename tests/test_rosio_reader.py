@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.writer import Writer
+from rosbags.typesys import Stores, get_types_from_idl, get_typestore
 
 from sonarcal.errors import LogError
 from sonarcal.rosio import decode_fields, open_log, require_topics
@@ -156,6 +158,44 @@ def test_schema_with_an_undefined_type_falls_back_to_a_distro(tmp_path: Path) ->
         assert decode_fields(batch, ts, ["range"])["range"].tolist() == [0.75] * 3
         assert "uses types it does not define: builtin_interfaces/msg/Tyme" in log.notices[0]
         assert "jazzy" in log.notices[1]
+
+
+PING_IDL = """module my_msgs {
+  module msg {
+    struct Ping {
+      int32 seq;
+      string note;
+      double value;
+    };
+  };
+};
+"""
+
+
+@pytest.mark.parametrize("framed", [True, False], ids=["rosbag2-framed", "bare"])
+def test_ros2idl_schema_of_a_custom_type(tmp_path: Path, framed: bool) -> None:
+    store = get_typestore(Stores.EMPTY)
+    store.register(get_types_from_idl(PING_IDL))
+    ping = store.types["my_msgs/msg/Ping"]
+    text = ("=" * 80 + "\nIDL: my_msgs/msg/Ping\n" if framed else "") + PING_IDL
+    path = tmp_path / "idl.mcap"
+    with path.open("wb") as f:
+        writer = Writer(f)
+        writer.start("ros2", "tests")
+        sid = writer.register_schema("my_msgs/msg/Ping", "ros2idl", text.encode())
+        cid = writer.register_channel("/ping", "cdr", sid, {"offered_qos_profiles": "[]"})
+        for i in range(4):
+            data = bytes(store.serialize_cdr(ping(i, "n" * i, i / 2), "my_msgs/msg/Ping"))
+            writer.add_message(cid, 100 + i, data, 100 + i)
+        writer.finish()
+    with open_log(path) as log:
+        assert log.topics()["/ping"].schema_encoding == "ros2idl"
+        ts = log.typestore_for("/ping")
+        batch = next(iter(log.iter_windows(["/ping"])))["/ping"]
+        got = decode_fields(batch, ts, ["seq", "note", "value"])
+    assert got["seq"].tolist() == [0, 1, 2, 3]
+    assert got["note"].tolist() == ["", "n", "nn", "nnn"]
+    assert got["value"].tolist() == [0.0, 0.5, 1.0, 1.5]
 
 
 def test_big_endian_payloads_decode(tmp_path: Path) -> None:
