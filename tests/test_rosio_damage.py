@@ -6,12 +6,18 @@ each chunk ends): a damaged copy must yield exactly the messages of the chunks i
 
 from __future__ import annotations
 
+import io
+import struct
 from collections import Counter
 from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Message as McapMessage
+from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
 from sonarcal.errors import LogError
@@ -328,3 +334,48 @@ def test_random_byte_flips_give_data_or_a_clear_error(
     except LogError as err:  # the only exception allowed, and a one-line one
         error = str(err)
     assert "\n" not in error
+
+
+def stream_reader_messages(data: bytes, topics: dict[int, str]) -> Counter:
+    """What mcap's linear StreamReader yields from ``data`` before it stops (the oracle)."""
+    got: Counter = Counter()
+    try:
+        for record in StreamReader(io.BytesIO(data)).records:
+            if isinstance(record, McapMessage):
+                got[(topics[record.channel_id], record.log_time, record.data)] += 1
+    except (McapError, struct.error):
+        pass
+    return got
+
+
+@pytest.fixture(scope="module")
+def unchunked(tmp_path_factory: pytest.TempPathFactory) -> tuple[bytes, dict[int, str]]:
+    path = tmp_path_factory.mktemp("flat") / "flat.mcap"
+    write_mcap(path, robot_messages(JAZZY, readings=15), JAZZY, chunked=False)
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    return path.read_bytes(), {cid: ch.topic for cid, ch in summary.channels.items()}
+
+
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(fraction=st.floats(0.0, 1.0, exclude_max=True))
+def test_truncated_unchunked_file_yields_every_complete_message(
+    unchunked: tuple[bytes, dict[int, str]], tmp_path: Path, fraction: float
+) -> None:
+    data, topics = unchunked
+    cut = 1 + int(fraction * (len(data) - 1))
+    got = Counter(read_all(write(tmp_path, data[:cut])))
+    assert got == stream_reader_messages(data[:cut], topics)
+
+
+def test_late_file_of_a_bag_counts_late_messages(tmp_path: Path) -> None:
+    early = robot_messages(JAZZY, readings=5, t0=10**9)
+    late = robot_messages(JAZZY, readings=5, t0=10**10)
+    folder = write_split_bag(tmp_path / "bag", [late, early], JAZZY, tmp_path)  # listed late first
+    with open_log(folder) as log:
+        n = sum(len(w["/odom"]) for w in log.iter_windows(["/odom"]))
+        assert n == 50
+        assert log.late_messages == 25
