@@ -379,3 +379,16 @@ def test_late_file_of_a_bag_counts_late_messages(tmp_path: Path) -> None:
         n = sum(len(w["/odom"]) for w in log.iter_windows(["/odom"]))
         assert n == 50
         assert log.late_messages == 25
+
+
+def test_zero_filled_tail_after_a_crash(intact: Facts, tmp_path: Path) -> None:
+    data, facts = intact
+    cut = (facts[5].start + facts[5].end) // 2
+    path = write(tmp_path, data[:cut] + bytes(len(data) - cut))  # size kept, blocks never written
+    assert Counter(read_all(path)) == complete_before(facts, facts[5].start)
+    with open_log(path) as log:
+        list(log.iter_windows(list(log.topics())))
+        damage = log.damage
+    assert damage.chunks_lost == 1  # the chunk the zeros cut into
+    assert damage.data_lost
+    assert any("never reached the disk" in n or "the chunk at byte" in n for n in damage.notes)

@@ -218,6 +218,9 @@ class McapLayout:
             except MalformedError:
                 self._cut_inside(pos, stop)
                 return "cut"
+            if opcode == 0:  # reserved in MCAP: zeros or garbage, not records
+                self._cut_inside(pos, stop)
+                return "cut"
             if opcode == OP_CHUNK:
                 run = None
                 try:
@@ -301,6 +304,15 @@ class McapLayout:
             self.damage.note(
                 f"file ends at byte {size:,} inside an index or summary record, after its last "
                 "complete chunk: read by scanning, nothing lost"
+            )
+        elif not any(self._mm[pos:stop]):
+            self.damage.lose(
+                f"the last {stop - pos:,} bytes (from byte {pos:,}) are zeros: the end of the "
+                "recording never reached the disk",
+                key=pos,
+                chunks=0,
+                nbytes=stop - pos,
+                messages=None,
             )
         else:
             self.damage.lose(
