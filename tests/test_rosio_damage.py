@@ -392,3 +392,20 @@ def test_zero_filled_tail_after_a_crash(intact: Facts, tmp_path: Path) -> None:
     assert damage.chunks_lost == 1  # the chunk the zeros cut into
     assert damage.data_lost
     assert any("never reached the disk" in n or "the chunk at byte" in n for n in damage.notes)
+
+
+def test_damaged_chunk_header_in_a_file_without_summary_is_skipped(
+    intact: Facts, tmp_path: Path
+) -> None:
+    data, facts = intact
+    broken = bytearray(data[: len(data) - 20])  # no footer: read by scanning
+    bad = facts[len(facts) // 2]  # all channels are defined before it
+    after = facts[len(facts) // 2 + 1]
+    broken[bad.start + 8] ^= 0x40  # the top byte of its record length: runs past the end
+    path = write(tmp_path, bytes(broken))
+    assert Counter(read_all(path)) == Counter(m for c in facts if c is not bad for m in c.messages)
+    with open_log(path) as log:
+        list(log.iter_windows(list(log.topics())))
+        damage = log.damage
+    assert damage.chunks_lost == 1
+    assert f"bytes {bad.start:,}–{after.start:,} do not parse as records" in damage.notes[0]

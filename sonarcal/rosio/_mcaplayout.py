@@ -13,7 +13,7 @@ import zlib
 from pathlib import Path
 
 from ..errors import LogError
-from ._chunks import ChunkError
+from ._chunks import MAX_CHUNK, ChunkError
 from ._damage import DamageLog
 from ._records import (
     FOOTER_SIZE,
@@ -117,7 +117,7 @@ class McapLayout:
         elif ended == "data end":
             self.damage.note(
                 f"its summary or footer is missing or damaged (the file ends at byte {size:,}): "
-                "read by scanning the data section, no data lost"
+                "read by scanning the data section"
             )
         elif ended == "end of file":
             self.damage.note(
@@ -215,12 +215,20 @@ class McapLayout:
         while pos < stop:
             try:
                 opcode, body, end = record_header(mm, pos, stop)
+                if opcode == 0:  # reserved in MCAP: zeros or garbage, not a record
+                    raise MalformedError("opcode 0")
             except MalformedError:
-                self._cut_inside(pos, stop)
-                return "cut"
-            if opcode == 0:  # reserved in MCAP: zeros or garbage, not records
-                self._cut_inside(pos, stop)
-                return "cut"
+                again = self._resync(pos, stop)
+                if again is None:
+                    self._cut_inside(pos, stop)
+                    return "cut"
+                self.damage.lose(
+                    f"bytes {pos:,}–{again:,} do not parse as records (a damaged record header?) "
+                    f"and were skipped; reading resumed at the chunk at byte {again:,}",
+                    key=pos, chunks=1, nbytes=again - pos, messages=None,
+                )  # fmt: skip
+                last_chunk, run, pos = None, None, again
+                continue
             if opcode == OP_CHUNK:
                 run = None
                 try:
@@ -275,6 +283,30 @@ class McapLayout:
                     run = None
             pos = end
         return "end of file"
+
+    def _resync(self, pos: int, stop: int) -> int | None:
+        """The next offset after ``pos`` where a whole, plausible chunk record starts, if any.
+
+        Plausible: its header parses, names a known compression, its data fills the record exactly,
+        and it ends at ``stop`` or where another record header parses.
+        """
+        mm = self._mm
+        at = pos + 1
+        while (at := mm.find(b"\x06", at, stop)) >= 0:
+            try:
+                _, body, end = record_header(mm, at, stop)
+                ref = read_chunk_header(mm, at, body, end)
+                if (
+                    ref.compression in ("", "zstd", "lz4")
+                    and ref.data_offset + ref.data_length == end
+                    and ref.uncompressed_size <= MAX_CHUNK
+                    and (end == stop or 0 < record_header(mm, end, stop)[0] <= OP_DATA_END)
+                ):
+                    return at
+            except MalformedError:
+                pass
+            at += 1
+        return None
 
     def _cut_inside(self, pos: int, stop: int) -> None:
         """The file ends (or turns to garbage) inside the record at ``pos``."""
