@@ -92,9 +92,10 @@ def path_cells(path: FloatArray, grid: Grid) -> tuple[NDArray[np.int64], NDArray
     # a point inside each piece between crossings, and the end points themselves
     mid_t = np.concatenate([0.5 * (t[1:] + t[:-1])[same], np.zeros(n), np.ones(n)])
     mid_seg = np.concatenate([segment[1:][same], np.arange(n), np.arange(n)])
-    points = u0[mid_seg] + mid_t[:, None] * (u1[mid_seg] - u0[mid_seg])
-    row, col, inside = grid.cell_index(points * grid.resolution + grid.origin)
-    flat = np.unique(row[inside] * grid.cells + col[inside])
+    # cells straight from grid units: converting back to metres could round across a boundary
+    cell = np.floor(u0[mid_seg] + mid_t[:, None] * (u1[mid_seg] - u0[mid_seg])).astype(np.int64)
+    inside = ((cell >= 0) & (cell < grid.cells)).all(axis=1)
+    flat = np.unique(cell[inside, 1] * grid.cells + cell[inside, 0])
     return flat // grid.cells, flat % grid.cells
 
 

@@ -12,7 +12,8 @@ from sonarcal.grid import Grid
 from sonarcal.labelling import _liang_barsky, label_path, path_cells, swept_cells
 
 GRID = Grid(cells=16, resolution=0.25)
-coord = st.floats(-3.0, 3.0, allow_nan=False)
+# micrometre coordinates: at 1e-16 m from a grid line, rounding (not geometry) decides the cell
+coord = st.floats(-3.0, 3.0, allow_nan=False).map(lambda v: round(v, 6))
 polyline = st.lists(st.tuples(coord, coord), min_size=1, max_size=6).map(np.array)
 
 

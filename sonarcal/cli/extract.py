@@ -1,17 +1,103 @@
-"""`sonarcal extract`: not yet available (its issue has not landed)."""
+"""``sonarcal extract``: (s, G_bin) samples from ROS 2 range logs."""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
 
-from ..errors import SonarcalError
-from ._app import app, friendly
+from ..extract import ExtractOptions, extract_samples, samples_meta
+from ..grid import Grid
+from ..labelling import Footprint
+from ..outputs import check_output
+from ..samples import save_samples
+from ._app import app, friendly, print_json, print_table, progress_bar, warn
 
-_EXTRA = {"allow_extra_args": True, "ignore_unknown_options": True}
 
-
-@app.command("extract", context_settings=_EXTRA)
+@app.command("extract")
 @friendly
-def extract_command(ctx: typer.Context) -> None:
-    """Not yet available."""
-    raise SonarcalError("`sonarcal extract` is not yet available in this version")
+def extract_command(
+    logs: Annotated[
+        list[Path], typer.Argument(help="MCAP files or rosbag2 folders, appended in order.")
+    ],
+    output: Annotated[Path, typer.Option("-o", "--output", help="The samples file to write.")],
+    range_topic: Annotated[str, typer.Option("--range-topic", help="sensor_msgs/Range topic.")] = (
+        "/sonar/range"
+    ),
+    odom_topic: Annotated[str, typer.Option("--odom-topic", help="nav_msgs/Odometry topic.")] = (
+        "/odom"
+    ),
+    contact_topic: Annotated[
+        str, typer.Option("--contact-topic", help="Bumper topic (see docs/extract.md for types).")
+    ] = "/bumper/contact",
+    cells: Annotated[
+        int, typer.Option("--cells", min=2, max=1024, help="Grid cells per side.")
+    ] = 16,
+    resolution: Annotated[
+        float, typer.Option("--resolution", min=0.001, help="Cell size, metres.")
+    ] = 0.25,
+    free_footprint: Annotated[
+        str,
+        typer.Option(
+            "--free-footprint", help="Free the cells the centre crosses or the body sweeps."
+        ),
+    ] = "center",
+    robot_radius: Annotated[
+        float,
+        typer.Option(
+            "--robot-radius", min=0.0, help="Robot radius for contacts without a point, m."
+        ),
+    ] = 0.25,
+    max_is_no_echo: Annotated[
+        bool, typer.Option("--max-is-no-echo", help="Readings equal to max_range mean no echo.")
+    ] = False,
+    max_gap: Annotated[
+        float, typer.Option("--max-gap", min=0.0, help="Longest odometry gap inside a path, s.")
+    ] = 1.0,
+    strict: Annotated[bool, typer.Option("--strict", help="Refuse damaged logs.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+) -> None:
+    """Extract sense-and-drive samples (a reading and its labelled grid) from logs."""
+    if free_footprint not in ("center", "body"):
+        raise typer.BadParameter("must be 'center' or 'body'", param_hint="--free-footprint")
+    footprint: Footprint = "center" if free_footprint == "center" else "body"
+    check_output(output, force=force)
+    options = ExtractOptions(
+        range_topic=range_topic,
+        odom_topic=odom_topic,
+        contact_topic=contact_topic,
+        grid=Grid(cells, resolution),
+        footprint=footprint,
+        robot_radius=robot_radius,
+        max_is_no_echo=max_is_no_echo,
+        max_gap_s=max_gap,
+        strict=strict,
+    )
+    with progress_bar("extracting", enabled=not as_json) as progress:
+        result = extract_samples(logs, options, progress=progress)
+    save_samples(output, result.samples, meta=samples_meta(logs, options, result), force=force)
+    warn(result.warnings)
+    summary = {"output": str(output), **result.summary}
+    if as_json:
+        print_json(summary)
+        return
+    dropped = result.summary["dropped"]
+    print_table(
+        f"extracted {output}",
+        [
+            ("samples", summary["samples"]),
+            ("samples ending in a hit", summary["hits"]),
+            ("free labels", summary["free_labels"]),
+            ("hit labels", summary["hit_labels"]),
+            ("no-echo readings (+inf)", summary["no_echo"]),
+            ("too-close readings (-inf)", summary["too_close"]),
+            ("dropped: NaN", dropped["nan"]),
+            ("dropped: outside limits", dropped["out_of_limits"]),
+            ("dropped: no odometry", dropped["no_odometry"]),
+            ("dropped: out of order", dropped["out_of_order"]),
+            ("paths cut by odometry gaps", summary["paths_cut_by_gaps"]),
+            ("chunks lost to damage", summary["damage"]["chunks_lost"]),
+        ],
+    )
