@@ -83,7 +83,9 @@ class Walk:
         self.ok = np.ones(len(base), bool)
         self.wanted = wanted
         self.dmin = int(dlen.min()) if len(dlen) else 0
+        self.base_max = int(base.max()) if len(base) else 0
         self.values: dict[tuple[str, ...], Any] = {}
+        self.deferred: list[tuple[tuple[str, ...], int, str, int]] = []
 
     # positions are relative to the end of the encapsulation header; rows=None means every message
 
@@ -102,29 +104,59 @@ class Walk:
         else:
             self.ok[rows[bad]] = False
 
+    def _convert(self, raw: np.ndarray, base_type: str, count: int) -> np.ndarray:
+        """``(k, size)`` contiguous bytes as ``(k,)`` values (``(k, count)`` for arrays)."""
+        dtype = np.dtype(self.order + DTYPE[base_type])
+        values: np.ndarray = raw.view(dtype)
+        if base_type == "bool":
+            values = values != 0
+        elif not dtype.isnative:
+            values = values.astype(dtype.newbyteorder("="))
+        return values if count > 1 else values[:, 0]
+
+    def _gather(self, rows: np.ndarray | None, pos: Pos, size: int) -> np.ndarray:
+        """``(k, size)`` bytes at ``pos`` of each message (clipped into the buffer)."""
+        base = self.base if rows is None else self.base[rows]
+        starts = base + pos
+        limit = len(self.buf) - size
+        top = self.base_max + pos if rows is None and isinstance(pos, int) else None
+        if len(starts) and (top if top is not None else int(np.max(starts))) > limit:
+            starts = np.minimum(starts, max(limit, 0))
+        if size == 1:
+            single: np.ndarray = self.buf[starts][:, None]
+            return single
+        return byte_rows(self.buf, starts, size)
+
     def _read(
         self, rows: np.ndarray | None, pos: Pos, base_type: str, count: int = 1
     ) -> np.ndarray:
         size = SIZE[base_type] * count
         self._check(rows, pos + size)
-        base = self.base if rows is None else self.base[rows]
-        starts = base + pos
-        limit = len(self.buf) - size
-        if len(starts) and int(np.max(starts)) > limit:
-            starts = np.minimum(starts, max(limit, 0))
-        if size == 1:
-            raw = self.buf[starts][:, None]
+        return self._convert(self._gather(rows, pos, size), base_type, count)
+
+    def _field(
+        self, rows: np.ndarray | None, pos: Pos, base_type: str, path: tuple[str, ...],
+        count: int = 1,
+    ) -> None:  # fmt: skip
+        """Read a wanted field; at a position all messages share, later and in one gather."""
+        if rows is None and isinstance(pos, int):
+            self._check(rows, pos + SIZE[base_type] * count)
+            self.deferred.append((path, pos, base_type, count))
         else:
-            span = _AR[size] if size in _AR else np.arange(size, dtype=np.int64)
-            raw = self.buf[starts[:, None] + span]
-        dtype = np.dtype(self.order + DTYPE[base_type])
-        values = raw.view(dtype)
-        if base_type == "bool":
-            values = values != 0
-        elif not dtype.isnative:
-            values = values.astype(dtype.newbyteorder("="))
-        result: np.ndarray = values if count > 1 else values[:, 0]
-        return result
+            self.values[path] = self._read(rows, pos, base_type, count)
+
+    def finish(self) -> None:
+        """Read the deferred fields: one gather of the byte span they cover."""
+        if not self.deferred:
+            return
+        lo = min(pos for _, pos, _, _ in self.deferred)
+        hi = max(pos + SIZE[t] * n for _, pos, t, n in self.deferred)
+        block = self._gather(None, lo, hi - lo)
+        for path, pos, base_type, count in self.deferred:
+            size = SIZE[base_type] * count
+            raw = np.ascontiguousarray(block[:, pos - lo : pos - lo + size])
+            self.values[path] = self._convert(raw, base_type, count)
+        self.deferred.clear()
 
     @staticmethod
     def _collapse(pos: Pos) -> Pos:
@@ -163,7 +195,7 @@ class Walk:
                     aligned = 1
                 elif detail[0] in SIZE:
                     if path in self.wanted:
-                        self.values[path] = self._read(rows, pos, detail[0])
+                        self._field(rows, pos, detail[0], path)
                     size = SIZE[detail[0]]
                     self._check(rows, pos + size)
                     pos, aligned = pos + size, size
@@ -192,10 +224,10 @@ class Walk:
                 raise UnsupportedError(sub[1][0])
             size = SIZE[sub[1][0]]
             if path in self.wanted:
-                self.values[path] = self._read(rows, pos, sub[1][0], n)
+                self._field(rows, pos, sub[1][0], path, n)
             for idx in range(n):
                 if (*path, str(idx)) in self.wanted:
-                    self.values[(*path, str(idx))] = self._read(rows, pos + idx * size, sub[1][0])
+                    self._field(rows, pos + idx * size, sub[1][0], (*path, str(idx)))
             self._check(rows, pos + n * size)
             return pos + n * size, size
         before, after = _align(sub, self.store), _align_after(sub, self.store)
@@ -253,6 +285,18 @@ class Walk:
         return self._collapse(pos), min(4, _align_after(sub, self.store))
 
 
+def byte_rows(buf: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
+    """``(k, width)`` copies of ``buf[starts[i] : starts[i] + width]`` (all inside ``buf``)."""
+    if width < 8 or width > len(buf):
+        span = _AR[width] if width in _AR else np.arange(width, dtype=np.int64)
+        gathered: np.ndarray = buf[starts[:, None] + span]
+        return gathered
+    # rows of an overlapping window view: one small copy per row, no index array
+    windows = np.ndarray((len(buf) - width + 1, width), np.uint8, buf, 0, (1, 1))
+    picked: np.ndarray = windows[starts]
+    return picked
+
+
 def strings(
     buf: np.ndarray, starts: np.ndarray, nbytes: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -267,8 +311,7 @@ def strings(
         if width == 0:
             out[sel] = ""
             continue
-        rows = np.arange(width, dtype=np.int64)
-        raw = np.ascontiguousarray(buf[starts[sel][:, None] + rows]).view(f"S{width}")[:, 0]
+        raw = np.ascontiguousarray(byte_rows(buf, starts[sel], width)).view(f"S{width}")[:, 0]
         try:
             out[sel] = raw.astype(f"<U{width}")
         except UnicodeDecodeError:

@@ -38,7 +38,6 @@ _MESSAGE_DTYPE = np.dtype(
     [("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"), ("lt", "<u8"), ("pt", "<u8")]
 )
 _PREFIX = 31
-_SPAN = np.arange(_PREFIX, dtype=np.int64)
 _ZSTD = zstandard.ZstdDecompressor()
 MAX_CHUNK = 4 * 2**30  # the most decompressed bytes a chunk may claim
 
@@ -179,7 +178,8 @@ def from_indexes(
     if offset.min() < 0 or int(offset.max()) + _PREFIX > size:
         return None
     buf = np.frombuffer(data, np.uint8)
-    rec = buf[offset[:, None] + _SPAN].view(_MESSAGE_DTYPE).reshape(-1)
+    rows = np.ndarray((size - _PREFIX + 1, _PREFIX), np.uint8, buf, 0, (1, 1))[offset]
+    rec = rows.view(_MESSAGE_DTYPE).reshape(-1)
     length = rec["len"].astype(np.int64)
     ends = offset + 9 + length
     if not (

@@ -199,6 +199,7 @@ def _walk_rows(
     )
     try:
         end = walk.struct(batch.msgtype, 0, (), None)
+        walk.finish()
     except UnsupportedError:
         return np.ones(len(rows), bool)
     walk.ok &= end + 3 >= dlen
@@ -210,6 +211,9 @@ def _walk_rows(
             text, bad = strings(batch.buffer, starts[keep], nbytes[keep])
             if bad.any():
                 walk.ok[np.nonzero(keep)[0][bad]] = False
+            if all_rows and walk.ok.all():
+                out[name] = text
+                continue
             if text.dtype.itemsize > out[name].dtype.itemsize:
                 out[name] = out[name].astype(text.dtype)
             out[name][rows[keep]] = text
