@@ -21,7 +21,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
 from sonarcal.errors import LogError
-from sonarcal.rosio import decode_fields, open_log
+from sonarcal.rosio import decode_fields, open_log, require_topics
 
 from .test_rosio_support import (
     JAZZY,
@@ -409,3 +409,16 @@ def test_damaged_chunk_header_in_a_file_without_summary_is_skipped(
         damage = log.damage
     assert damage.chunks_lost == 1
     assert f"bytes {bad.start:,}–{after.start:,} do not parse as records" in damage.notes[0]
+
+
+def test_damaged_file_describes_what_it_still_holds(intact: Facts, tmp_path: Path) -> None:
+    data, facts = intact
+    cut = (facts[6].start + facts[6].end) // 2
+    path = write(tmp_path, data[:cut])
+    kept = [m for c in facts[:6] for m in c.messages]
+    with open_log(path) as log:
+        assert log.time_range() == (min(t for _, t, _ in kept), max(t for _, t, _ in kept))
+        counts = {topic: info.count for topic, info in log.topics().items()}
+        assert counts == dict(Counter(topic for topic, _, _ in kept))
+        with pytest.raises(LogError, match=r"has no topic /scan .*\(the log is damaged: cut\.mcap"):
+            require_topics(log, {"range": "/scan"})
