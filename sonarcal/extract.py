@@ -259,7 +259,7 @@ def extract_samples(
             run = _LogExtraction(log, options, tree, totals)
             totals.parts.extend(run.run(report))
             damage = log.damage
-        if damage and options.strict:
+        if damage.data_lost and options.strict:
             raise LogError(f"{path} is damaged ({'; '.join(damage.notes)}); --strict refuses it")
         totals.add_damage(damage)
         totals.add_run(run)
