@@ -9,9 +9,7 @@ sonarcal's messages/s (simulation included) over the baseline's.
 from __future__ import annotations
 
 import io
-import statistics
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
@@ -19,18 +17,9 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 from rosbags.typesys import Stores, get_typestore
 
+from benchmarks._timing import median_seconds
 from sonarcal.sim.config import default_config
 from sonarcal.simlog import write_simulation_log
-
-
-def _timed(function: Any, repeats: int) -> tuple[float, Any]:
-    function()  # warm-up
-    times, result = [], None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = function()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), result
 
 
 def _decoded_messages(path: Path) -> list[tuple[str, str, int, Any]]:
@@ -76,9 +65,9 @@ def run(quick: bool = False) -> dict[str, Any]:
             _, messages = write_simulation_log(path, config, episodes=episodes, seed=0, force=True)
             return messages
 
-        seconds, messages = _timed(simulate, repeats)
+        seconds, messages = median_seconds(simulate, repeats)
         decoded = _decoded_messages(path)
-    base_seconds, base_messages = _timed(lambda: _serialise_and_write(decoded), repeats)
+    base_seconds, base_messages = median_seconds(lambda: _serialise_and_write(decoded), repeats)
     rate = messages / seconds
     base_rate = base_messages / base_seconds
     return {

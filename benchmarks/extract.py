@@ -1,0 +1,55 @@
+"""extract: messages/s of ``sonarcal extract`` against plain mcap iteration of the same file.
+
+The input is a simulated log (``sonarcal simulate`` defaults). The baseline is what any Python tool
+pays just to walk the file: ``mcap.reader.make_reader(f).iter_messages(log_time_order=False)``
+over every message, decoding nothing. sonarcal's figure includes reading, decoding the topics it
+needs, segmentation and labelling (not writing the npz). Ratio = sonarcal's messages/s over the
+baseline's, both counting every message in the file.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from mcap.reader import make_reader
+
+from benchmarks._timing import median_seconds
+from sonarcal.extract import ExtractOptions, extract_samples
+from sonarcal.sim.config import default_config
+from sonarcal.simlog import write_simulation_log
+
+
+def _iterate(path: Path) -> int:
+    with path.open("rb") as stream:
+        return sum(1 for _ in make_reader(stream).iter_messages(log_time_order=False))
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    """Measure; returns the ``extract`` entry of the benchmark JSON."""
+    episodes = 300 if quick else 1000
+    repeats = 3 if quick else 5
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "bench.mcap"
+        _, messages = write_simulation_log(path, default_config(), episodes=episodes, seed=0)
+        base_seconds, counted = median_seconds(lambda: _iterate(path), repeats)
+        seconds, result = median_seconds(lambda: extract_samples([path], ExtractOptions()), repeats)
+        size = path.stat().st_size
+    assert counted == messages
+    return {
+        "messages_per_s": messages / seconds,
+        "samples_per_s": len(result.samples) / seconds,
+        "baseline": {
+            "name": "mcap iter_messages(log_time_order=False), same file",
+            "messages_per_s": messages / base_seconds,
+        },
+        "ratio": base_seconds / seconds,
+        "input": {"episodes": episodes, "messages": messages, "bytes": size, "repeats": repeats},
+    }
+
+
+if __name__ == "__main__":
+    import json
+
+    print(json.dumps(run(quick=False), indent=2))
