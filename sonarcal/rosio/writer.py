@@ -1,4 +1,4 @@
-"""Writing ROS 2 MCAP logs: the plain ``mcap`` Writer with rosbags' schemas and CDR.
+"""Writing ROS 2 MCAP logs: rosbags' schemas and CDR in a batch MCAP writer.
 
 Profile ``ros2``; ``ros2msg`` schemas with their full dependency text (as rosbag2 writes them);
 ``cdr`` channels carrying ``offered_qos_profiles`` (required by the MCAP ros2 profile, left out by
@@ -12,9 +12,11 @@ from collections.abc import Mapping, Sequence
 from typing import IO, Any
 
 import numpy as np
-from mcap.writer import CompressionType, Writer
 from numpy.typing import NDArray
 from rosbags.typesys import Stores, get_typestore
+
+from .._version import __version__
+from ._mcapwriter import BatchMcapWriter
 
 _QOS = (
     "- history: 1\n  depth: {depth}\n  reliability: 1\n  durability: {durability}\n"
@@ -41,19 +43,13 @@ class LogWriter:
     """
 
     def __init__(
-        self,
-        stream: IO[bytes],
-        *,
-        typestore: Any | None = None,
-        chunk_size: int = 1 << 20,
-        compression: CompressionType = CompressionType.ZSTD,
+        self, stream: IO[bytes], *, typestore: Any | None = None, chunk_size: int = 1 << 20
     ):
         self.typestore = typestore if typestore is not None else default_typestore()
-        self._writer = Writer(stream, chunk_size=chunk_size, compression=compression)
-        self._writer.start(profile="ros2", library="sonarcal")
+        self._writer = BatchMcapWriter(stream, chunk_size=chunk_size)
+        self._writer.start(profile="ros2", library=f"sonarcal {__version__}")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self._sequence: dict[int, int] = {}
         self.messages_written = 0
 
     def channel(self, topic: str, msgtype: str, *, latched: bool = False) -> int:
@@ -62,21 +58,13 @@ class LogWriter:
             return self._channels[topic]
         if msgtype not in self._schemas:
             text, _ = self.typestore.generate_msgdef(msgtype, ros_version=2)
-            self._schemas[msgtype] = self._writer.register_schema(
-                name=msgtype, encoding="ros2msg", data=text.encode()
-            )
+            self._schemas[msgtype] = self._writer.register_schema(msgtype, "ros2msg", text.encode())
         metadata = {
             "offered_qos_profiles": QOS_LATCHED if latched else QOS_VOLATILE,
             "topic_type_hash": self.typestore.hash_rihs01(msgtype),
         }
-        channel_id = self._writer.register_channel(
-            topic=topic,
-            message_encoding="cdr",
-            schema_id=self._schemas[msgtype],
-            metadata=metadata,
-        )
+        channel_id = self._writer.register_channel(topic, "cdr", self._schemas[msgtype], metadata)
         self._channels[topic] = channel_id
-        self._sequence[channel_id] = 0
         return channel_id
 
     def write(
@@ -86,12 +74,8 @@ class LogWriter:
         payloads: Sequence[bytes],
     ) -> None:
         """Write messages of one channel; ``header.stamp`` is expected to equal the log time."""
-        add = self._writer.add_message
-        sequence = self._sequence[channel_id]
-        for time_ns, payload in zip(np.asarray(log_time_ns).tolist(), payloads, strict=True):
-            sequence += 1
-            add(channel_id, log_time=time_ns, data=payload, publish_time=time_ns, sequence=sequence)
-        self._sequence[channel_id] = sequence
+        times = np.asarray(log_time_ns, dtype=np.int64)
+        self._writer.add_messages(np.full(times.shape, channel_id), times, payloads)
         self.messages_written += len(payloads)
 
     def write_interleaved(
@@ -102,19 +86,8 @@ class LogWriter:
     ) -> None:
         """Write messages of several channels in log-time order (stable for equal times)."""
         order = np.argsort(log_time_ns, kind="stable")
-        add = self._writer.add_message
-        sequence = self._sequence
-        for channel_id, time_ns, index in zip(
-            channel_ids[order].tolist(), log_time_ns[order].tolist(), order.tolist(), strict=True
-        ):
-            sequence[channel_id] += 1
-            add(
-                channel_id,
-                log_time=time_ns,
-                data=payloads[index],
-                publish_time=time_ns,
-                sequence=sequence[channel_id],
-            )
+        ordered = [payloads[i] for i in order.tolist()]
+        self._writer.add_messages(channel_ids[order], log_time_ns[order], ordered)
         self.messages_written += len(payloads)
 
     def serialize(self, message: Any, msgtype: str) -> bytes:
