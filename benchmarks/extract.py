@@ -9,6 +9,8 @@ baseline's, both counting every message in the file.
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -26,6 +28,37 @@ def _iterate(path: Path) -> int:
         return sum(1 for _ in make_reader(stream).iter_messages(log_time_order=False))
 
 
+_PEAK_RSS = """
+import resource, sys
+from pathlib import Path
+from sonarcal.extract import ExtractOptions, extract_samples
+extract_samples([Path(sys.argv[1])], ExtractOptions())
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+"""
+
+
+def _peak_rss_mb(path: Path) -> float:
+    """Peak RSS of a fresh process extracting ``path``, MiB."""
+    child = subprocess.run(
+        [sys.executable, "-c", _PEAK_RSS, str(path)], capture_output=True, text=True, check=True
+    )
+    return float(child.stdout.split()[-1])
+
+
+def memory(folder: Path, episodes: int) -> dict[str, Any]:
+    """Streaming check: peak RSS on a log 4× larger stays within 1.5× (target)."""
+    small, large = folder / "small.mcap", folder / "large.mcap"
+    write_simulation_log(small, default_config(), episodes=episodes, seed=1)
+    write_simulation_log(large, default_config(), episodes=4 * episodes, seed=1)
+    small_mb, large_mb = _peak_rss_mb(small), _peak_rss_mb(large)
+    return {
+        "episodes": [episodes, 4 * episodes],
+        "bytes": [small.stat().st_size, large.stat().st_size],
+        "peak_rss_mb": [small_mb, large_mb],
+        "ratio": large_mb / small_mb,
+    }
+
+
 def run(quick: bool = False) -> dict[str, Any]:
     """Measure; returns the ``extract`` entry of the benchmark JSON."""
     episodes = 300 if quick else 1000
@@ -36,6 +69,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         base_seconds, counted = median_seconds(lambda: _iterate(path), repeats)
         seconds, result = median_seconds(lambda: extract_samples([path], ExtractOptions()), repeats)
         size = path.stat().st_size
+        rss = memory(Path(folder), 250 if quick else 1000)
     assert counted == messages
     return {
         "messages_per_s": messages / seconds,
@@ -46,6 +80,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         },
         "ratio": base_seconds / seconds,
         "input": {"episodes": episodes, "messages": messages, "bytes": size, "repeats": repeats},
+        "memory": rss,
     }
 
 

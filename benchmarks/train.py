@@ -85,6 +85,14 @@ def _measure(quick: bool) -> dict[str, Any]:
         result["delta"]["seconds_to_delta_best"],
     )
     result["ratio_to_same_loss"] = None if not (fast_s and delta_s) else delta_s / fast_s
+    # the suite's common keys: the rate with its unit, the baseline and the ratio
+    result["seconds"] = result["fast"]["seconds_to_best"]
+    result["baseline"] = {
+        "name": "the paper's delta rule to the same validation loss",
+        "seconds": delta_s,
+        "fast_seconds_to_the_same_loss": fast_s,
+    }
+    result["ratio"] = result["ratio_to_same_loss"]
     result["targets"] = {
         "fast_within_0.1%_of_best_in_1s": (result["fast"]["seconds_to_best"] or np.inf) <= 1.0,
         "fast_20x_faster_than_delta_to_same_loss": (result["ratio_to_same_loss"] or 0.0) >= 20.0,
