@@ -124,8 +124,11 @@ def _format(value: Any) -> str:
 
 @contextlib.contextmanager
 def progress_bar(description: str, *, enabled: bool = True) -> Iterator[ProgressFn]:
-    """A rich progress bar on stderr, yielded as a core :data:`ProgressFn`."""
-    if not enabled:
+    """A rich progress bar on stderr, yielded as a core :data:`ProgressFn`.
+
+    Shown only when stderr is a terminal, so logs and pipes get no control characters.
+    """
+    if not (enabled and stderr.is_terminal):
         yield no_progress
         return
     columns = (
