@@ -287,7 +287,8 @@ def _sensor_limits(totals: _Totals, warnings: list[str]) -> SensorLimits:
 def _result(paths: list[Path], options: ExtractOptions, totals: _Totals) -> ExtractResult:
     if not totals.limits:
         inputs = ", ".join(map(str, paths))
-        raise LogError(f"no valid range readings on {options.range_topic} in {inputs}")
+        damage = f" (damaged: {'; '.join(totals.damage_notes)})" if totals.damage_notes else ""
+        raise LogError(f"no valid range readings on {options.range_topic} in {inputs}{damage}")
     cells = options.grid.cells
     parts = totals.parts
     time_ns = np.concatenate([p.time_ns for p in parts])

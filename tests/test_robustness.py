@@ -1,0 +1,301 @@
+"""Damaged, hostile and odd inputs through the real CLI: clean errors, counted losses, no leftovers.
+
+Most cases run ``python -m sonarcal`` in a subprocess and check the exit code, that no traceback
+was printed, what the warning says, and that no output (or temporary file) is left on failure.
+"""
+
+from __future__ import annotations
+
+import errno
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from sonarcal.errors import SonarcalError
+from sonarcal.extract import ExtractOptions, extract_samples
+from sonarcal.npzfile import write_npz
+from sonarcal.samples import load_samples
+from tests.conftest import assert_clean_error, run_sonarcal
+
+KINDS = {
+    1: "header",
+    2: "footer",
+    3: "schema",
+    4: "channel",
+    6: "chunk",
+    7: "message index",
+    8: "chunk index",
+    11: "statistics",
+    12: "metadata",
+    13: "metadata index",
+    14: "summary offset",
+    15: "data end",
+}
+
+
+def records(data: bytes) -> list[tuple[str, int, int]]:
+    """(kind, start, end) of every top-level record of an MCAP file (a small test oracle)."""
+    out, pos = [], 8
+    while pos + 9 <= len(data) - 8:
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        out.append((KINDS.get(opcode, str(opcode)), pos, pos + 9 + length))
+        pos += 9 + length
+    return out
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("robust") / "log.mcap"
+    result = run_sonarcal("simulate", "-o", path, "--episodes", 40, "--seed", 11)
+    assert result.returncode == 0, result.stderr
+    return path
+
+
+@pytest.fixture(scope="module")
+def intact(log: Path) -> np.ndarray:
+    return extract_samples([log], ExtractOptions()).samples.stamps
+
+
+def _no_leftovers(folder: Path, *keep: str) -> None:
+    names = sorted(p.name for p in folder.iterdir())
+    assert names == sorted(keep), names
+
+
+def test_truncation_inside_every_record_kind(log: Path, intact: np.ndarray, tmp_path: Path) -> None:
+    data = log.read_bytes()
+    spans = records(data)
+    seen: dict[str, tuple[int, int]] = {}
+    for kind, start, end in spans:
+        seen.setdefault(kind, (start, end))
+    assert {
+        "header",
+        "schema",
+        "channel",
+        "metadata",
+        "chunk",
+        "message index",
+        "data end",
+        "statistics",
+        "chunk index",
+        "summary offset",
+        "footer",
+    } <= set(seen)
+    first_chunk_end = seen["chunk"][1]
+    for kind, (start, end) in sorted(seen.items(), key=lambda item: item[1]):
+        cut = tmp_path / f"cut-{kind.replace(' ', '_')}.mcap"
+        cut.write_bytes(data[: (start + end) // 2])
+        out = tmp_path / "out" / f"{kind}.npz"
+        out.parent.mkdir(exist_ok=True)
+        result = run_sonarcal("extract", cut, "-o", out)
+        assert "Traceback" not in result.stderr, (kind, result.stderr)
+        if result.returncode == 0:
+            got = load_samples(out)
+            assert len(got) <= len(intact)
+            np.testing.assert_array_equal(got.stamps, intact[: len(got)])
+            if len(got) < len(intact):
+                assert "warning: damaged input:" in result.stderr, kind
+        else:  # no complete chunk before the cut: one clear line saying so, no file
+            error = assert_clean_error(result)
+            assert not out.exists()
+            assert start < first_chunk_end, (kind, error)
+            assert "damaged" in error or "MCAP" in error, error
+
+
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(fraction=st.floats(0.0, 1.0))
+def test_any_truncation_yields_exactly_the_readings_of_complete_chunks(
+    log: Path, intact: np.ndarray, tmp_path: Path, fraction: float
+) -> None:
+    data = log.read_bytes()
+    cut_at = int(8 + fraction * (len(data) - 8))
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:cut_at])
+    complete_end = max(
+        (end for kind, _, end in records(data) if kind == "chunk" and end <= cut_at), default=0
+    )
+    # readings (stamps) inside chunks that end before the cut
+    starts = [(s, e) for kind, s, e in records(data) if kind == "chunk"]
+    chunk_times = _chunk_time_ranges(data, starts)
+    expected = sum(
+        int(np.count_nonzero((intact * 1e9 >= lo) & (intact * 1e9 <= hi)))
+        for (s, e), (lo, hi) in zip(starts, chunk_times, strict=True)
+        if e <= complete_end
+    )
+    if expected == 0:
+        with pytest.raises(SonarcalError):
+            extract_samples([cut], ExtractOptions())
+        return
+    got = extract_samples([cut], ExtractOptions()).samples
+    assert len(got) == expected
+    np.testing.assert_array_equal(got.stamps, intact[:expected])
+
+
+def _chunk_time_ranges(data: bytes, spans: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    return [struct.unpack_from("<QQ", data, start + 9) for start, _ in spans]
+
+
+@settings(
+    max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(position=st.floats(0.0, 1.0), value=st.integers(1, 255))
+def test_a_flipped_byte_anywhere_is_salvaged_or_refused_cleanly(
+    log: Path, intact: np.ndarray, tmp_path: Path, position: float, value: int
+) -> None:
+    data = bytearray(log.read_bytes())
+    data[int(position * (len(data) - 1))] ^= value
+    flipped = tmp_path / "flipped.mcap"
+    flipped.write_bytes(bytes(data))
+    out = tmp_path / "flipped.npz"
+    out.unlink(missing_ok=True)
+    result = run_sonarcal("extract", flipped, "-o", out)
+    assert "Traceback" not in result.stderr
+    if result.returncode == 0:
+        assert len(load_samples(out)) <= len(intact)
+    else:
+        assert_clean_error(result)
+        assert not out.exists()
+
+
+def test_strict_refuses_damage_and_writes_nothing(log: Path, tmp_path: Path) -> None:
+    data = log.read_bytes()
+    chunk = [r for r in records(data) if r[0] == "chunk"][2]
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: (chunk[1] + chunk[2]) // 2])
+    error = assert_clean_error(run_sonarcal("extract", cut, "-o", tmp_path / "s.npz", "--strict"))
+    assert "damaged" in error
+    _no_leftovers(tmp_path, "cut.mcap")
+
+
+@pytest.mark.parametrize(
+    ("name", "content", "message"),
+    [
+        ("empty.mcap", b"", "empty"),
+        ("text.mcap", b"this is not a log\n", "not an MCAP file"),
+        ("bag", None, "without metadata.yaml"),
+    ],
+)
+def test_files_that_are_not_logs(
+    tmp_path: Path, name: str, content: bytes | None, message: str
+) -> None:
+    target = tmp_path / name
+    if content is None:
+        target.mkdir()
+    else:
+        target.write_bytes(content)
+    error = assert_clean_error(run_sonarcal("extract", target, "-o", tmp_path / "s.npz"))
+    assert message in error
+    assert not (tmp_path / "s.npz").exists()
+
+
+def test_an_mcap_of_another_profile_is_refused(tmp_path: Path) -> None:
+    from mcap.writer import Writer
+
+    path = tmp_path / "json.mcap"
+    with path.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="", library="test")
+        schema = writer.register_schema("Foo", "jsonschema", b"{}")
+        channel = writer.register_channel("/sonar/range", "json", schema)
+        writer.add_message(channel, log_time=1, data=b"{}", publish_time=1)
+        writer.finish()
+    error = assert_clean_error(run_sonarcal("extract", path, "-o", tmp_path / "s.npz"))
+    assert "ros2" in error or "cdr" in error
+
+
+def test_crafted_object_array_is_refused_by_every_reader(tmp_path: Path) -> None:
+    evil = tmp_path / "evil.npz"
+    np.savez(
+        evil,
+        meta=np.array('{"kind": "samples", "format_version": 1}'),
+        ranges=np.array([object()], dtype=object),
+    )
+    for args in (("train", evil, "-o", tmp_path / "m.npz"), ("evaluate", evil, evil)):
+        error = assert_clean_error(run_sonarcal(*args))
+        assert "object array" in error or "pickle" in error
+
+
+def test_samples_without_labels_cannot_train(tmp_path: Path) -> None:
+    samples = tmp_path / "unlabelled.npz"
+    write_npz(
+        samples,
+        {
+            "ranges": np.ones(5, np.float32),
+            "labels": np.full((5, 16, 16), -1, np.int8),
+            "stamps": np.arange(5.0),
+        },
+        {
+            "kind": "samples",
+            "format_version": 1,
+            "grid": {"cells": 16, "resolution": 0.25},
+            "sensor": {"min_range": 0.15, "max_range": 5.0, "field_of_view": None},
+        },
+        force=False,
+    )
+    error = assert_clean_error(run_sonarcal("train", samples, "-o", tmp_path / "m.npz"))
+    assert "label" in error
+    _no_leftovers(tmp_path, "unlabelled.npz")
+
+
+@pytest.mark.parametrize(
+    ("toml", "key"),
+    [
+        ("[sonar]\nbeam_widht = 0.5\n", "sonar.beam_widht"),
+        ("[drive]\nsegments = 'five'\n", "drive.segments"),
+        ("[robot]\nradius = -1.0\n", "robot.radius"),
+        ("[nonsense]\nx = 1\n", "nonsense"),
+        ("not toml [", "TOML"),
+    ],
+)
+def test_bad_configs_name_the_key(tmp_path: Path, toml: str, key: str) -> None:
+    config = tmp_path / "c.toml"
+    config.write_text(toml)
+    error = assert_clean_error(
+        run_sonarcal("simulate", "-o", tmp_path / "x.mcap", "--config", config)
+    )
+    assert key in error
+    _no_leftovers(tmp_path, "c.toml")
+
+
+def test_a_full_disk_is_a_clear_error_and_leaves_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from typer.testing import CliRunner
+
+    from sonarcal.cli import app
+    from sonarcal.rosio import _mcapwriter
+
+    written = {"bytes": 0}
+    original = _mcapwriter.BatchMcapWriter._write
+
+    def filling_up(self: _mcapwriter.BatchMcapWriter, data: bytes) -> None:
+        written["bytes"] += len(data)
+        if written["bytes"] > 200_000:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        original(self, data)
+
+    monkeypatch.setattr(_mcapwriter.BatchMcapWriter, "_write", filling_up)
+    result = CliRunner().invoke(
+        app, ["simulate", "-o", str(tmp_path / "x.mcap"), "--episodes", "200"]
+    )
+    assert result.exit_code == 1
+    assert "no space left" in result.output
+    _no_leftovers(tmp_path)
+
+
+def test_same_seed_gives_byte_identical_samples_and_models(log: Path, tmp_path: Path) -> None:
+    for name in ("a", "b"):
+        assert run_sonarcal("extract", log, "-o", tmp_path / f"{name}.npz").returncode == 0
+        assert (
+            run_sonarcal(
+                "train", tmp_path / f"{name}.npz", "-o", tmp_path / f"m{name}.npz"
+            ).returncode
+            == 0
+        )
+    assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
+    assert (tmp_path / "ma.npz").read_bytes() == (tmp_path / "mb.npz").read_bytes()
