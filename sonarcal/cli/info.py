@@ -1,17 +1,247 @@
-"""`sonarcal info`: not yet available (its issue has not landed)."""
+"""``sonarcal info``: what a log, samples, model or grids file holds."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Annotated, Any
+
 import typer
+from rich.markup import escape
+from rich.table import Table
 
-from ..errors import SonarcalError
-from ._app import app, friendly
-
-_EXTRA = {"allow_extra_args": True, "ignore_unknown_options": True}
+from ..info import describe
+from ._app import app, friendly, print_json, print_table, stdout, warn
 
 
-@app.command("info", context_settings=_EXTRA)
+@app.command("info")
 @friendly
-def info_command(ctx: typer.Context) -> None:
-    """Not yet available."""
-    raise SonarcalError("`sonarcal info` is not yet available in this version")
+def info_command(
+    path: Annotated[
+        Path,
+        typer.Argument(
+            metavar="FILE",
+            help="A log (.mcap, .db3, rosbag2 folder), samples, model or grids file.",
+        ),
+    ],
+    json_output: Annotated[
+        bool, typer.Option("--json", help="Print everything as one JSON object.")
+    ] = False,
+) -> None:
+    """Say what a file holds: a log's topics, sensors and damage; samples' labels; a model's
+    hyper-parameters and scores; a grids file's maps."""
+    info = describe(path)
+    if json_output:
+        print_json(info)
+        return
+    kind = info["kind"]
+    if kind == "samples":
+        _print_samples(info)
+    elif kind == "model":
+        _print_model(info)
+    else:
+        _print_log(info)
+
+
+def _table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
+    table = Table(title=escape(title), title_justify="left")
+    for i, name in enumerate(columns):
+        if i == 0:
+            table.add_column(name, style="bold", no_wrap=True)
+        else:
+            table.add_column(name, justify="right")
+    for row in rows:
+        table.add_row(*(escape(_cell(v)) for v in row))
+    stdout.print(table)
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, int):
+        return f"{value:,}"
+    return str(value)
+
+
+def _print_log(info: Mapping[str, Any]) -> None:
+    what = "grids file" if info["kind"] == "grids" else "log"
+    rows: list[tuple[str, Any]] = [
+        ("files", ", ".join(info["files"])),
+        ("size [bytes]", info["size_bytes"]),
+        ("start (log time)", info["start"] or "–"),
+        ("duration [s]", info["duration_s"]),
+    ]
+    sim = info["simulated"]
+    if sim:
+        rows.append(
+            (
+                "written by",
+                f"sonarcal {sim.get('sonarcal_version', '?')} {sim.get('command', '')} "
+                + " ".join(f"{k}={sim[k]}" for k in ("episodes", "seed") if k in sim),
+            )
+        )
+    print_table(f"{info['path']}: a {what}", rows)
+    _table(
+        "topics",
+        ("topic", "type", "messages", "rate [Hz]"),
+        [(t["topic"], t["type"], t["count"], t["rate_hz"]) for t in info["topics"]],
+    )
+    if info["sensors"]:
+        _table(
+            "range sensors",
+            (
+                "topic",
+                "frame",
+                "readings",
+                "limits [m]",
+                "FOV [°]",
+                "no echo",
+                "too close",
+                "invalid",
+            ),
+            [
+                (
+                    s["topic"],
+                    s["frame_id"],
+                    s["readings"],
+                    f"{s['min_range']:g}–{s['max_range']:g}",
+                    round(s["field_of_view"] * 57.29577951308232, 1),
+                    s["no_echo"],
+                    s["too_close"],
+                    s["nan"] + s["outside_limits"],
+                )
+                for s in info["sensors"]
+            ],
+        )
+    if info["odometry"] or info["contacts"]:
+        _table(
+            "odometry and bumpers",
+            ("topic", "what", "messages"),
+            [
+                (o["topic"], f"odometry {o['frame_id']} → {o['child_frame_id']}", o["count"])
+                for o in info["odometry"]
+            ]
+            + [(c["topic"], f"contacts ({c['type']})", c["count"]) for c in info["contacts"]],
+        )
+    if info["tf_static"]:
+        _table(
+            "static transforms (/tf_static)",
+            ("child", "parent", "x [m]", "y [m]", "yaw [rad]"),
+            [(t["child"], t["parent"], t["x"], t["y"], t["yaw"]) for t in info["tf_static"]],
+        )
+    if info["maps"]:
+        _table(
+            "occupancy grids",
+            ("topic", "maps", "frame", "last size [cells]", "resolution [m]", "known"),
+            [
+                (
+                    m["topic"],
+                    m["count"],
+                    ", ".join(m["frames"]),
+                    "–" if m["last"] is None else f"{m['last']['width']}×{m['last']['height']}",
+                    ", ".join(f"{r:g}" for r in m["resolutions"]),
+                    "–" if m["last"] is None else f"{m['last']['known_fraction']:.0%}",
+                )
+                for m in info["maps"]
+            ],
+        )
+    damage = info["damage"]
+    if damage["found"]:
+        lost = damage["messages_lost"]
+        stdout.print(
+            f"damage: {damage['chunks_lost']:,} chunk(s) lost, "
+            f"{'an unknown number of' if lost is None else f'{lost:,}'} message(s) lost",
+            markup=False,
+        )
+        warn(damage["notes"])
+    else:
+        stdout.print("damage: none found (every chunk was read and checked)", markup=False)
+    warn(info["notices"])
+    if info.get("extract_command"):
+        stdout.print(f"to extract samples: {info['extract_command']}", markup=False)
+
+
+def _print_samples(info: Mapping[str, Any]) -> None:
+    labels = info["labels"]
+    ranges = info["ranges_m"]
+    grid = info["grid"]
+    print_table(
+        f"{info['path']}: samples",
+        [
+            ("samples", info["samples"]),
+            ("grid", f"{grid['cells']}×{grid['cells']} cells of {grid['resolution']:g} m"),
+            (
+                "sensor limits [m]",
+                f"{info['sensor']['min_range']:g}–{info['sensor']['max_range']:g}",
+            ),
+            ("free labels", labels["free"]),
+            ("hit labels", labels["hit"]),
+            ("samples ending in a hit", info["samples_with_hit"]),
+            (
+                "labelled cells per sample (mean, max)",
+                f"{labels['per_sample_mean']:.1f}, {labels['per_sample_max']}",
+            ),
+            ("hits among labelled cells", f"{labels['hit_fraction_of_labelled']:.1%}"),
+            ("no-echo readings (+inf)", info["no_echo"]),
+            ("too-close readings (-inf)", info["too_close"]),
+            (
+                "finite ranges [m] (min, median, max)",
+                "–"
+                if ranges is None
+                else f"{ranges['min']:.2f}, {ranges['median']:.2f}, {ranges['max']:.2f}",
+            ),
+            ("time span [s]", info["time_span_s"]),
+            ("sources", ", ".join(s["path"] for s in info["sources"]) or "–"),
+        ],
+    )
+    _table(
+        "per range bin",
+        ("range", "samples", "free labels", "hit labels"),
+        [(b["range"], b["samples"], b["free"], b["hit"]) for b in info["per_range_bin"]],
+    )
+
+
+def _print_model(info: Mapping[str, Any]) -> None:
+    hyper = info["hyper_parameters"]
+    data = info["training_data"]
+    grid = info["grid"]
+    rows: list[tuple[str, Any]] = [
+        ("grid", f"{grid['cells']}×{grid['cells']} cells of {grid['resolution']:g} m"),
+        ("sensor limits [m]", f"{info['sensor']['min_range']:g}–{info['sensor']['max_range']:g}"),
+        ("network", f"{hyper.get('hidden')} hidden units, {hyper.get('optimizer')} optimiser"),
+        (
+            "ridge, steps",
+            f"{info['ridge']:.4g}, {info['steps']}"
+            if info["ridge"] is not None
+            else f"–, {info['steps']}",
+        ),
+        ("training samples", data["samples"]),
+        ("labelled cells", data["labelled_cells"]),
+        (
+            "training / validation samples",
+            f"{data['training_samples']:,} / {data['validation_samples']:,}"
+            if data["training_samples"] is not None
+            else "–",
+        ),
+        ("seed", data["seed"]),
+        ("samples sha256", (data["samples_sha256"] or "–")[:16]),
+        ("written by", f"sonarcal {info['sonarcal_version']}"),
+    ]
+    if info.get("adaptation"):
+        rows.append(("adapted at run time", "yes (see --json)"))
+    print_table(f"{info['path']}: a model", rows)
+    scores = info["scores"].get("validation") or info["scores"].get("training") or {}
+    which = "validation" if info["scores"].get("validation") else "training"
+    if scores:
+        _table(
+            f"{which} scores (lower is better)",
+            ("model", "Brier", "log-loss", "ECE"),
+            [(n, s["brier"], s["log_loss"], s["ece"]) for n, s in _network_first(scores)],
+        )
+
+
+def _network_first(scores: Mapping[str, Any]) -> list[tuple[str, Any]]:
+    order = ["network", "gaussian", "histogram", "prior"]
+    return sorted(scores.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order else 9)
