@@ -62,7 +62,8 @@ def detect_kind(path: Path) -> Kind:
             f"{path} is an .npz file but not a sonarcal samples or model file (kind={kind!r})"
         )
     raise InputError(
-        f"{path} is not a log (MCAP, .db3 or rosbag2 folder), samples, model or grids file"
+        f"{path} is not a log, samples, model or grids file (a log is an MCAP, a .db3 or a "
+        "rosbag2 folder)"
     )
 
 

@@ -1,0 +1,139 @@
+"""`sonarcal info`: the kind of a file from its bytes, and counts that agree with what made it."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from sonarcal.errors import InputError
+from sonarcal.info import describe, detect_kind
+from sonarcal.modelfile import save_model
+from sonarcal.samples import save_samples
+from sonarcal.sim.config import default_config, with_overrides
+from sonarcal.simlog import write_simulation_log
+from sonarcal.synthetic import synthetic_samples
+from sonarcal.training import train_model
+from tests.conftest import run_sonarcal
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    folder = tmp_path_factory.mktemp("info")
+    paths: dict[str, Any] = {"log": folder / "sim.mcap"}
+    cfg = with_overrides(default_config(), **{"world.world_every": 30})
+    stats, messages = write_simulation_log(paths["log"], cfg, episodes=60, seed=5)
+    paths["stats"], paths["messages"] = stats, messages
+    samples = synthetic_samples(500, rng=np.random.default_rng(0))
+    paths["samples"] = folder / "samples.npz"
+    save_samples(paths["samples"], samples, meta={"sources": [{"path": "x.mcap"}]}, force=False)
+    paths["model"] = folder / "model.npz"
+    save_model(paths["model"], train_model(samples, seed=0, epochs=3), force=False)
+    paths["samples_object"] = samples
+    return paths
+
+
+def test_a_simulated_log_counts_what_simulate_wrote(files: dict[str, Any]) -> None:
+    info = describe(files["log"])
+    stats = files["stats"]
+    assert info["kind"] == detect_kind(files["log"]) == "log"
+    counts = {t["topic"]: t["count"] for t in info["topics"]}
+    assert counts["/sonar/range"] == 60
+    assert counts["/bumper/contact"] == stats.collisions
+    assert counts["/ground_truth/map"] == stats.worlds == 2
+    assert sum(counts.values()) == files["messages"]
+    assert info["duration_s"] == pytest.approx(stats.duration, abs=0.2)
+    (sensor,) = info["sensors"]
+    assert (sensor["frame_id"], sensor["min_range"], sensor["max_range"]) == ("sonar", 0.15, 5.0)
+    assert sensor["readings"] == sensor["valid"] + sensor["no_echo"] == 60
+    assert sensor["no_echo"] == stats.no_echo
+    assert info["tf_static"] == [
+        {"parent": "base_link", "child": "sonar", "x": 0.0, "y": 0.0, "z": 0.0, "yaw": 0.0}
+    ]
+    assert info["odometry"][0]["child_frame_id"] == "base_link"
+    assert [m["topic"] for m in info["maps"]] == ["/ground_truth/map"]
+    assert info["maps"][0]["last"]["resolution"] == 0.05
+    assert info["simulated"]["episodes"] == 60
+    assert info["simulated"]["seed"] == 5
+    assert not info["damage"]["found"]
+    assert info["extract_command"] == f"sonarcal extract {files['log']} -o samples.npz"
+
+
+def test_a_cut_log_reports_its_damage(files: dict[str, Any], tmp_path: Path) -> None:
+    data = files["log"].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    info = describe(cut)
+    assert info["damage"]["found"]
+    assert info["damage"]["chunks_lost"] >= 1
+    assert "cut.mcap" in info["damage"]["notes"][0]
+    readings = {t["topic"]: t["count"] for t in info["topics"]}["/sonar/range"]
+    assert 0 < readings < 60
+    result = run_sonarcal("info", cut)
+    assert result.returncode == 0, result.stderr
+    assert "damage: " in result.stdout
+    assert "warning: cut.mcap: file ends at byte" in result.stderr
+
+
+def test_a_folder_of_mcap_files_is_a_log(files: dict[str, Any], tmp_path: Path) -> None:
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    shutil.copy(files["log"], bag / "bag_0.mcap")
+    info = describe(bag)
+    assert info["kind"] == "log"
+    assert info["files"] == [str(bag / "bag_0.mcap")]
+    assert any("metadata.yaml" in note for note in info["damage"]["notes"])
+
+
+def test_samples_counts_and_label_statistics(files: dict[str, Any]) -> None:
+    info = describe(files["samples"])
+    samples = files["samples_object"]
+    assert info["kind"] == "samples"
+    assert info["samples"] == 500
+    assert info["labels"]["free"] == int((samples.labels == 0).sum())
+    assert info["labels"]["hit"] == int((samples.labels == 1).sum())
+    total = info["labels"]["free"] + info["labels"]["hit"] + info["labels"]["unknown"]
+    assert total == samples.labels.size
+    assert info["no_echo"] == int(np.isposinf(samples.ranges).sum())
+    assert sum(b["samples"] for b in info["per_range_bin"]) == 500
+    assert sum(b["hit"] for b in info["per_range_bin"]) == info["labels"]["hit"]
+    assert info["sources"] == [{"path": "x.mcap"}]
+
+
+def test_model_hyper_parameters_and_scores(
+    files: dict[str, Any], invoke: Callable[..., Any]
+) -> None:
+    result = invoke("info", files["model"], "--json")
+    assert result.exit_code == 0, result.stderr
+    info = json.loads(result.stdout)
+    assert info["kind"] == "model"
+    assert info["hyper_parameters"]["hidden"] == 20
+    assert info["training_data"]["samples"] == 500
+    assert info["training_data"]["training_samples"] == 400
+    scores = info["scores"]["validation"]
+    assert scores["network"]["brier"] < scores["prior"]["brier"] == 0.25
+    text = invoke("info", files["model"]).stdout
+    assert "20 hidden units, fast optimiser" in text
+    assert text.index("network") < text.index("prior")
+
+
+def test_what_is_not_a_sonarcal_file_is_refused(tmp_path: Path, invoke: Callable[..., Any]) -> None:
+    plain = tmp_path / "plain.npz"
+    np.savez(plain, a=np.arange(3))
+    text = tmp_path / "notes.txt"
+    text.write_text("hello")
+    for path, message in (
+        (plain, "without a readable sonarcal meta"),
+        (text, "is not a log, samples, model or grids file"),
+        (tmp_path / "missing.mcap", "does not exist"),
+    ):
+        with pytest.raises(InputError, match=message):
+            detect_kind(path)
+        result = invoke("info", path)
+        assert result.exit_code == 1
+        assert result.stderr.startswith("error: ")
