@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -102,8 +103,13 @@ def write_robot_bag(
     store: Stores = Stores.ROS2_JAZZY,
     storage: StoragePlugin = StoragePlugin.MCAP,
     topics: tuple[str, str, str] = ("/robot/sonar_front", "/wheel_odom", "/bumper"),
+    edit: Callable[[list[tuple[str, str, int, Any]], Any], list[tuple[str, str, int, Any]]]
+    | None = None,
 ) -> Path:
-    """A rosbag2 folder written by rosbags' Writer: a scripted drive with one collision."""
+    """A rosbag2 folder written by rosbags' Writer: a scripted drive with one collision.
+
+    ``edit(messages, types)`` may change the (topic, type, log time, message) list before writing.
+    """
     typestore = robot_typestore(store)
     t = typestore.types
     range_topic, odom_topic, contact_topic = topics
@@ -167,6 +173,8 @@ def write_robot_bag(
         for time_ns, msg in _contact_messages(t, contact_type)
     ]
     messages.sort(key=lambda m: m[2])
+    if edit is not None:
+        messages = edit(messages, t)
     with BagWriter(folder, version=9, storage_plugin=storage) as writer:
         connections: dict[str, Any] = {}
         for topic, msgtype, time_ns, msg in messages:

@@ -299,3 +299,74 @@ def test_same_seed_gives_byte_identical_samples_and_models(log: Path, tmp_path: 
         )
     assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
     assert (tmp_path / "ma.npz").read_bytes() == (tmp_path / "mb.npz").read_bytes()
+
+
+# --- odd values in otherwise valid logs --------------------------------------------------------
+
+ODOM = "/wheel_odom"
+
+
+def _extract_bag(folder: Path, edit: object) -> tuple[object, object]:
+    from tests.test_extract import _options, write_robot_bag
+
+    bag = write_robot_bag(folder, edit=edit)  # type: ignore[arg-type]
+    result = extract_samples([bag], _options())
+    return result.samples, result
+
+
+def _cells(labels: np.ndarray, value: int) -> set[tuple[int, int]]:
+    return {(int(r), int(c)) for r, c in np.argwhere(labels == value)}
+
+
+def test_nan_and_duplicate_odometry_changes_nothing(tmp_path: Path) -> None:
+    from tests.test_extract import FREE_1, HIT_1
+
+    def edit(messages: list, t: object) -> list:
+        out = []
+        for topic, kind, time_ns, msg in messages:
+            out.append((topic, kind, time_ns, msg))
+            if topic == ODOM:
+                out.append((topic, kind, time_ns, msg))  # a duplicate stamp
+                broken = t["nav_msgs/msg/Odometry"](  # type: ignore[index]
+                    header=msg.header,
+                    child_frame_id=msg.child_frame_id,
+                    pose=t["geometry_msgs/msg/PoseWithCovariance"](  # type: ignore[index]
+                        pose=t["geometry_msgs/msg/Pose"](  # type: ignore[index]
+                            position=t["geometry_msgs/msg/Point"](x=float("nan"), y=0.0, z=0.0),  # type: ignore[index]
+                            orientation=msg.pose.pose.orientation,
+                        ),
+                        covariance=msg.pose.covariance,
+                    ),
+                    twist=msg.twist,
+                )
+                out.append((topic, kind, time_ns + 1, broken))
+        return out
+
+    samples, _ = _extract_bag(tmp_path / "bag", edit)
+    assert _cells(samples.labels[0], 0) == FREE_1  # type: ignore[attr-defined]
+    assert _cells(samples.labels[0], 1) == HIT_1  # type: ignore[attr-defined]
+
+
+def test_readings_without_motion_free_only_the_robots_cell(tmp_path: Path) -> None:
+    def edit(messages: list, t: object) -> list:
+        first = next(m for m in messages if m[0] == ODOM)
+        return [(m[0], m[1], m[2], first[3]) if m[0] == ODOM else m for m in messages]
+
+    samples, _ = _extract_bag(tmp_path / "bag", edit)
+    assert len(samples) == 2  # type: ignore[arg-type]
+    for labels in samples.labels:  # type: ignore[attr-defined]
+        assert _cells(labels, 0) == {(8, 7)}  # the centre sits 0.15 m behind the sensor
+    assert _cells(samples.labels[0], 1) == {(8, 8)}  # type: ignore[attr-defined]  # bumped at rest
+    assert _cells(samples.labels[1], 1) == set()  # type: ignore[attr-defined]
+
+
+def test_a_contact_after_the_odometry_ends_gives_no_hit(tmp_path: Path) -> None:
+    def edit(messages: list, t: object) -> list:
+        return [
+            m for m in messages if not (m[0] == ODOM and m[2] > 1_700_000_000 * 10**9 + 3 * 10**9)
+        ]
+
+    samples, result = _extract_bag(tmp_path / "bag", edit)
+    assert _cells(samples.labels[0], 1) == set()  # type: ignore[attr-defined]
+    assert len(samples) == 1  # type: ignore[arg-type]  # the second reading has no odometry
+    assert result.summary["dropped"]["no_odometry"] == 1  # type: ignore[attr-defined]
