@@ -1,17 +1,103 @@
-"""`sonarcal demo`: not yet available (its issue has not landed)."""
+"""``sonarcal demo``: simulate, extract, train, evaluate, convert and plot, into one folder."""
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
 import typer
+from rich.table import Table
 
-from ..errors import SonarcalError
-from ._app import app, friendly
+from ..demo import DemoOptions, DemoResult, run_demo
+from ._app import app, friendly, print_json, progress_bar, stdout, warn
 
-_EXTRA = {"allow_extra_args": True, "ignore_unknown_options": True}
+_METRICS = (("brier", "Brier"), ("log_loss", "log-loss"), ("ece", "ECE"))
 
 
-@app.command("demo", context_settings=_EXTRA)
+@app.command("demo")
 @friendly
-def demo_command(ctx: typer.Context) -> None:
-    """Not yet available."""
-    raise SonarcalError("`sonarcal demo` is not yet available in this version")
+def demo_command(
+    outdir: Annotated[
+        Path, typer.Argument(metavar="OUTDIR", help="Folder for everything the demo makes.")
+    ] = Path("sonarcal-demo"),
+    episodes: Annotated[
+        int, typer.Option(min=100, help="Episodes of the calibration run (random worlds).")
+    ] = DemoOptions.calibration_episodes,
+    test_episodes: Annotated[
+        int, typer.Option(min=50, help="Episodes of the test drive (the demo world).")
+    ] = DemoOptions.test_episodes,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite the outputs of an earlier demo in OUTDIR.")
+    ] = False,
+    json_output: Annotated[
+        bool, typer.Option("--json", help="Print the summary as one JSON object.")
+    ] = False,
+) -> None:
+    """Run the whole workflow on a simulated robot: calibration log, test drive, samples, model,
+    evaluation, fused grids and figures (about a minute)."""
+    options = DemoOptions(calibration_episodes=episodes, test_episodes=test_episodes)
+    start = time.perf_counter()
+    with progress_bar("sonarcal demo", enabled=not json_output) as progress:
+        result = run_demo(outdir, options, force=force, progress=progress)
+    seconds = round(time.perf_counter() - start, 1)
+    warn(result.warnings)
+    if json_output:
+        print_json(_summary(result, seconds))
+        return
+    _print(result, seconds)
+
+
+def _summary(result: DemoResult, seconds: float) -> dict[str, Any]:
+    return {
+        "outdir": str(result.outdir),
+        "seconds": seconds,
+        "stage_seconds": result.seconds,
+        "files": {str(result.outdir / name): what for name, what in result.files.items()},
+        "evaluation": {k: result.evaluation[k] for k in ("n_samples", "n_labels", "models")},
+        "bundle": result.bundle,
+        "convert": result.convert,
+    }
+
+
+def _print(result: DemoResult, seconds: float) -> None:
+    report = result.evaluation
+    table = Table(
+        title=f"evaluation on the test drive: {report['n_samples']:,} samples, "
+        f"{report['n_labels']:,} labelled cells (lower is better)",
+        title_justify="left",
+    )
+    table.add_column("model", style="bold")
+    for _, heading in _METRICS:
+        table.add_column(heading, justify="right")
+    for name, scores in report["models"].items():
+        table.add_row(name, *(f"{scores[key]:.4f}" for key, _ in _METRICS))
+    stdout.print(table)
+    network = report["models"]["network"]["brier"]
+    gaussian = report["models"]["gaussian"]["brier"]
+    stdout.print(
+        f"The network's Brier score is {1 - network / gaussian:.0%} lower than the Gaussian "
+        "sensor model's.",
+        markup=False,
+    )
+    widths = ", ".join(f"{b['width_m']:.2f} m at {b['range_m']:g} m" for b in result.bundle)
+    ahead = [b["ahead_p"] for b in result.bundle if b["ahead_p"] is not None]
+    stdout.print(
+        f"As in the paper's figure 4, the bundle widens with range ({widths}) and the cells in "
+        f"front of the sensor stay below the prior (at most {max(ahead, default=0.0):.2f}).",
+        markup=False,
+    )
+    files = Table(title=f"made in {result.outdir}/ in {seconds:.0f} s", title_justify="left")
+    files.add_column("file", style="bold")
+    files.add_column("what")
+    for name, what in result.files.items():
+        files.add_row(name, what)
+    stdout.print(files)
+    out = result.outdir
+    stdout.print(
+        f"Next: open {out / 'fig4.png'} (the learned model) and {out / 'map.png'}; open "
+        f"{out / 'grids.mcap'} in Foxglove (3D panel, display frame odom, topics "
+        "/sonarcal/map and /ground_truth/map); `sonarcal info` on any of the files says what "
+        "it holds.",
+        markup=False,
+    )

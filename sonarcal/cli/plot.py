@@ -40,7 +40,7 @@ def plot_command(
     model: Annotated[
         Path | None,
         typer.Argument(
-            metavar="[MODEL.npz]",
+            metavar="MODEL.npz",
             help="Model file (for the model, reliability and curve figures).",
         ),
     ] = None,
@@ -51,8 +51,8 @@ def plot_command(
     kind: Annotated[
         KindChoice | None,
         typer.Option(
-            help="model | reliability | curve | world | map [default: implied by --grids, "
-            "--log, --samples, else model]."
+            help="Which figure [default: map with --grids, world with --log, reliability with "
+            "--samples, else model]."
         ),
     ] = None,
     ranges: Annotated[

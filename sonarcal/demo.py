@@ -1,0 +1,348 @@
+"""``sonarcal demo``: the whole workflow on a simulated robot, into one folder, in about a minute.
+
+1. simulate a calibration log: sense-and-drive in random worlds (the simulator's defaults, a new
+   world every 100 episodes, seed 0), so that the model's expectation runs over environments;
+2. simulate a test drive in the embedded world ``sonarcal/data/demo_world.toml``, which the
+   calibration never saw: another seed, driving on after each collision (``test_drive.toml``);
+3. extract samples from both, train the network (and the baselines) on the calibration samples,
+   evaluate everything on the test drive's samples;
+4. convert the test drive into fused occupancy grids (with the Gaussian baseline's for comparison),
+   and draw the paper's figure 4, the calibration on the test drive and the fused map.
+
+Odometry is logged at :data:`ODOM_RATE_HZ` (2 Hz) rather than 10 Hz: the simulator logs a sample at
+every turn, stop and contact anyway, so the labels are the same and the logs five times smaller.
+:func:`bundle_profile` measures the paper's qualitative result on the trained model.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import OutputError
+from .extract import ExtractOptions, extract_samples, samples_meta
+from .figures import PlotRequest, draw
+from .modelfile import TrainedModel, save_model
+from .outputs import atomic_output
+from .reporting import ProgressFn, no_progress
+from .samples import Samples, file_sha256, save_samples
+from .sim.config import SimConfig, default_config, load_config, with_overrides
+from .simlog import write_simulation_log
+from .training import evaluate_model, train_model
+
+ODOM_RATE_HZ = 2.0
+CALIBRATION_SEED = 0
+TEST_SEED = 1
+FILES = {
+    "calibration.mcap": "calibration log: sense-and-drive in random worlds",
+    "calibration.npz": "samples extracted from the calibration log",
+    "model.npz": "the trained network with its gaussian, histogram and prior baselines",
+    "test_drive.mcap": "test drive in the demo world (continuous, another seed)",
+    "test_drive.npz": "samples extracted from the test drive",
+    "evaluation.json": "scores of every model on the test drive's samples",
+    "grids.mcap": "the test drive converted: sensor grids, local and fused maps",
+    "fig4.png": "the learned model as the paper's figure 4, the Gaussian beneath",
+    "reliability.png": "calibration and Brier per range bin on the test drive",
+    "map.png": "the fused map of the test drive beside the ground truth",
+}
+
+
+@dataclass(frozen=True)
+class DemoOptions:
+    """How big a demo to run (the defaults take about a minute on two cores)."""
+
+    calibration_episodes: int = 8000
+    test_episodes: int = 1000
+    hidden: int = 20
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    """What the demo made: files (name → description), scores, the bundle, stage times (s)."""
+
+    outdir: Path
+    files: dict[str, str]
+    evaluation: dict[str, Any]
+    bundle: list[dict[str, float | None]]
+    seconds: dict[str, float]
+    warnings: list[str] = field(default_factory=list)
+    convert: dict[str, Any] = field(default_factory=dict)
+
+
+def data_file(name: str) -> Path:
+    """A file shipped in ``sonarcal/data``."""
+    return Path(str(resources.files("sonarcal") / "data" / name))
+
+
+def calibration_config() -> SimConfig:
+    """The calibration run: the simulator's defaults (random worlds), odometry at 2 Hz."""
+    return with_overrides(default_config(), **{"drive.odom_rate_hz": ODOM_RATE_HZ})
+
+
+def test_drive_config() -> SimConfig:
+    """The test drive: ``test_drive.toml`` in the demo world, odometry at 2 Hz."""
+    return with_overrides(
+        load_config(data_file("test_drive.toml")),
+        **{"drive.odom_rate_hz": ODOM_RATE_HZ, "world.file": str(data_file("demo_world.toml"))},
+    )
+
+
+def check_outdir(outdir: Path, *, force: bool) -> None:
+    """Refuse a folder that holds an earlier demo's outputs (without force), or a file."""
+    if outdir.exists() and not outdir.is_dir():
+        raise OutputError(f"{outdir} is a file; give a folder for the demo's outputs")
+    if outdir.is_dir() and not force:
+        found = sorted(name for name in FILES if (outdir / name).exists())
+        if found:
+            raise OutputError(
+                f"{outdir} holds an earlier demo's outputs ({', '.join(found)}); "
+                "pass --force to overwrite them or give another folder"
+            )
+
+
+class _Stages:
+    """One progress display over all stages: each gets a share of the bar by its weight."""
+
+    def __init__(self, weights: dict[str, float], progress: ProgressFn) -> None:
+        self.total = sum(weights.values())
+        self.weights = weights
+        self.done = 0.0
+        self.progress = progress
+        self.seconds: dict[str, float] = {}
+
+    def run(self, name: str, status: str, work: Callable[[ProgressFn], Any]) -> Any:
+        weight = self.weights[name]
+        start = self.done
+
+        def sub(completed: float, total: float, detail: str = "") -> None:
+            self.progress(start + weight * completed, self.total, status)
+
+        sub(0.0, 1.0)
+        begin = time.perf_counter()
+        result = work(_part(sub, 0.0, 1.0))
+        self.seconds[name] = round(time.perf_counter() - begin, 3)
+        self.done = start + weight
+        self.progress(self.done, self.total, status)
+        return result
+
+
+def _part(progress: ProgressFn, low: float, high: float) -> ProgressFn:
+    """A :data:`ProgressFn` for the share ``[low, high]`` of ``progress``'s bar."""
+
+    def update(completed: float, total: float, status: str = "") -> None:
+        share = min(completed / total, 1.0) if total else 0.0
+        progress(low + (high - low) * share, 1.0, status)
+
+    return update
+
+
+def _weights(options: DemoOptions) -> dict[str, float]:
+    """Expected seconds of each stage (measured on the 2-core development machine)."""
+    cal, test = options.calibration_episodes, options.test_episodes
+    return {
+        "simulate calibration": 1.2e-3 * cal,
+        "simulate test drive": 2.5e-3 * test,
+        "extract": 1.9e-3 * (cal + test),
+        "train": 1.5,
+        "evaluate": 0.5,
+        "convert": 5e-3 * test,
+        "plot": 4.0,
+    }
+
+
+def _write_json(path: Path, data: dict[str, Any], *, force: bool) -> None:
+    def safe(value: Any) -> Any:
+        if isinstance(value, float) and not math.isfinite(value):
+            return None
+        if isinstance(value, dict):
+            return {k: safe(v) for k, v in value.items()}
+        if isinstance(value, list):
+            return [safe(v) for v in value]
+        return value
+
+    with atomic_output(path, force=force) as tmp:
+        tmp.write_text(json.dumps(safe(data), indent=1) + "\n", encoding="utf-8")
+
+
+def run_demo(
+    outdir: Path,
+    options: DemoOptions = DemoOptions(),
+    *,
+    force: bool = False,
+    progress: ProgressFn = no_progress,
+) -> DemoResult:
+    """Run the whole workflow into ``outdir`` (created if missing).
+
+    Raises:
+        OutputError: ``outdir`` holds an earlier demo's outputs (without ``force``) or cannot be
+            written.
+    """
+    outdir = Path(outdir)
+    check_outdir(outdir, force=force)
+    from .convert import (  # type: ignore[import-not-found]  # noqa: PLC0415 (issue 5, in parallel)
+        ConvertOptions,
+        convert_logs,
+    )
+
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"cannot make the folder {outdir}: {err.strerror or err}") from err
+    path = {name: outdir / name for name in FILES}
+    stages = _Stages(_weights(options), progress)
+    warnings: list[str] = []
+
+    stages.run(
+        "simulate calibration",
+        "simulating the calibration log",
+        lambda p: write_simulation_log(
+            path["calibration.mcap"],
+            calibration_config(),
+            episodes=options.calibration_episodes,
+            seed=CALIBRATION_SEED,
+            force=force,
+            progress=p,
+        ),
+    )
+    stages.run(
+        "simulate test drive",
+        "simulating the test drive",
+        lambda p: write_simulation_log(
+            path["test_drive.mcap"],
+            test_drive_config(),
+            episodes=options.test_episodes,
+            seed=TEST_SEED,
+            force=force,
+            progress=p,
+        ),
+    )
+
+    def extract(p: ProgressFn) -> tuple[Samples, Samples]:
+        share = options.calibration_episodes / (
+            options.calibration_episodes + options.test_episodes
+        )
+        out = []
+        for log, npz, lo, hi in (
+            ("calibration.mcap", "calibration.npz", 0.0, share),
+            ("test_drive.mcap", "test_drive.npz", share, 1.0),
+        ):
+            ext = ExtractOptions()
+            result = extract_samples([path[log]], ext, progress=_part(p, lo, hi))
+            save_samples(
+                path[npz], result.samples, meta=samples_meta([path[log]], ext, result), force=force
+            )
+            warnings.extend(result.warnings)
+            out.append(result.samples)
+        return out[0], out[1]
+
+    calibration, test = stages.run("extract", "extracting samples", extract)
+
+    def train(p: ProgressFn) -> TrainedModel:
+        model = train_model(
+            calibration,
+            hidden=options.hidden,
+            seed=CALIBRATION_SEED,
+            samples_sha256=file_sha256(path["calibration.npz"]),
+            progress=p,
+        )
+        save_model(path["model.npz"], model, force=force)
+        return model
+
+    model: TrainedModel = stages.run("train", "training the network", train)
+
+    def evaluate(p: ProgressFn) -> dict[str, Any]:
+        report = evaluate_model(model, test)
+        _write_json(path["evaluation.json"], report, force=force)
+        return report
+
+    evaluation: dict[str, Any] = stages.run("evaluate", "evaluating on the test drive", evaluate)
+
+    def convert(p: ProgressFn) -> dict[str, Any]:
+        result = convert_logs(
+            [path["test_drive.mcap"]],
+            model,
+            path["grids.mcap"],
+            ConvertOptions(compare=("gaussian",)),
+            force=force,
+            progress=p,
+        )
+        warnings.extend(result.warnings)
+        return dict(result.summary)
+
+    converted: dict[str, Any] = stages.run("convert", "converting the test drive", convert)
+
+    def plot(p: ProgressFn) -> None:
+        requests = {
+            "fig4.png": PlotRequest(model=path["model.npz"], compare=("gaussian",)),
+            "reliability.png": PlotRequest(model=path["model.npz"], samples=path["test_drive.npz"]),
+            "map.png": PlotRequest(grids=path["grids.mcap"], log=path["test_drive.mcap"]),
+        }
+        for k, (name, request) in enumerate(requests.items()):
+            draw(request, path[name], force=force)
+            p(k + 1, len(requests), name)
+
+    stages.run("plot", "drawing the figures", plot)
+    return DemoResult(
+        outdir,
+        dict(FILES),
+        evaluation,
+        bundle_profile(model),
+        stages.seconds,
+        warnings,
+        converted,
+    )
+
+
+BUNDLE_FLOOR = 0.15  # probabilities above this count towards the bundle's width
+
+
+def bundle_profile(
+    model: TrainedModel, ranges: Sequence[float] = (0.5, 1.0, 1.5)
+) -> list[dict[str, float | None]]:
+    """The paper's qualitative results (§4.5, figure 4), measured on the network's grids.
+
+    For each reading ``s`` (metres), over the cells ahead of the sensor (x > 0) whose centre lies
+    within 0.75 cells of distance ``s`` (the arc where the echo came from):
+
+    * ``width_m``: RMS lateral offset |y| of that arc, each cell weighted by
+      ``max(p − BUNDLE_FLOOR, 0)``: how wide the high-probability bundle is;
+    * ``cone_p`` / ``side_p``: mean p of its cells within 30° of the boresight / beyond 60°;
+    * ``ahead_p``: the largest p of the cells within 20° of the boresight between one cell and
+      ``s`` minus one cell from the sensor (None when there are none): the free space in front.
+    """
+    grid = model.grid
+    centres = grid.cell_centres()
+    x, y = centres[..., 0], centres[..., 1]
+    distance = np.hypot(x, y)
+    bearing = np.abs(np.arctan2(y, x))
+    grids = model.predict(np.asarray(ranges, dtype=np.float64))
+    out: list[dict[str, float | None]] = []
+    for s, p in zip(ranges, grids, strict=True):
+        arc = (np.abs(distance - s) <= 0.75 * grid.resolution) & (x > 0)
+        weight = np.clip(p - BUNDLE_FLOOR, 0.0, None) * arc
+        width = math.sqrt(float((weight * y**2).sum() / weight.sum())) if weight.sum() else 0.0
+        cone = arc & (bearing <= math.radians(30))
+        side = arc & (bearing >= math.radians(60))
+        ahead = (
+            (bearing <= math.radians(20))
+            & (distance > grid.resolution)
+            & (distance < s - grid.resolution)
+        )
+        out.append(
+            {
+                "range_m": float(s),
+                "width_m": width,
+                "cone_p": float(p[cone].mean()) if cone.any() else None,
+                "side_p": float(p[side].mean()) if side.any() else None,
+                "ahead_p": float(p[ahead].max()) if ahead.any() else None,
+            }
+        )
+    return out

@@ -1,0 +1,137 @@
+"""`sonarcal demo`: a small run of the whole workflow shows the paper's results and beats the
+Gaussian sensor model; an earlier demo's outputs are not overwritten without --force."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from sonarcal import load_model
+from sonarcal.demo import FILES, DemoOptions, DemoResult, bundle_profile, check_outdir, run_demo
+from sonarcal.errors import OutputError
+from sonarcal.info import describe
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory: pytest.TempPathFactory) -> DemoResult:
+    pytest.importorskip("sonarcal.convert")
+    outdir = tmp_path_factory.mktemp("demo") / "out"
+    return run_demo(outdir, DemoOptions(calibration_episodes=3000, test_episodes=300))
+
+
+def test_it_makes_every_file_it_lists(demo: DemoResult) -> None:
+    assert set(demo.files) == set(FILES)
+    assert sorted(p.name for p in demo.outdir.iterdir()) == sorted(FILES)
+    kinds = {name: describe(demo.outdir / name)["kind"] for name in FILES if "." in name}
+    assert kinds["calibration.mcap"] == kinds["test_drive.mcap"] == "log"
+    assert kinds["calibration.npz"] == kinds["test_drive.npz"] == "samples"
+    assert kinds["model.npz"] == "model"
+    assert kinds["grids.mcap"] == "grids"
+    assert imread(demo.outdir / "fig4.png").shape[1] > 1000
+    on_disk = json.loads((demo.outdir / "evaluation.json").read_text())
+    assert on_disk["models"] == demo.evaluation["models"]
+
+
+def test_the_network_clearly_beats_the_gaussian_on_the_test_drive(demo: DemoResult) -> None:
+    scores = {name: s["brier"] for name, s in demo.evaluation["models"].items()}
+    assert scores["network"] < 0.8 * scores["gaussian"]
+    assert scores["gaussian"] < scores["prior"] == 0.25
+    assert demo.evaluation["n_samples"] == 300
+
+
+def test_the_bundle_widens_with_range_and_the_free_space_is_below_the_prior(
+    demo: DemoResult,
+) -> None:
+    """The paper's §4.5: "the increasing width of the sonar bundle at higher range measurements",
+    and a free region in front of the sensor below the a-priori 0.5."""
+    model = load_model(demo.outdir / "model.npz")
+    near, middle, far = bundle_profile(model, (0.5, 1.0, 1.5))
+    assert near["width_m"] < middle["width_m"] < far["width_m"]
+    assert far["width_m"] > 1.5 * near["width_m"]
+    for arc in (near, middle, far):
+        assert arc["cone_p"] is not None
+        assert arc["side_p"] is not None
+        assert arc["cone_p"] > 1.5 * arc["side_p"]  # a bundle along the beam, not a ring
+    for arc in (middle, far):
+        assert arc["ahead_p"] is not None
+        assert arc["ahead_p"] < 0.35  # well below the prior 0.5
+    assert demo.bundle == bundle_profile(model)
+
+
+def test_bundle_profile_measures_a_known_bundle() -> None:
+    """On a model that is exactly a bundle of half-width ∝ s, the width follows s."""
+    from sonarcal.grid import Grid
+
+    grid = Grid()
+    centres = grid.cell_centres()
+
+    class Bundle:
+        def predict(self, ranges: np.ndarray) -> np.ndarray:
+            out = []
+            for s in ranges:
+                distance = np.hypot(centres[..., 0], centres[..., 1])
+                arc = (np.abs(distance - s) < 0.2) & (np.abs(centres[..., 1]) <= 0.5 * s + 0.01)
+                out.append(np.where(arc & (centres[..., 0] > 0), 0.9, 0.05))
+            return np.array(out)
+
+    model: Any = type("M", (), {"grid": grid, "predict": Bundle().predict})()
+    widths = [b["width_m"] for b in bundle_profile(model, (0.5, 1.0, 1.5))]
+    assert widths[0] < widths[1] < widths[2]
+    for b in bundle_profile(model, (1.0, 1.5)):
+        assert b["ahead_p"] == pytest.approx(0.05)
+        assert b["side_p"] == pytest.approx(0.05)
+
+
+def test_an_earlier_demo_is_kept_without_force(tmp_path: Path, invoke: Callable[..., Any]) -> None:
+    (tmp_path / "model.npz").write_bytes(b"precious")
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(OutputError, match=r"earlier demo's outputs \(model.npz\); pass --force"):
+        check_outdir(tmp_path, force=False)
+    result = invoke("demo", tmp_path)
+    assert result.exit_code == 1
+    assert "--force" in result.stderr
+    assert (tmp_path / "model.npz").read_bytes() == b"precious"
+    check_outdir(tmp_path / "new", force=False)  # a folder to be made is fine
+    check_outdir(tmp_path, force=True)
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(OutputError, match="is a file"):
+        check_outdir(tmp_path / "file", force=True)
+
+
+def test_the_cli_prints_the_table_the_files_and_what_to_open(
+    tmp_path: Path, invoke: Callable[..., Any]
+) -> None:
+    pytest.importorskip("sonarcal.convert")
+    result = invoke("demo", tmp_path / "d", "--episodes", "400", "--test-episodes", "80")
+    assert result.exit_code == 0, result.stderr
+    out = result.stdout
+    for expected in (
+        "evaluation on the test drive",
+        "network",
+        "gaussian",
+        "fig4.png",
+        "grids.mcap",
+        "Foxglove",
+        "lower than the Gaussian",
+    ):
+        assert expected in out
+    summary = json.loads(
+        invoke(
+            "demo",
+            tmp_path / "d",
+            "--episodes",
+            "400",
+            "--test-episodes",
+            "80",
+            "--force",
+            "--json",
+        ).stdout
+    )
+    assert set(summary["evaluation"]["models"]) == {"network", "gaussian", "histogram", "prior"}
+    assert len(summary["files"]) == len(FILES)
