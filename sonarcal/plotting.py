@@ -402,7 +402,9 @@ def world_figure(
     ax = fig.add_subplot()
     ax.set_label("world")
     _draw_map(ax, view.truth)
-    ax.add_collection(LineCollection(view.paths, lw=0.6, color="#1f77b4", alpha=0.55))
+    ax.add_collection(
+        LineCollection(view.paths, lw=0.6, color="#1f77b4", alpha=0.55, label="true paths")
+    )
     if view.collisions.size:
         ax.plot(
             view.collisions[:, 0],
@@ -413,17 +415,25 @@ def world_figure(
             color="#d62728",
             label=f"{len(view.collisions):,} collisions",
         )
-        ax.legend(loc="upper right", fontsize=8)
     if view.paths and robot_radius > 0:
         ax.add_patch(
-            Circle(tuple(view.paths[0][0]), robot_radius, fill=False, color="#ff7f0e", lw=1.2)
+            Circle(
+                tuple(view.paths[0][0]),
+                robot_radius,
+                fill=False,
+                color="#ff7f0e",
+                lw=1.2,
+                label="the robot, at the start",
+            )
         )
+    if view.collisions.size or view.paths:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     ax.set_xlabel("x [m] (map)")
     ax.set_ylabel("y [m] (map)")
     fig.suptitle(
         title
         or f"World {view.index + 1} of {view.worlds}: {w:.1f} m × {h:.1f} m, "
-        f"{view.readings:,} readings, true paths (blue) and collisions (red)",
+        f"{view.readings:,} readings",
         fontsize=11,
     )
     return fig
@@ -468,8 +478,8 @@ def map_figure(
         )
         other.set_xlabel(f"x [m] ({frame})")
     if path is not None:
-        for a in axes:
-            a.plot(path[:, 0], path[:, 1], lw=0.5, color="#ff7f0e", alpha=0.8)
+        axes[-1].plot(path[:, 0], path[:, 1], lw=0.4, color="#ff7f0e", alpha=0.6, label="true path")
+        axes[-1].legend(loc="lower right", fontsize=8)
     cmap = mpl.colormaps[MAP_CMAP]
     bar = fig.colorbar(mpl.cm.ScalarMappable(Normalize(0, 1), cmap), ax=list(axes), shrink=0.8)
     bar.set_label("P(occupied) (pale blue: unknown)")
