@@ -188,7 +188,11 @@ def test_world_figure_shows_the_room_the_paths_and_every_collision(
     fig = world_figure(view, size=FigureSize(8, 6, 50))
     image = _pixels(fig, tmp_path / "world.png")
     assert image.shape[:2] == (300, 400)
-    assert _at(fig, image, "world", (0.0, height / 2)).max() < 0.2  # the room's wall x = 0: black
+    ax = fig.axes[0]
+    col, row = (round(v) for v in ax.transData.transform((0.0, height / 2)))
+    row = image.shape[0] - 1 - row
+    wall = image[row - 2 : row + 3, col - 2 : col + 3].max(axis=-1)
+    assert wall.min() < 0.2  # the room's wall x = 0, a cell or two wide here: black
     assert _at(fig, image, "world", (ox, height / 2)).min() > 0.6  # outside: unknown, pale
 
 
