@@ -175,6 +175,7 @@ def model_figure(
     bar = fig.colorbar(image, ax=axes, shrink=0.9, pad=0.02)
     bar.set_label("P(cell occupied | s)")
     bar.ax.axhline(PRIOR, color="0.2", lw=0.8)
+    bar.set_ticks([0.0, 0.25, PRIOR, 0.75, 1.0], labels=["0", "0.25", "0.5 prior", "0.75", "1"])
     if title is None:
         n = model.meta.get("n_samples")
         grid = model.grid

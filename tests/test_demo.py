@@ -135,3 +135,39 @@ def test_the_cli_prints_the_table_the_files_and_what_to_open(
     )
     assert set(summary["evaluation"]["models"]) == {"network", "gaussian", "histogram", "prior"}
     assert len(summary["files"]) == len(FILES)
+
+
+def test_the_grids_file_holds_the_maps_and_the_map_figure_aligns_them(demo: DemoResult) -> None:
+    from sonarcal.logviews import read_grids
+
+    info = describe(demo.outdir / "grids.mcap")
+    maps = {m["topic"]: m for m in info["maps"]}
+    assert maps["/sonarcal/map"]["frames"] == ["odom"]
+    assert maps["/sonarcal/local_map"]["frames"] == ["base_link"]
+    assert maps["/sonarcal/sensor_grid"]["frames"] == ["sonar"]
+    assert maps["/sonarcal/sensor_grid"]["count"] == 300  # one per reading
+    assert maps["/ground_truth/map"]["count"] == 1
+    view = read_grids(demo.outdir / "grids.mcap", log=demo.outdir / "test_drive.mcap")
+    assert view.truth is not None
+    assert view.truth_pose is not None
+    assert view.path is not None
+    # the drive starts at the odom origin: its first true position, in odom, is (0, 0)
+    assert np.allclose(view.path[0], 0.0, atol=1e-6)
+    # cells the fused map calls occupied lie mostly on or near the truth's obstacles
+    fused = view.fused
+    occupied = np.argwhere(fused.data > 65)
+    assert len(occupied) > 20
+    centres = fused.origin[:2] + (occupied[:, ::-1] + 0.5) * fused.resolution
+    from sonarcal import se2
+
+    in_map = se2.transform_points(se2.invert(view.truth_pose), centres)
+    truth = view.truth
+    col = np.floor((in_map[:, 0] - truth.origin[0]) / truth.resolution).astype(int)
+    row = np.floor((in_map[:, 1] - truth.origin[1]) / truth.resolution).astype(int)
+    reach = round(0.5 / truth.resolution)  # within half a metre (a cell of 0.25 m, and drift)
+    near = np.zeros(len(col), dtype=bool)
+    padded = np.pad(truth.data == 100, reach)
+    for dr in range(-reach, reach + 1):
+        for dc in range(-reach, reach + 1):
+            near |= padded[row + reach + dr, col + reach + dc]
+    assert near.mean() > 0.7
