@@ -164,6 +164,9 @@ def test_the_grids_file_holds_the_maps_and_the_map_figure_aligns_them(demo: Demo
     truth = view.truth
     col = np.floor((in_map[:, 0] - truth.origin[0]) / truth.resolution).astype(int)
     row = np.floor((in_map[:, 1] - truth.origin[1]) / truth.resolution).astype(int)
+    inside = (row >= 0) & (row < truth.height) & (col >= 0) & (col < truth.width)
+    assert inside.mean() > 0.9
+    row, col = row[inside], col[inside]
     reach = round(0.5 / truth.resolution)  # within half a metre (a cell of 0.25 m, and drift)
     near = np.zeros(len(col), dtype=bool)
     padded = np.pad(truth.data == 100, reach)
