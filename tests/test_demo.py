@@ -13,6 +13,7 @@ import pytest
 from matplotlib.image import imread
 
 from sonarcal import load_model
+from sonarcal.cli.demo import _summary
 from sonarcal.demo import FILES, DemoOptions, DemoResult, bundle_profile, check_outdir, run_demo
 from sonarcal.errors import OutputError
 from sonarcal.info import describe
@@ -105,9 +106,8 @@ def test_an_earlier_demo_is_kept_without_force(tmp_path: Path, invoke: Callable[
 
 
 def test_the_cli_prints_the_table_the_files_and_what_to_open(
-    tmp_path: Path, invoke: Callable[..., Any]
+    tmp_path: Path, invoke: Callable[..., Any], demo: DemoResult
 ) -> None:
-    pytest.importorskip("sonarcal.convert")
     result = invoke("demo", tmp_path / "d", "--episodes", "400", "--test-episodes", "80")
     assert result.exit_code == 0, result.stderr
     out = result.stdout
@@ -119,22 +119,13 @@ def test_the_cli_prints_the_table_the_files_and_what_to_open(
         "grids.mcap",
         "Foxglove",
         "lower than the Gaussian",
+        "bundle widens",
     ):
         assert expected in out
-    summary = json.loads(
-        invoke(
-            "demo",
-            tmp_path / "d",
-            "--episodes",
-            "400",
-            "--test-episodes",
-            "80",
-            "--force",
-            "--json",
-        ).stdout
-    )
+    summary = json.loads(json.dumps(_summary(demo, 12.5)))  # what --json prints
     assert set(summary["evaluation"]["models"]) == {"network", "gaussian", "histogram", "prior"}
     assert len(summary["files"]) == len(FILES)
+    assert summary["seconds"] == 12.5
 
 
 def test_the_grids_file_holds_the_maps_and_the_map_figure_aligns_them(demo: DemoResult) -> None:
