@@ -301,20 +301,18 @@ def run_demo(
     )
 
 
-BUNDLE_FLOOR = 0.15  # probabilities above this count towards the bundle's width
-
-
 def bundle_profile(
     model: TrainedModel, ranges: Sequence[float] = (0.5, 1.0, 1.5)
 ) -> list[dict[str, float | None]]:
     """The paper's qualitative results (§4.5, figure 4), measured on the network's grids.
 
-    For each reading ``s`` (metres), over the cells ahead of the sensor (x > 0) whose centre lies
-    within 0.75 cells of distance ``s`` (the arc where the echo came from):
+    For each reading ``s`` (metres), over the *arc*: the cells ahead of the sensor (x > 0) whose
+    centre lies within 0.75 cells of distance ``s``, where the echo came from:
 
-    * ``width_m``: RMS lateral offset |y| of that arc, each cell weighted by
-      ``max(p − BUNDLE_FLOOR, 0)``: how wide the high-probability bundle is;
-    * ``cone_p`` / ``side_p``: mean p of its cells within 30° of the boresight / beyond 60°;
+    * ``side_p``: the arc's background, the mean p of its cells beyond 60° of the boresight;
+    * ``cone_p``: the mean p of its cells within 30° of the boresight;
+    * ``width_m``: the RMS lateral offset |y| of the arc's cells, each weighted by how far its p
+      stands above the background, ``max(p − side_p, 0)``: how wide the bundle is;
     * ``ahead_p``: the largest p of the cells within 20° of the boresight between one cell and
       ``s`` minus one cell from the sensor (None when there are none): the free space in front.
     """
@@ -327,10 +325,11 @@ def bundle_profile(
     out: list[dict[str, float | None]] = []
     for s, p in zip(ranges, grids, strict=True):
         arc = (np.abs(distance - s) <= 0.75 * grid.resolution) & (x > 0)
-        weight = np.clip(p - BUNDLE_FLOOR, 0.0, None) * arc
-        width = math.sqrt(float((weight * y**2).sum() / weight.sum())) if weight.sum() else 0.0
         cone = arc & (bearing <= math.radians(30))
         side = arc & (bearing >= math.radians(60))
+        background = float(p[side].mean()) if side.any() else 0.0
+        weight = np.clip(p - background, 0.0, None) * arc
+        width = math.sqrt(float((weight * y**2).sum() / weight.sum())) if weight.sum() else 0.0
         ahead = (
             (bearing <= math.radians(20))
             & (distance > grid.resolution)
@@ -341,7 +340,7 @@ def bundle_profile(
                 "range_m": float(s),
                 "width_m": width,
                 "cone_p": float(p[cone].mean()) if cone.any() else None,
-                "side_p": float(p[side].mean()) if side.any() else None,
+                "side_p": background if side.any() else None,
                 "ahead_p": float(p[ahead].max()) if ahead.any() else None,
             }
         )
