@@ -177,11 +177,6 @@ def grid_topics(log: LogFile, topics: list[str]) -> dict[str, GridTopic]:
     return {t: a.result(log) for t, a in acc.items()}
 
 
-def occupancy_topics(log: LogFile) -> list[str]:
-    """The log's ``nav_msgs/msg/OccupancyGrid`` topics."""
-    return [t for t, info in log.topics().items() if info.msgtype == GRID_TYPE]
-
-
 def _poses(batch: RawBatch, store: Any, prefix: str = "") -> FloatArray:
     f = decode_fields(batch, store, [prefix + name for name in _POSE_FIELDS])
     p = [f[prefix + name].astype(np.float64) for name in _POSE_FIELDS]
@@ -215,10 +210,12 @@ def _simulator_config(log: LogFile) -> dict[str, Any] | None:
 
 def _jump_limit(config: dict[str, Any] | None) -> tuple[float, bool]:
     """(longest step between two poses that is still driving, m; relocation after collisions?)."""
+    if config is None:
+        return _DEFAULT_JUMP, False
     try:
-        speed = float(config["robot"]["speed"])  # type: ignore[index]
-        rate = float(config["drive"]["odom_rate_hz"])  # type: ignore[index]
-        relocate = config["drive"]["after_collision"] == "relocate"  # type: ignore[index]
+        speed = float(config["robot"]["speed"])
+        rate = float(config["drive"]["odom_rate_hz"])
+        relocate = config["drive"]["after_collision"] == "relocate"
     except (KeyError, TypeError, ValueError):
         return _DEFAULT_JUMP, False
     return 1.5 * speed / rate + 1e-3, bool(relocate)
