@@ -1,8 +1,9 @@
 """``sonarcal extract``: (s, G_bin) samples from ROS 2 range logs (docs/extract.md).
 
-The adapter between the log reader (:mod:`sonarcal.rosio`) and the pure segmentation
-(:mod:`sonarcal.paths`): it streams each input window by window, decodes the range, odometry,
-contact and static-transform topics, and feeds the :class:`~sonarcal.paths.SampleBuilder`.
+The adapter between the log reader and the pure segmentation (:mod:`sonarcal.paths`): each input
+is streamed window by window by :mod:`sonarcal.logwindows` (range, odometry, static transforms,
+shared with ``convert``); the contact topic is interpreted here and everything fed to the
+:class:`~sonarcal.paths.SampleBuilder`.
 """
 
 from __future__ import annotations
@@ -12,20 +13,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from .contacts import ContactInterpreter, check_contact_type
 from .errors import LogError
 from .grid import Grid
 from .labelling import Footprint
-from .logstreams import RangeFilter, add_static_transforms, decode_odometry, decode_ranges
+from .logwindows import LogStream, StreamTotals, Window, read_logs
 from .paths import BuiltSamples, Contacts, Odometry, Readings, SampleBuilder
 from .reporting import ProgressFn, no_progress
-from .rosio import Damage, LogFile, open_log, require_topics
+from .rosio import LogFile
 from .samples import Samples, SensorLimits, file_sha256
 from .tftree import StaticTree
-
-TF_STATIC = "/tf_static"
 
 
 @dataclass(frozen=True)
@@ -58,99 +56,41 @@ class ExtractResult:
 
 
 @dataclass
-class _Sensors:
-    """Sensor frames seen in Range messages, each with its mount in the body frame."""
-
-    frames: list[str] = field(default_factory=list)
-    mounts: list[NDArray[np.float64] | None] = field(default_factory=list)
-    limits: dict[str, tuple[float, float, float]] = field(default_factory=dict)
-
-    def index(self, frame_ids: NDArray[np.str_]) -> NDArray[np.int64]:
-        names, inverse = np.unique(frame_ids, return_inverse=True)
-        lookup = []
-        for name in names.tolist():
-            if name not in self.frames:
-                self.frames.append(name)
-                self.mounts.append(None)
-            lookup.append(self.frames.index(name))
-        return np.asarray(lookup, dtype=np.int64)[inverse]
-
-    def resolve(self, tree: StaticTree, body: str) -> NDArray[np.float64]:
-        """(s, 3) mounts; frames without a transform yet are the identity (retried later)."""
-        for i, frame in enumerate(self.frames):
-            if self.mounts[i] is None:
-                self.mounts[i] = tree.pose(frame, body)
-        return np.array([np.zeros(3) if m is None else m for m in self.mounts]).reshape(-1, 3)
-
-
-@dataclass
 class _Totals:
     """What every input contributed, summed over the inputs."""
 
     parts: list[BuiltSamples] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
-    limits: dict[str, tuple[float, float, float]] = field(default_factory=dict)
-    filters: list[RangeFilter] = field(default_factory=list)
-    unmounted: set[str] = field(default_factory=set)
-    readings: int = 0
-    late_messages: int = 0
-    dropped_late: int = 0
-    chunks_lost: int = 0
-    messages_lost: int = 0
-    messages_lost_unknown: bool = False
-    damage_notes: list[str] = field(default_factory=list)
+    streams: StreamTotals = field(default_factory=StreamTotals)
 
     def add_run(self, run: _LogExtraction) -> None:
         for key, value in asdict(run.builder.counts).items():
             self.counts[key] = self.counts.get(key, 0) + value
-        self.filters.append(run.filter)
-        self.dropped_late += run.dropped_late
-        for name, value in run.sensors.limits.items():
-            self.limits.setdefault(name, value)
-        frames = zip(run.sensors.frames, run.sensors.mounts, strict=True)
-        self.unmounted |= {frame for frame, mount in frames if mount is None}
-
-    def add_damage(self, damage: Damage) -> None:
-        self.damage_notes.extend(damage.notes)
-        self.chunks_lost += damage.chunks_lost
-        if damage.messages_lost is None:
-            self.messages_lost_unknown = True
-        else:
-            self.messages_lost += damage.messages_lost
+        self.streams.add_stream(run.stream)
 
 
 def _empty_contacts() -> Contacts:
     return Contacts(np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros(0))
 
 
-def _newer(time_ns: NDArray[np.int64], watermark: int) -> NDArray[np.bool_]:
-    """Messages not older than what this stream already fed (out-of-order ones are dropped)."""
-    return time_ns >= watermark
-
-
 class _LogExtraction:
     """One input log, streamed into a :class:`SampleBuilder`."""
 
-    def __init__(self, log: LogFile, options: ExtractOptions, tree: StaticTree, totals: _Totals):
+    def __init__(self, log: LogFile, options: ExtractOptions, tree: StaticTree):
         self.log = log
         self.options = options
-        self.tree = tree
-        self.totals = totals
-        topics = require_topics(
+        self.stream = LogStream(
             log,
-            {
-                "range": options.range_topic,
-                "odometry": options.odom_topic,
-                "contact": options.contact_topic,
-            },
+            range_topic=options.range_topic,
+            odom_topic=options.odom_topic,
+            tree=tree,
+            max_is_no_echo=options.max_is_no_echo,
+            required={"contact": options.contact_topic},
         )
-        check_contact_type(options.contact_topic, topics["contact"].msgtype)
-        self.body = "base_link"
-        self.body_known = False
-        self.sensors = _Sensors()
-        self.filter = RangeFilter(max_is_no_echo=options.max_is_no_echo)
+        contact_type = self.stream.topics["contact"].msgtype
+        check_contact_type(options.contact_topic, contact_type)
         self.contacts = ContactInterpreter(
-            topics["contact"].msgtype, lambda frame: tree.pose(frame, self.body)
+            contact_type, lambda frame: tree.pose(frame, self.stream.body)
         )
         self.builder = SampleBuilder(
             options.grid,
@@ -159,77 +99,27 @@ class _LogExtraction:
             robot_radius=options.robot_radius,
             max_gap_s=options.max_gap_s,
         )
-        self.stores = {
-            topic: log.typestore_for(topic) for topic in (options.range_topic, options.odom_topic)
-        }
-        self.watermarks = {
-            options.range_topic: -1,
-            options.odom_topic: -1,
-            options.contact_topic: -1,
-        }
-        self.dropped_late = 0
+        self.decode_contact = log.decoder(options.contact_topic)
 
     def run(self, progress: ProgressFn) -> list[BuiltSamples]:
-        o = self.options
-        wanted = [o.range_topic, o.odom_topic, o.contact_topic]
-        if TF_STATIC in self.log.topics():
-            wanted.append(TF_STATIC)
-            tf_decode = self.log.decoder(TF_STATIC)
-        out = []
-        for window in self.log.iter_windows(wanted, progress=progress):
-            if TF_STATIC in window:
-                add_static_transforms(
-                    self.tree, [tf_decode(p) for p in window[TF_STATIC].payloads()]
-                )
-            out.append(self._feed(window, final=False))
-        out.append(self._feed({}, final=True))
-        self.totals.late_messages += self.log.late_messages
+        out = [self._feed(window) for window in self.stream.windows(progress)]
+        nothing = Readings(np.zeros(0, np.int64), np.zeros(0), np.zeros(0, np.int64))
+        still = Odometry(np.zeros(0, np.int64), np.zeros((0, 3)))
+        out.append(self.builder.feed(nothing, still, _empty_contacts(), final=True))
         return out
 
-    def _take(self, topic: str, time_ns: NDArray[np.int64]) -> NDArray[np.bool_]:
-        keep = _newer(time_ns, self.watermarks[topic])
-        self.dropped_late += int(np.count_nonzero(~keep))
-        if keep.any():
-            self.watermarks[topic] = int(time_ns[keep].max())
-        return keep
-
-    def _feed(self, window: dict[str, Any], *, final: bool) -> BuiltSamples:
-        o = self.options
-        odometry = Odometry(np.zeros(0, np.int64), np.zeros((0, 3)))
-        if o.odom_topic in window:
-            batch = decode_odometry(window[o.odom_topic], self.stores[o.odom_topic])
-            keep = self._take(o.odom_topic, batch.time_ns)
-            odometry = Odometry(batch.time_ns[keep], batch.pose[keep])
-            if not self.body_known and batch.child_frame_id.size:
-                self.body = str(batch.child_frame_id[0]).lstrip("/") or "base_link"
-                self.body_known = True
-        readings = Readings(np.zeros(0, np.int64), np.zeros(0), np.zeros(0, np.int64))
-        if o.range_topic in window:
-            ranges = decode_ranges(window[o.range_topic], self.stores[o.range_topic])
-            self.totals.readings += ranges.time_ns.size
-            valid, values = self.filter.apply(ranges)
-            keep = valid & self._take(o.range_topic, ranges.time_ns)
-            sensor = self.sensors.index(ranges.frame_id[keep])
-            for name, lo, hi, fov in zip(
-                ranges.frame_id[keep].tolist(),
-                ranges.min_range[keep].tolist(),
-                ranges.max_range[keep].tolist(),
-                ranges.field_of_view[keep].tolist(),
-                strict=True,
-            ):
-                self.sensors.limits.setdefault(name, (lo, hi, fov))
-            readings = Readings(ranges.time_ns[keep], values[keep], sensor)
+    def _feed(self, window: Window) -> BuiltSamples:
+        topic = self.options.contact_topic
         contacts = _empty_contacts()
-        if o.contact_topic in window:
-            batch_c = window[o.contact_topic]
-            keep = self._take(o.contact_topic, batch_c.log_time)
-            decode = self.log.decoder(o.contact_topic)
-            payloads = [p for p, k in zip(batch_c.payloads(), keep.tolist(), strict=True) if k]
+        if topic in window.batches:
+            batch = window.batches[topic]
+            keep = self.stream.take(topic, batch.log_time)
+            payloads = [p for p, k in zip(batch.payloads(), keep.tolist(), strict=True) if k]
             contacts = self.contacts.events(
-                batch_c.log_time[keep].tolist(), [decode(p) for p in payloads]
+                batch.log_time[keep].tolist(), [self.decode_contact(p) for p in payloads]
             )
-        self.builder.mounts = self.sensors.resolve(self.tree, self.body)
-        return self.builder.feed(readings, odometry, contacts, final=final)
+        self.builder.mounts = self.stream.mounts()
+        return self.builder.feed(window.readings, window.odometry, contacts)
 
 
 def _sources(path: Path) -> list[dict[str, str]]:
@@ -248,35 +138,21 @@ def extract_samples(
     """
     tree = StaticTree()
     totals = _Totals()
-    sizes = [_size(p) for p in paths]
-    for index, path in enumerate(paths):
-        offset = sum(sizes[:index])
 
-        def report(done: float, total: float, status: str = "", base: float = offset) -> None:
-            progress(base + done, float(sum(sizes)), status)
+    def run(log: LogFile, report: ProgressFn) -> None:
+        extraction = _LogExtraction(log, options, tree)
+        totals.parts.extend(extraction.run(report))
+        totals.add_run(extraction)
 
-        with open_log(path) as log:
-            run = _LogExtraction(log, options, tree, totals)
-            totals.parts.extend(run.run(report))
-            damage = log.damage
-        if damage.data_lost and options.strict:
-            raise LogError(f"{path} is damaged ({'; '.join(damage.notes)}); --strict refuses it")
-        totals.add_damage(damage)
-        totals.add_run(run)
+    read_logs(paths, run, strict=options.strict, totals=totals.streams, progress=progress)
     return _result(paths, options, totals)
 
 
-def _size(path: Path) -> float:
-    if path.is_dir():
-        return float(sum(p.stat().st_size for p in path.rglob("*") if p.is_file()))
-    return float(path.stat().st_size) if path.exists() else 0.0
-
-
-def _sensor_limits(totals: _Totals, warnings: list[str]) -> SensorLimits:
-    values = list(totals.limits.values())
+def _sensor_limits(streams: StreamTotals, warnings: list[str]) -> SensorLimits:
+    values = list(streams.limits.values())
     sensor = SensorLimits(min(v[0] for v in values), max(v[1] for v in values), values[0][2])
     if len({v[:2] for v in values}) > 1:
-        each = ", ".join(f"{k}: {v[0]:g}–{v[1]:g} m" for k, v in totals.limits.items())
+        each = ", ".join(f"{k}: {v[0]:g}–{v[1]:g} m" for k, v in streams.limits.items())
         warnings.append(
             f"sensors report different limits ({each}); "
             f"the samples record {sensor.min_range:g}–{sensor.max_range:g} m"
@@ -285,7 +161,8 @@ def _sensor_limits(totals: _Totals, warnings: list[str]) -> SensorLimits:
 
 
 def _result(paths: list[Path], options: ExtractOptions, totals: _Totals) -> ExtractResult:
-    if not totals.limits:
+    streams = totals.streams
+    if not streams.limits:
         inputs = ", ".join(map(str, paths))
         raise LogError(f"no valid range readings on {options.range_topic} in {inputs}")
     cells = options.grid.cells
@@ -293,28 +170,11 @@ def _result(paths: list[Path], options: ExtractOptions, totals: _Totals) -> Extr
     time_ns = np.concatenate([p.time_ns for p in parts])
     ranges = np.concatenate([p.range_m for p in parts])
     labels = np.concatenate([p.labels for p in parts]).reshape(-1, cells, cells)
-    warnings: list[str] = []
-    if totals.damage_notes:
-        lost = (
-            "an unknown number of" if totals.messages_lost_unknown else f"{totals.messages_lost:,}"
-        )
-        warnings.append(
-            f"damaged input: {totals.chunks_lost} chunk(s) and {lost} message(s) lost; "
-            "every complete sample was kept"
-        )
-        warnings.extend(totals.damage_notes)
-    sensor = _sensor_limits(totals, warnings)
-    for frame in sorted(totals.unmounted):
-        warnings.append(
-            f"no /tf_static transform places sensor frame '{frame}' on the robot; "
-            "assumed at the body origin facing forward"
-        )
-    if totals.dropped_late:
-        warnings.append(
-            f"{totals.dropped_late} message(s) older than ones already read on their topic "
-            "were dropped"
-        )
-    filters, counts = totals.filters, totals.counts
+    warnings = streams.warnings("every complete sample was kept")
+    sensor = _sensor_limits(streams, warnings)
+    warnings += streams.frame_warnings()
+    counts = totals.counts
+    readings = streams.reading_counts()
     samples = Samples(
         ranges.astype(np.float32), labels, time_ns.astype(np.float64) / 1e9, options.grid, sensor
     )
@@ -323,22 +183,18 @@ def _result(paths: list[Path], options: ExtractOptions, totals: _Totals) -> Extr
         "hits": counts.get("hits", 0),
         "free_labels": counts.get("free_labels", 0),
         "hit_labels": counts.get("hit_labels", 0),
-        "readings": totals.readings,
-        "no_echo": sum(f.no_echo for f in filters),
-        "too_close": sum(f.too_close for f in filters),
-        "max_as_no_echo": sum(f.max_as_no_echo for f in filters),
+        "readings": streams.readings,
+        "no_echo": readings["no_echo"],
+        "too_close": readings["too_close"],
+        "max_as_no_echo": readings["max_as_no_echo"],
         "dropped": {
-            "nan": sum(f.nan for f in filters),
-            "out_of_limits": sum(f.out_of_limits for f in filters),
+            "nan": readings["nan"],
+            "out_of_limits": readings["out_of_limits"],
             "no_odometry": counts.get("no_odometry", 0),
-            "out_of_order": totals.dropped_late,
+            "out_of_order": streams.dropped_late,
         },
         "paths_cut_by_gaps": counts.get("paths_cut_by_gaps", 0),
-        "damage": {
-            "chunks_lost": totals.chunks_lost,
-            "messages_lost": None if totals.messages_lost_unknown else totals.messages_lost,
-            "notes": totals.damage_notes,
-        },
+        "damage": streams.damage_summary(),
     }
     return ExtractResult(samples, summary, warnings)
 

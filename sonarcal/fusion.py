@@ -1,9 +1,10 @@
 """Fusing sensor grids into occupancy maps, in log-odds with prior 0.5 (independent opinions).
 
-Pure numpy, no I/O. Each reading's sensor grid ``P(c | s)`` adds ``logit(p)`` to the cells it
-covers (a 0.5 cell adds nothing). Probabilities are clipped to ``[READING_CLIP, 1 − READING_CLIP]``
-before the logit, so one reading moves a cell by at most ±2.94, and the sum is clamped to
-``±LOGODDS_LIMIT`` (p in [0.01, 0.99]) so that a map can still change its mind.
+Pure numpy, no I/O. Each reading adds its evidence (log-odds, e.g. ``logit(p)`` of its sensor
+grid ``P(c | s)``; a 0.5 cell adds nothing) to the map cells it covers. Probabilities are clipped to
+``[READING_CLIP, 1 − READING_CLIP]`` before the logit, so one reading moves a cell by at most
+±2.94, and the sum is clamped to ``±LOGODDS_LIMIT`` (p in [0.01, 0.99]) so that a map can still
+change its mind.
 
 - :class:`LocalMap`: robot-centred, ``base_link`` frame (the paper's representation). Between
   readings it is resampled with the odometry (bilinear in log-odds): cells that leave the window
@@ -12,10 +13,12 @@ before the logit, so one reading moves a cell by at most ±2.94, and the sum is 
   sensor looked, up to ``max_cells`` per side (then cells beyond are not mapped, and counted).
 
 A sensor grid cell covers a map cell when the map cell's centre lies in it (nearest lookup).
+docs/convert.md has the equations, the resampling error and the memory bounds.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,6 +31,8 @@ FloatArray = NDArray[np.float64]
 READING_CLIP = 0.05
 LOGODDS_LIMIT = float(np.log(0.99 / 0.01))
 GROW_BLOCK = 64
+_PAD = 2  # zero border of the local map's layers: a clipped corner index always lands in it
+_SNAP = 1e-9  # resampling coordinates this close to whole cells are taken as whole cells
 
 
 def logodds(probability: FloatArray) -> FloatArray:
@@ -41,9 +46,26 @@ def probability(lo: FloatArray) -> FloatArray:
     return 1.0 / (1.0 + np.exp(-np.asarray(lo, dtype=np.float64)))
 
 
+_PERCENT_STEPS = 1 << 14
+_PERCENT_LOOKUP = np.rint(
+    probability(np.linspace(-LOGODDS_LIMIT, LOGODDS_LIMIT, _PERCENT_STEPS + 1)) * 100.0
+).astype(np.int8)
+
+
 def occupancy_values(lo: FloatArray, known: NDArray[np.bool_]) -> NDArray[np.int8]:
-    """``nav_msgs/OccupancyGrid`` data: probability in percent 0–100, -1 where unknown."""
-    percent = np.rint(probability(lo) * 100.0).astype(np.int8)
+    """``nav_msgs/OccupancyGrid`` data: probability in percent 0–100, -1 where unknown.
+
+    Log-odds within ``±LOGODDS_LIMIT`` (every map's range) go through a table of 2¹⁴ + 1 steps
+    (a step is 5.6e-4 in log-odds, at most 0.014 percentage points); values beyond are exact.
+    """
+    lo = np.asarray(lo, dtype=np.float64)
+    scaled = (lo + LOGODDS_LIMIT) * (_PERCENT_STEPS / (2.0 * LOGODDS_LIMIT))
+    index = np.rint(scaled, out=scaled)
+    inside = (index >= 0) & (index <= _PERCENT_STEPS)
+    percent = _PERCENT_LOOKUP.take(np.where(inside, index, 0).astype(np.intp))
+    if not inside.all():
+        exact = np.rint(probability(lo) * 100.0).astype(np.int8)
+        percent = np.where(inside, percent, exact)
     return np.where(known, percent, np.int8(-1)).astype(np.int8)
 
 
@@ -56,20 +78,54 @@ def _sensor_lookup(
     return np.where(inside, row * sensor_grid.cells + col, 0), inside
 
 
-@dataclass
+def _snap(value: float, tolerance: float) -> float:
+    nearest = round(value)
+    return float(nearest) if abs(value - nearest) < tolerance else value
+
+
 class LocalMap:
-    """A robot-centred map: ``logodds`` and ``known`` (cells, cells), indexed [row=y, col=x]."""
+    """A robot-centred map, arrays (cells, cells) indexed [row=y, col=x] in the body frame.
 
-    grid: Grid
-    logodds: FloatArray = field(init=False)
-    known: FloatArray = field(init=False)  # observed fraction of each cell, in [0, 1]
-    _lookups: dict[tuple[float, ...], tuple[NDArray[np.int64], NDArray[np.int64]]] = field(
-        init=False, default_factory=dict
-    )
+    Attributes:
+        logodds: summed evidence of every cell (0 = unknown, p = 0.5).
+        known: observed fraction of each cell in [0, 1] (1 after a reading covered it; resampling
+            blends it like the log-odds).
+        observations: with ``count_observations``, how many readings covered each cell
+            (resampled likewise); otherwise None.
+    """
 
-    def __post_init__(self) -> None:
-        self.logodds = np.zeros((self.grid.cells, self.grid.cells))
-        self.known = np.zeros((self.grid.cells, self.grid.cells))
+    def __init__(self, grid: Grid, *, count_observations: bool = False) -> None:
+        self.grid = grid
+        n = grid.cells
+        layers = 3 if count_observations else 2
+        self._layers = np.zeros((layers, n + 2 * _PAD, n + 2 * _PAD))
+        index = np.arange(n, dtype=np.float64)
+        self._cols = np.tile(index, n)  # (n²,) column of each cell, row-major
+        self._rows = np.repeat(index, n)
+        self._lookups: dict[tuple[float, ...], tuple[NDArray[np.intp], NDArray[np.intp]]] = {}
+
+    def _layer(self, k: int) -> FloatArray:
+        return self._layers[k, _PAD:-_PAD, _PAD:-_PAD]
+
+    @property
+    def logodds(self) -> FloatArray:
+        return self._layer(0)
+
+    @logodds.setter
+    def logodds(self, value: FloatArray) -> None:
+        self._layer(0)[...] = value
+
+    @property
+    def known(self) -> FloatArray:
+        return self._layer(1)
+
+    @known.setter
+    def known(self, value: FloatArray) -> None:
+        self._layer(1)[...] = value
+
+    @property
+    def observations(self) -> FloatArray | None:
+        return self._layer(2) if self._layers.shape[0] > 2 else None
 
     @property
     def known_mask(self) -> NDArray[np.bool_]:
@@ -80,15 +136,73 @@ class LocalMap:
         """Follow the robot: ``delta`` (3,) is its new pose in its previous body frame.
 
         Every new cell centre is mapped into the previous frame and the previous map sampled
-        there bilinearly (outside the previous window: unknown, log-odds 0).
+        there bilinearly (outside the previous window: unknown, log-odds 0). Whole-cell
+        translations and quarter turns are exact.
         """
-        centres = self.grid.cell_centres()
-        previous = se2.transform_points(np.asarray(delta, dtype=np.float64), centres)
-        stacked = _bilinear(np.stack([self.logodds, self.known]), previous, self.grid)
-        self.logodds, self.known = stacked[0], stacked[1]
+        x, y, yaw = (float(v) for v in np.asarray(delta, dtype=np.float64))
+        if x == 0.0 and y == 0.0 and yaw == 0.0:
+            return
+        c, s = _snap(math.cos(yaw), 1e-12), _snap(math.sin(yaw), 1e-12)
+        n = self.grid.cells
+        res = self.grid.resolution
+        h = (n - 1) / 2.0  # the centre, in cell indices
+        # u_old = R · (idx_new − h) + h + t / res, idx = (col, row)
+        bx = _snap(h - c * h + s * h + x / res, _SNAP)
+        by = _snap(h - s * h - c * h + y / res, _SNAP)
+        u_col = c * self._cols
+        u_col -= s * self._rows
+        u_col += bx
+        u_row = s * self._cols
+        u_row += c * self._rows
+        u_row += by
+        self._layers[:, _PAD:-_PAD, _PAD:-_PAD] = self._bilinear(u_col, u_row).reshape(-1, n, n)
+
+    def _bilinear(self, u_col: FloatArray, u_row: FloatArray) -> FloatArray:
+        """Every layer sampled at continuous cell indices (k,): (layers, k); zero outside."""
+        n = self.grid.cells
+        stride = n + 2 * _PAD
+        col0 = np.floor(u_col)
+        row0 = np.floor(u_row)
+        f_col = u_col - col0
+        f_row = u_row - row0
+        np.clip(col0, -_PAD, n, out=col0)
+        np.clip(row0, -_PAD, n, out=row0)
+        row0 += _PAD
+        row0 *= stride
+        row0 += col0
+        base = row0.astype(np.intp)
+        base += _PAD
+        flat = self._layers.reshape(self._layers.shape[0], -1)
+        a = flat.take(base, axis=1)
+        b = flat.take(base + 1, axis=1)
+        b -= a
+        b *= f_col
+        a += b  # the top edge
+        base += stride
+        d = flat.take(base, axis=1)
+        e = flat.take(base + 1, axis=1)
+        e -= d
+        e *= f_col
+        d += e  # the bottom edge
+        d -= a
+        d *= f_row
+        a += d
+        return a
+
+    def sample(self, points: FloatArray) -> FloatArray:
+        """Every layer (log-odds, known[, observations]) sampled bilinearly at points (..., 2) m.
+
+        Returns:
+            (layers, ...) float64; zero outside the map.
+        """
+        points = np.asarray(points, dtype=np.float64)
+        u = (points.reshape(-1, 2) - self.grid.origin) / self.grid.resolution - 0.5
+        u = np.where(np.abs(u - np.rint(u)) < _SNAP, np.rint(u), u)
+        out = self._bilinear(np.ascontiguousarray(u[:, 0]), np.ascontiguousarray(u[:, 1]))
+        return out.reshape(-1, *points.shape[:-1])
 
     def fuse(self, sensor_logodds: FloatArray, sensor_grid: Grid, mount: FloatArray) -> None:
-        """Add one reading's log-odds (c, c) from a sensor at ``mount`` (3,) in the body frame."""
+        """Add one reading's evidence (c, c) from a sensor at ``mount`` (3,) in the body frame."""
         key = (
             *np.asarray(mount, dtype=np.float64).tolist(),
             sensor_grid.cells,
@@ -96,37 +210,22 @@ class LocalMap:
         )
         if key not in self._lookups:  # the mount is static: the cell mapping is computed once
             flat, inside = _sensor_lookup(self.grid.cell_centres(), np.asarray(mount), sensor_grid)
-            targets = np.flatnonzero(inside.ravel())
-            self._lookups[key] = (targets, flat.ravel()[targets])
+            n = self.grid.cells
+            stride = n + 2 * _PAD
+            rows, cols = np.nonzero(inside)
+            targets = ((rows + _PAD) * stride + cols + _PAD).astype(np.intp)
+            self._lookups[key] = (targets, flat[rows, cols].astype(np.intp))
         targets, sources = self._lookups[key]
-        lo = self.logodds.reshape(-1)
-        lo[targets] = np.clip(
-            lo[targets] + sensor_logodds.reshape(-1)[sources], -LOGODDS_LIMIT, LOGODDS_LIMIT
-        )
-        self.known.reshape(-1)[targets] = 1.0
+        plane = self._layers[0].reshape(-1)
+        values = plane.take(targets) + sensor_logodds.reshape(-1).take(sources)
+        plane[targets] = np.clip(values, -LOGODDS_LIMIT, LOGODDS_LIMIT, out=values)
+        self._layers[1].reshape(-1)[targets] = 1.0
+        if self._layers.shape[0] > 2:
+            self._layers[2].reshape(-1)[targets] += 1.0
 
     def probabilities(self) -> FloatArray:
         """P(occupied) of every cell; 0.5 where nothing is known."""
         return probability(self.logodds)
-
-
-def _bilinear(layers: FloatArray, points: FloatArray, grid: Grid) -> FloatArray:
-    """Sample layers (L, cells, cells) at points (..., 2) metres; zero outside the grid."""
-    cells = grid.cells
-    u = (points - grid.origin) / grid.resolution - 0.5  # continuous column, row of each point
-    u = np.where(np.abs(u - np.rint(u)) < 1e-9, np.rint(u), u)  # whole-cell moves stay exact
-    base = np.floor(u).astype(np.int64)
-    frac = u - base
-    padded = np.pad(layers, ((0, 0), (1, 1), (1, 1)))
-    out = np.zeros((layers.shape[0], *points.shape[:-1]))
-    for dc, dr in ((0, 0), (1, 0), (0, 1), (1, 1)):
-        col = np.clip(base[..., 0] + dc + 1, 0, cells + 1)
-        row = np.clip(base[..., 1] + dr + 1, 0, cells + 1)
-        weight = (frac[..., 0] if dc else 1 - frac[..., 0]) * (
-            frac[..., 1] if dr else 1 - frac[..., 1]
-        )
-        out += weight * padded[:, row, col]
-    return out
 
 
 @dataclass
@@ -134,7 +233,8 @@ class OdomMap:
     """A map in the ``odom`` frame that grows to cover what the sensor saw.
 
     ``origin`` is the lower-left corner of cell (0, 0) in odom, metres; the arrays grow in blocks
-    of :data:`GROW_BLOCK` cells and at most to ``max_cells`` per side.
+    of :data:`GROW_BLOCK` cells and at most to ``max_cells`` per side (9 bytes a cell: at most
+    151 MB at the default 4096).
     """
 
     resolution: float
@@ -153,6 +253,8 @@ class OdomMap:
             self.known = np.zeros((GROW_BLOCK, GROW_BLOCK), dtype=bool)
         height, width = self.logodds.shape
         extent = np.array([width, height]) * res
+        if (lo >= self.origin).all() and (hi <= self.origin + extent).all():
+            return
         need_lo = np.maximum(np.ceil((self.origin - lo) / res / GROW_BLOCK), 0).astype(int)
         need_hi = np.maximum(np.ceil((hi - self.origin - extent) / res / GROW_BLOCK), 0).astype(int)
         grow_lo, grow_hi = need_lo * GROW_BLOCK, need_hi * GROW_BLOCK
@@ -169,33 +271,40 @@ class OdomMap:
         self.origin = self.origin - grow_lo * res
 
     def fuse(self, sensor_logodds: FloatArray, sensor_grid: Grid, sensor_pose: FloatArray) -> None:
-        """Add one reading's log-odds (c, c) from a sensor at ``sensor_pose`` (3,) in odom."""
-        corners = (
-            np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=np.float64)
-            * sensor_grid.half_extent
-        )
-        footprint = se2.transform_points(sensor_pose, corners)
-        lo, hi = footprint.min(axis=0), footprint.max(axis=0)
+        """Add one reading's evidence (c, c) from a sensor at ``sensor_pose`` (3,) in odom."""
+        px, py, yaw = (float(v) for v in sensor_pose)
+        c, s = math.cos(yaw), math.sin(yaw)
+        half = sensor_grid.half_extent
+        reach = half * (abs(c) + abs(s))  # half the side of the footprint's bounding box
+        lo = np.array([px - reach, py - reach])
+        hi = np.array([px + reach, py + reach])
         self._cover(lo, hi)
         res = self.resolution
         first = np.floor((lo - self.origin) / res).astype(int)
         last = np.floor((hi - self.origin) / res).astype(int)
         height, width = self.logodds.shape
-        cols = np.arange(max(first[0], 0), min(last[0], width - 1) + 1)
-        rows = np.arange(max(first[1], 0), min(last[1], height - 1) + 1)
-        self.cells_not_mapped += int((last - first + 1).prod() - cols.size * rows.size)
-        if cols.size == 0 or rows.size == 0:
+        c0, c1 = max(first[0], 0), min(last[0], width - 1) + 1
+        r0, r1 = max(first[1], 0), min(last[1], height - 1) + 1
+        self.cells_not_mapped += int((last - first + 1).prod() - max(c1 - c0, 0) * max(r1 - r0, 0))
+        if c1 <= c0 or r1 <= r0:
             return
-        cc, rr = np.meshgrid(cols, rows)
-        centres = self.origin + (np.stack([cc, rr], axis=-1) + 0.5) * res
-        flat, inside = _sensor_lookup(centres, sensor_pose, sensor_grid)
-        r, c = rr[inside], cc[inside]
-        self.logodds[r, c] = np.clip(
-            self.logodds[r, c] + sensor_logodds.reshape(-1)[flat[inside]],
-            -LOGODDS_LIMIT,
-            LOGODDS_LIMIT,
-        )
-        self.known[r, c] = True
+        scale = 1.0 / sensor_grid.resolution
+        cells = sensor_grid.cells
+        dx = (self.origin[0] + (np.arange(c0, c1) + 0.5) * res - px) * scale
+        dy = (self.origin[1] + (np.arange(r0, r1) + 0.5) * res - py) * scale
+        offset = half * scale
+        # each map cell centre's sensor-grid cell: x = c·dx + s·dy, y = c·dy − s·dx (cells)
+        col = np.floor((c * dx + offset)[None, :] + (s * dy)[:, None]).astype(np.intp)
+        row = np.floor((c * dy + offset)[:, None] - (s * dx)[None, :]).astype(np.intp)
+        inside = (col.view(np.uintp) < cells) & (row.view(np.uintp) < cells)
+        row *= cells
+        row += col
+        source = np.where(inside, row, cells * cells)  # the sentinel: evidence 0
+        evidence = np.append(sensor_logodds.reshape(-1), 0.0)
+        window = self.logodds[r0:r1, c0:c1]
+        window += evidence.take(source)
+        np.clip(window, -LOGODDS_LIMIT, LOGODDS_LIMIT, out=window)
+        self.known[r0:r1, c0:c1] |= inside
 
     def probabilities(self) -> FloatArray:
         """P(occupied) of every cell; 0.5 where nothing is known."""
