@@ -86,6 +86,7 @@ class LogStream:
         max_is_no_echo: a reading equal to ``max_range`` means no echo.
         required: further topics the log must have, by role (e.g. ``{"contact": …}``).
         optional: further topics streamed when the log has them.
+        readings_only: stream the range topic alone (odometry windows stay empty).
 
     Raises:
         LogError: a required topic is missing (the message lists what the log has).
@@ -101,6 +102,7 @@ class LogStream:
         max_is_no_echo: bool = False,
         required: Mapping[str, str] | None = None,
         optional: Collection[str] = (),
+        readings_only: bool = False,
     ) -> None:
         self.log = log
         self.tree = tree
@@ -112,6 +114,8 @@ class LogStream:
         have = log.topics()
         self.wanted = [range_topic, odom_topic, *(required or {}).values()]
         self.wanted += [t for t in (TF_STATIC, *optional) if t in have and t not in self.wanted]
+        if readings_only:
+            self.wanted = [range_topic]
         self.body = "base_link"
         self.odom_frame = "odom"
         self._frames_known = False

@@ -1,17 +1,195 @@
-"""`sonarcal convert`: not yet available (its issue has not landed)."""
+"""``sonarcal convert``: range logs into occupancy grids (per reading, local, odom) as MCAP."""
 
 from __future__ import annotations
 
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated, Any
+
 import typer
 
-from ..errors import SonarcalError
-from ._app import app, friendly
+from ..convert import ConvertOptions, convert_logs
+from ..mapfusion import AdaptSettings
+from ..modelfile import load_model, save_model
+from ..outputs import check_output
+from ._app import app, friendly, print_json, print_table, progress_bar, warn
 
-_EXTRA = {"allow_extra_args": True, "ignore_unknown_options": True}
+
+class CompareChoice(StrEnum):
+    gaussian = "gaussian"
+    histogram = "histogram"
+    prior = "prior"
 
 
-@app.command("convert", context_settings=_EXTRA)
+class PriorChoice(StrEnum):
+    readings = "readings"
+    half = "0.5"
+
+
+@app.command("convert")
 @friendly
-def convert_command(ctx: typer.Context) -> None:
-    """Not yet available."""
-    raise SonarcalError("`sonarcal convert` is not yet available in this version")
+def convert_command(
+    logs: Annotated[
+        list[Path], typer.Argument(help="MCAP files or rosbag2 folders of one recording, in order.")
+    ],
+    model_path: Annotated[
+        Path,
+        typer.Option(
+            "--model", metavar="MODEL.npz", help="Model file written by `sonarcal train`."
+        ),
+    ],
+    output: Annotated[
+        Path, typer.Option("-o", "--output", metavar="GRIDS.mcap", help="Grids file to write.")
+    ],
+    range_topic: Annotated[str, typer.Option("--range-topic", help="sensor_msgs/Range topic.")] = (
+        "/sonar/range"
+    ),
+    odom_topic: Annotated[str, typer.Option("--odom-topic", help="nav_msgs/Odometry topic.")] = (
+        "/odom"
+    ),
+    map_cells: Annotated[
+        int, typer.Option("--map-cells", min=2, max=1024, help="Cells per side of the local map.")
+    ] = 64,
+    adapt: Annotated[
+        bool, typer.Option("--adapt", help="Adapt the network online to the fused local map.")
+    ] = False,
+    adapt_learning_rate: Annotated[
+        float, typer.Option("--adapt-learning-rate", min=0.0, help="Delta-rule step γ.")
+    ] = AdaptSettings.learning_rate,
+    adapt_min_confidence: Annotated[
+        float,
+        typer.Option(
+            "--adapt-min-confidence",
+            help="Train only on cells with P(occ) ≥ this or ≤ 1 − this in the map.",
+        ),
+    ] = AdaptSettings.min_confidence,
+    adapt_min_observations: Annotated[
+        int,
+        typer.Option(
+            "--adapt-min-observations", min=1, help="… seen by at least this many earlier readings."
+        ),
+    ] = AdaptSettings.min_observations,
+    save_model_path: Annotated[
+        Path | None,
+        typer.Option(
+            "--save-model", metavar="MODEL2.npz", help="Write the adapted model (needs --adapt)."
+        ),
+    ] = None,
+    npz: Annotated[
+        Path | None,
+        typer.Option("--npz", metavar="PATH", help="Also write the final maps as arrays."),
+    ] = None,
+    compare: Annotated[
+        list[CompareChoice] | None,
+        typer.Option("--compare", help="Also fuse a baseline (ground-truth scores only)."),
+    ] = None,
+    reading_prior: Annotated[
+        PriorChoice,
+        typer.Option(
+            "--reading-prior",
+            help="What a reading's evidence is measured against: the model's mean output over "
+            "these readings, or 0.5 (docs/convert.md).",
+        ),
+    ] = PriorChoice.readings,
+    max_is_no_echo: Annotated[
+        bool, typer.Option("--max-is-no-echo", help="Readings equal to max_range mean no echo.")
+    ] = False,
+    max_gap: Annotated[
+        float, typer.Option("--max-gap", min=0.001, help="Oldest odometry a reading may use, s.")
+    ] = 1.0,
+    strict: Annotated[bool, typer.Option("--strict", help="Refuse damaged logs.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+) -> None:
+    """Convert range readings into fused occupancy grids (view the output in Foxglove)."""
+    if save_model_path is not None and not adapt:
+        raise typer.BadParameter(
+            "needs --adapt (only an adapted model is worth saving)", param_hint="--save-model"
+        )
+    outputs = [p for p in (output, npz, save_model_path) if p is not None]
+    if len({p.resolve() for p in outputs}) < len(outputs):
+        raise typer.BadParameter("-o, --npz and --save-model must be different files")
+    for path in outputs:
+        check_output(path, force=force)
+    options = ConvertOptions(
+        range_topic=range_topic,
+        odom_topic=odom_topic,
+        map_cells=map_cells,
+        adapt=adapt,
+        adapt_learning_rate=adapt_learning_rate,
+        adapt_min_confidence=adapt_min_confidence,
+        adapt_min_observations=adapt_min_observations,
+        compare=tuple(dict.fromkeys(c.value for c in compare or ())),
+        max_is_no_echo=max_is_no_echo,
+        strict=strict,
+        reading_prior="0.5" if reading_prior is PriorChoice.half else "readings",
+        max_gap_s=max_gap,
+    )
+    model = load_model(model_path)
+    with progress_bar("converting", enabled=not as_json) as progress:
+        result = convert_logs(logs, model, output, options, force=force, npz=npz, progress=progress)
+    if save_model_path is not None and result.adapted_model is not None:
+        save_model(save_model_path, result.adapted_model, force=force)
+    warn(result.warnings)
+    summary = {
+        **result.summary,
+        "npz": None if npz is None else str(npz),
+        "saved_model": None if save_model_path is None else str(save_model_path),
+    }
+    if as_json:
+        print_json(summary)
+        return
+    print_table(f"converted {output}", _rows(summary))
+
+
+def _rows(summary: dict[str, Any]) -> list[tuple[str, Any]]:
+    dropped = summary["dropped"]
+    messages = summary["messages"]
+    odom = summary["odom_map"]
+    rows: list[tuple[str, Any]] = [
+        ("range readings", summary["readings"]),
+        ("readings converted", summary["converted"]),
+        ("no-echo readings (+inf)", summary["no_echo"]),
+        ("too-close readings (-inf)", summary["too_close"]),
+        ("dropped: NaN", dropped["nan"]),
+        ("dropped: outside limits", dropped["out_of_limits"]),
+        ("dropped: no odometry", dropped["no_odometry"]),
+        ("dropped: out of order", dropped["out_of_order"]),
+        ("sensor grids written", messages.get("/sonarcal/sensor_grid", 0)),
+        ("local maps written", messages.get("/sonarcal/local_map", 0)),
+        ("odom maps written", summary["maps_written"]),
+        (
+            "odom map",
+            f"{odom['width']}×{odom['height']} at {odom['resolution']:g} m, "
+            f"{odom['known_cells']:,} cells known",
+        ),
+        ("chunks lost to damage", summary["damage"]["chunks_lost"]),
+    ]
+    adaptation = summary["adaptation"]
+    if adaptation is not None:
+        rows.append(
+            (
+                "adaptation steps",
+                f"{adaptation['steps']:,} on {adaptation['target_cells']:,} target cells",
+            )
+        )
+    truth = summary["ground_truth"]
+    if truth is not None:
+        drift = truth["odometry_drift"]
+        if drift is not None:
+            rows.append(
+                (
+                    "odometry drift at the end",
+                    f"{drift['final_position_m']:.3f} m, {drift['final_heading_rad']:.3f} rad",
+                )
+            )
+        for name, s in truth["models"].items():
+            rows.append(
+                (
+                    f"ground truth: {name}",
+                    f"Brier {s['brier']:.4f}  obstacles occupied "
+                    f"{s['obstacles_occupied']:.3f}  free free {s['free_free']:.3f}  "
+                    f"({s['cells_compared']:,} cells)",
+                )
+            )
+    return rows
