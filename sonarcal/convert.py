@@ -65,6 +65,9 @@ class ConvertOptions:
     adapt_learning_rate: float = AdaptSettings.learning_rate
     adapt_min_confidence: float = AdaptSettings.min_confidence
     adapt_min_observations: int = AdaptSettings.min_observations
+    adapt_min_disagreement: float = AdaptSettings.min_disagreement
+    adapt_min_travel: float = AdaptSettings.min_travel
+    adapt_min_turn: float = AdaptSettings.min_turn
     compare: tuple[str, ...] = ()
     max_is_no_echo: bool = False
     strict: bool = False
@@ -91,7 +94,12 @@ class ConvertOptions:
 
     def adapt_settings(self) -> AdaptSettings:
         return AdaptSettings(
-            self.adapt_learning_rate, self.adapt_min_confidence, self.adapt_min_observations
+            self.adapt_learning_rate,
+            self.adapt_min_confidence,
+            self.adapt_min_observations,
+            self.adapt_min_disagreement,
+            self.adapt_min_travel,
+            self.adapt_min_turn,
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -355,7 +363,13 @@ def _start(
     network = evidence("network")
     if options.adapt:
         copy = _copy_network(model.network)
-        adaptation = Adaptation(copy, evidence("network", copy), options.adapt_settings())
+        adaptation = Adaptation(
+            copy,
+            evidence("network", copy),
+            options.adapt_settings(),
+            sensor_grid=model.grid,
+            local_cells=options.map_cells,
+        )
     res = model.grid.resolution
     compare = {
         name: (evidence(name), OdomMap(res, max_cells=options.max_map_cells))
@@ -366,7 +380,6 @@ def _start(
         options.map_cells,
         max_odom_cells=options.max_map_cells,
         map_period_ns=round(options.map_period_s * 1e9),
-        count_observations=options.adapt,
     )
     return _Run(model, options, GridsWriter(writer), fusion, network, compare, adaptation)
 

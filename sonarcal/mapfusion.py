@@ -11,7 +11,7 @@ fused, takes one delta-rule step towards the local map as it was *before* that r
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -45,11 +45,18 @@ class AdaptSettings:
         min_confidence: a cell is a target only where the map's P(occupied) is at least this or
             at most ``1 − min_confidence``.
         min_observations: … and only where at least this many earlier readings covered it.
+        min_disagreement: … and only where target and prediction differ by at least this.
+        min_travel, min_turn: a reading is a *keyframe* when the robot has moved at least this
+            far (m) or turned this much (rad) since the previous keyframe; only keyframes are
+            learned from, and only they build the map the targets come from.
     """
 
-    learning_rate: float = 0.0005
+    learning_rate: float = 0.0001
     min_confidence: float = 0.8
     min_observations: int = 3
+    min_disagreement: float = 0.25
+    min_travel: float = 0.5
+    min_turn: float = 0.5
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
@@ -58,6 +65,12 @@ class AdaptSettings:
             raise InputError(
                 f"the adaptation confidence must be in (0.5, 1), got {self.min_confidence}"
             )
+        if not 0.0 <= self.min_disagreement < 1.0:
+            raise InputError(
+                f"the adaptation disagreement must be in [0, 1), got {self.min_disagreement}"
+            )
+        if not (self.min_travel >= 0.0 and self.min_turn >= 0.0):
+            raise InputError("the adaptation's keyframe distance and turn must be >= 0")
         if self.min_observations < 1:
             raise InputError(
                 f"the adaptation needs >= 1 earlier observation, got {self.min_observations}"
@@ -68,43 +81,110 @@ class AdaptSettings:
             "learning_rate": self.learning_rate,
             "min_confidence": self.min_confidence,
             "min_observations": self.min_observations,
+            "min_disagreement": self.min_disagreement,
+            "min_travel": self.min_travel,
+            "min_turn": self.min_turn,
         }
 
 
-@dataclass
+def sight_lines(grid: Grid) -> NDArray[np.intp]:
+    """(C, 4·cells) for each cell of the grid (flat), the cells its straight line from the sensor
+    (the grid's centre) crosses before it, sampled at 4 points per cell; C pads the rows."""
+    centres = grid.cell_centres().reshape(-1, 2)
+    steps = 4 * grid.cells
+    t = (np.arange(steps) + 0.5) / steps
+    row, col, _ = grid.cell_index(t[None, :, None] * centres[:, None, :])
+    flat = row * grid.cells + col
+    own = np.arange(centres.shape[0])[:, None]
+    return np.where(flat == own, centres.shape[0], flat).astype(np.intp)
+
+
 class Adaptation:
     """A network adapted in place while it converts (give it a copy of the trained one).
 
-    ``evidence`` must wrap ``network`` (its base rate stays the one it was made with).
+    ``evidence`` must wrap ``network`` (its base rate stays the one it was made with). Guards
+    against a reading confirming itself or its near-copies:
+
+    - targets come from a local map of its own, fused from *keyframes* only (readings at least
+      ``min_travel`` / ``min_turn`` apart), sampled before the keyframe itself is added;
+    - a cell is a target only where that map is confident, was seen by ``min_observations``
+      earlier keyframes, disagrees with the network by ``min_disagreement``, and is *in sight*:
+      every cell on the straight line from the sensor to it is confidently free, as the cells a
+      sense-and-drive path can label are (behind an obstacle the map knows things the network
+      was never taught, and training on them shifts what its outputs mean).
     """
 
-    network: RBFNetwork
-    evidence: Evidence
-    settings: AdaptSettings
-    readings: int = 0
-    steps: int = 0
-    cells: int = 0
-    history: list[dict[str, float]] = field(default_factory=list)
-    _block: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # readings, cells, sse
+    def __init__(
+        self,
+        network: RBFNetwork,
+        evidence: Evidence,
+        settings: AdaptSettings,
+        *,
+        sensor_grid: Grid,
+        local_cells: int,
+    ) -> None:
+        self.network = network
+        self.evidence = evidence
+        self.settings = settings
+        self.sensor_grid = sensor_grid
+        self.lines = sight_lines(sensor_grid)
+        self.local = LocalMap(Grid(local_cells, sensor_grid.resolution), count_observations=True)
+        self.readings = 0
+        self.keyframes = 0
+        self.steps = 0
+        self.cells = 0
+        self.history: list[dict[str, float]] = []
+        self._block = [0.0, 0.0, 0.0]  # readings, target cells, their squared error
+        self._pose: FloatArray | None = None
+        self._centres: dict[tuple[float, ...], FloatArray] = {}
 
     def convert(self, range_m: float) -> FloatArray:
         """The current network's sensor grid (c, c) for one reading."""
         grid: FloatArray = self.network.predict(np.array([range_m]))[0]
         return grid
 
+    def observe(
+        self,
+        pose: FloatArray,
+        mount: FloatArray,
+        range_m: float,
+        prediction: FloatArray,
+        evidence: FloatArray,
+    ) -> None:
+        """A converted reading: at a keyframe, learn from the keyframe map, then add to it."""
+        self.readings += 1
+        self._block[0] += 1
+        if self._pose is not None:
+            delta = _relative(self._pose, pose)
+            s = self.settings
+            if math.hypot(delta[0], delta[1]) < s.min_travel and abs(delta[2]) < s.min_turn:
+                return
+            self.local.move(delta)
+        self._pose = pose
+        self.keyframes += 1
+        key = tuple(float(v) for v in mount)
+        if key not in self._centres:
+            self._centres[key] = se2.transform_points(mount, self.sensor_grid.cell_centres())
+        self.learn(range_m, prediction, self.local.sample(self._centres[key]))
+        self.local.fuse(evidence, self.sensor_grid, mount)
+        if self._block[0] >= HISTORY_BLOCK:
+            self.flush_history()
+
     def learn(self, range_m: float, prediction: FloatArray, view: FloatArray) -> None:
         """One delta-rule step towards ``view`` (layers, c, c), the map before this reading."""
-        self.readings += 1
         lo, known = view[0], view[1]
         observations = view[2]
         limit = math.log(self.settings.min_confidence / (1.0 - self.settings.min_confidence))
-        mask = (known > 0.5) & (observations >= self.settings.min_observations - 1e-9)
-        mask &= np.abs(lo) >= limit
+        confident = (known > 0.5) & (np.abs(lo) >= limit)
+        free = np.append((confident & (lo < 0)).reshape(-1), True)
+        mask = confident & (observations >= self.settings.min_observations - 1e-9)
+        mask &= free[self.lines].all(axis=1).reshape(mask.shape)
         block = self._block
-        block[0] += 1
         if mask.any():
             base = self.evidence.base_logodds
             target = probability(lo if base is None else lo + base)
+            mask &= np.abs(target - prediction) >= self.settings.min_disagreement
+        if mask.any():
             block[1] += int(np.count_nonzero(mask))
             block[2] += float(((target - prediction)[mask] ** 2).sum())
             self.network.partial_fit(
@@ -115,8 +195,6 @@ class Adaptation:
             )
             self.steps += 1
             self.cells += int(np.count_nonzero(mask))
-        if block[0] >= HISTORY_BLOCK:
-            self.flush_history()
 
     def flush_history(self) -> None:
         """Close the current history block (readings, target cells, their mean squared error)."""
@@ -136,6 +214,7 @@ class Adaptation:
         return {
             **self.settings.to_json(),
             "readings": self.readings,
+            "keyframes": self.keyframes,
             "steps": self.steps,
             "target_cells": self.cells,
             "history_block": HISTORY_BLOCK,
@@ -167,7 +246,6 @@ class MapFusion:
         max_odom_cells: the odom map's bound per side.
         map_period_ns: publish the odom map after the first reading at least this long after
             the previous publication.
-        count_observations: count readings per local cell (adaptation needs it).
     """
 
     def __init__(
@@ -177,24 +255,14 @@ class MapFusion:
         *,
         max_odom_cells: int = 4096,
         map_period_ns: int = 10**9,
-        count_observations: bool = False,
     ) -> None:
         self.sensor_grid = sensor_grid
-        self.local = LocalMap(
-            Grid(local_cells, sensor_grid.resolution), count_observations=count_observations
-        )
+        self.local = LocalMap(Grid(local_cells, sensor_grid.resolution))
         self.odom = OdomMap(sensor_grid.resolution, max_cells=max_odom_cells)
         self.map_period_ns = map_period_ns
         self.next_map_ns: int | None = None
         self.readings = 0
         self._pose: FloatArray | None = None
-        self._centres: dict[tuple[float, ...], FloatArray] = {}
-
-    def _sensor_centres(self, mount: FloatArray) -> FloatArray:
-        key = tuple(float(v) for v in mount)
-        if key not in self._centres:
-            self._centres[key] = se2.transform_points(mount, self.sensor_grid.cell_centres())
-        return self._centres[key]
 
     def fuse(
         self,
@@ -234,12 +302,10 @@ class MapFusion:
                 local.move(_relative(self._pose, pose))
             self._pose = pose
             if adaptation is not None:
-                view = local.sample(self._sensor_centres(mount))
                 sensor[i] = adaptation.convert(float(ranges[i]))
                 readings[i] = adaptation.evidence.of_probabilities(sensor[i])
+                adaptation.observe(pose, mount, float(ranges[i]), sensor[i], readings[i])
             local.fuse(readings[i], self.sensor_grid, mount)
-            if adaptation is not None:
-                adaptation.learn(float(ranges[i]), sensor[i], view)
             local_lo[i] = local.logodds
             np.greater(local.known, 0.5, out=local_known[i])
             t = int(time_ns[i])
