@@ -504,7 +504,7 @@ def _summary(run: _Run, output: Path) -> tuple[dict[str, Any], list[str]]:
     warnings += totals.frame_warnings()
     limits = {v[:2] for v in totals.limits.values()}
     model_limits = (run.model.sensor.min_range, run.model.sensor.max_range)
-    if any(lim != model_limits for lim in limits):
+    if any(not np.allclose(lim, model_limits, rtol=1e-6) for lim in limits):  # float32 fields
         warnings.append(
             f"the log's sensor limits {sorted(limits)} differ from the model's {model_limits} m; "
             "readings are clipped onto the model's"

@@ -1,0 +1,203 @@
+"""A model with a known grid placed at known poses: the fused maps hold the hand-computed values."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from sonarcal import se2
+from sonarcal.convert import ConvertOptions, convert_logs
+from sonarcal.fusion import LOGODDS_LIMIT, LocalMap, OdomMap, logodds
+from sonarcal.grid import Grid
+from sonarcal.mapfusion import MapFusion
+from tests.convert_support import T0, grid_value, known_grid_model, read_messages, write_log
+
+# 4 × 4 cells of 0.25 m: row 1 = y in [-0.25, 0), col 3 = x in [0.25, 0.5) of the sensor
+GRID = np.full((4, 4), 0.5)
+GRID[1, 3] = 0.9  # A, centre (0.375, -0.125) in the sensor frame
+GRID[2, 2] = 0.2  # B, centre (0.125, 0.125)
+GRID[1, 0] = 0.7  # C, centre (-0.375, -0.125)
+ODOMETRY = [
+    (0.0, 0.0, 0.0, 0.0),
+    (2.0, 1.0, 0.0, 0.0),
+    (3.0, 1.0, 0.0, 0.0),
+    (4.0, 1.0, 0.0, math.pi / 2),
+]
+
+
+def _pct(*probabilities: float) -> int:
+    lo = sum(math.log(p / (1 - p)) for p in probabilities)
+    return round(100.0 / (1.0 + math.exp(-lo)))
+
+
+@pytest.fixture(scope="module")
+def converted(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[tuple[int, Any]]]:
+    folder = tmp_path_factory.mktemp("known")
+    model, reading = known_grid_model(GRID)
+    # readings at 1 s (odometry interpolated half-way: body at x = 0.5), 2 s and 4 s (90° left)
+    log = write_log(
+        folder / "in.mcap",
+        odometry=ODOMETRY,
+        readings=[(1.0, reading), (2.0, reading), (4.0, reading)],
+    )
+    out = folder / "grids.mcap"
+    options = ConvertOptions(map_cells=16, reading_prior="0.5")
+    result = convert_logs([log], model, out, options, force=False)
+    assert result.summary["converted"] == 3
+    assert result.warnings == []
+    return read_messages(out)
+
+
+def test_the_odom_map_holds_the_hand_computed_sums(
+    converted: dict[str, list[tuple[int, Any]]],
+) -> None:
+    final = converted["/sonarcal/map"][-1][1]
+    assert final.header.frame_id == "odom"
+    # sensor poses: (0.75, 0, 0), (1.25, 0, 0), (1.0, 0.25, 90°) (mount 0.25 m ahead of the body)
+    assert grid_value(final, 1.125, -0.125) == _pct(0.9, 0.7)  # A of reading 1 + C of reading 2
+    assert grid_value(final, 0.875, 0.125) == _pct(0.2)  # B of reading 1
+    assert grid_value(final, 1.625, -0.125) == _pct(0.9)  # A of reading 2
+    assert grid_value(final, 1.375, 0.125) == _pct(0.2)  # B of reading 2
+    assert grid_value(final, 1.125, 0.625) == _pct(0.9)  # A of reading 3, turned left
+    assert grid_value(final, 0.875, 0.375) == _pct(0.2)  # B of reading 3
+    assert grid_value(final, 1.125, -0.375) == 50  # covered, no evidence
+    assert grid_value(final, 0.125, 0.125) == -1  # never covered
+    assert _pct(0.9, 0.7) == 95
+
+
+def test_the_local_map_follows_the_robot(converted: dict[str, list[tuple[int, Any]]]) -> None:
+    maps = converted["/sonarcal/local_map"]
+    assert [t - T0 for t, _ in maps] == [10**9, 2 * 10**9, 4 * 10**9]
+    last = maps[-1][1]
+    assert last.header.frame_id == "base_link"
+    assert (last.info.width, last.info.height, last.info.resolution) == (16, 16, 0.25)
+    assert (last.info.origin.position.x, last.info.origin.position.y) == (-2.0, -2.0)
+    body = np.array([1.0, 0.0, math.pi / 2])
+    for odom_xy, value in (
+        ((1.125, -0.125), _pct(0.9, 0.7)),
+        ((1.625, -0.125), _pct(0.9)),
+        ((1.125, 0.625), _pct(0.9)),
+        ((1.125, -0.375), 50),
+    ):
+        x, y = se2.transform_points(se2.invert(body), np.array(odom_xy))
+        assert grid_value(last, float(x), float(y)) == value  # whole cells, quarter turns: exact
+    # after the first reading only its own grid is known
+    first = maps[0][1]
+    assert int((np.asarray(first.data) >= 0).sum()) == 16
+    assert grid_value(first, 0.25 + 0.375, -0.125) == 90
+
+
+def test_each_sensor_grid_is_the_network_output_centred_on_the_sensor(
+    converted: dict[str, list[tuple[int, Any]]],
+) -> None:
+    grids = converted["/sonarcal/sensor_grid"]
+    assert len(grids) == 3
+    for _, msg in grids:
+        assert msg.header.frame_id == "sonar"
+        assert (msg.info.origin.position.x, msg.info.origin.position.y) == (-0.5, -0.5)
+        np.testing.assert_array_equal(
+            np.asarray(msg.data).reshape(4, 4), np.rint(GRID * 100).astype(np.int8)
+        )
+
+
+def test_tf_and_the_copied_mount(converted: dict[str, list[tuple[int, Any]]]) -> None:
+    tf = {t - T0: m.transforms[0] for t, m in converted["/tf"]}
+    at_reading = tf[10**9]  # the interpolated pose of the first reading
+    assert (at_reading.header.frame_id, at_reading.child_frame_id) == ("odom", "base_link")
+    assert at_reading.transform.translation.x == pytest.approx(0.5)
+    turned = tf[4 * 10**9].transform.rotation
+    assert 2 * math.atan2(turned.z, turned.w) == pytest.approx(math.pi / 2)
+    (static,) = converted["/tf_static"]
+    assert static[1].transforms[0].child_frame_id == "sonar"
+
+
+def _brute_force_odom(
+    evidence: np.ndarray,
+    grid: Grid,
+    poses: np.ndarray,
+    cells: np.ndarray,
+    res: float,
+    origin: np.ndarray,
+) -> np.ndarray:
+    """Reference: each map cell centre located in each reading's grid one by one, clamped sums."""
+    out = np.zeros(len(cells))
+    for k, (row, col) in enumerate(cells):
+        centre = origin + (np.array([col, row]) + 0.5) * res
+        total = 0.0
+        for lo, pose in zip(evidence, poses, strict=True):
+            x, y = se2.transform_points(se2.invert(pose), centre)
+            c = math.floor((x + grid.half_extent) / grid.resolution)
+            r = math.floor((y + grid.half_extent) / grid.resolution)
+            if 0 <= c < grid.cells and 0 <= r < grid.cells:
+                total = min(max(total + lo[r, c], -LOGODDS_LIMIT), LOGODDS_LIMIT)
+        out[k] = total
+    return out
+
+
+def test_batched_odom_fusion_equals_a_brute_force_reference() -> None:
+    rng = np.random.default_rng(3)
+    grid = Grid(6, 0.25)
+    k = 40
+    evidence = logodds(rng.random((k, 6, 6))) * 2.0  # strong: many sums reach the clamp
+    poses = np.column_stack(
+        [rng.normal(0, 0.3, k), rng.normal(0, 0.3, k), rng.uniform(-np.pi, np.pi, k)]
+    )
+    odom = OdomMap(0.25)
+    odom.fuse_many(evidence, grid, poses)
+    cells = np.argwhere(odom.known)
+    expected = _brute_force_odom(evidence, grid, poses, cells, 0.25, odom.origin)
+    np.testing.assert_allclose(odom.logodds[cells[:, 0], cells[:, 1]], expected, atol=1e-12)
+    assert np.count_nonzero(np.abs(expected) == LOGODDS_LIMIT) > 10
+
+
+def test_map_fusion_publishes_the_odom_map_once_a_second() -> None:
+    model, _ = known_grid_model(GRID)
+    fusion = MapFusion(model.grid, 16)
+    time_ns = np.arange(25, dtype=np.int64) * (10**9 // 4)  # 4 Hz for 6 s
+    poses = np.column_stack([np.linspace(0, 2, 25), np.zeros(25), np.zeros(25)])
+    probabilities = np.repeat(GRID[None], 25, axis=0)
+    batch = fusion.fuse(
+        time_ns,
+        np.full(25, 1.6),
+        poses,
+        np.zeros((25, 3)),
+        probabilities=probabilities,
+        evidence=logodds(probabilities),
+    )
+    assert [i for i, _, _ in batch.maps] == [0, 4, 8, 12, 16, 20, 24]
+    assert batch.local_values.shape == (25, 16, 16)
+    # the published map at reading 4 is the map right after reading 4: equals fusing 5 readings
+    reference = OdomMap(0.25)
+    reference.fuse_many(logodds(probabilities[:5]), model.grid, poses[:5])
+    _, values, origin = batch.maps[1]
+    np.testing.assert_array_equal(origin, reference.origin)
+    from sonarcal.fusion import occupancy_values
+
+    np.testing.assert_array_equal(values, occupancy_values(reference.logodds, reference.known))
+
+
+def test_resampling_error_after_many_small_turns_is_bounded() -> None:
+    """90 turns of 1° against one exact quarter turn (the figure docs/convert.md quotes)."""
+    grid = Grid(64, 0.25)
+    base = np.zeros((64, 64))
+    base[20:44, 28:36] = 3.0  # a bar of confident occupancy
+    stepwise = LocalMap(grid)
+    stepwise.logodds, stepwise.known = base, np.ones((64, 64))
+    for _ in range(90):
+        stepwise.move(np.array([0.0, 0.0, math.radians(1.0)]))
+    exact = LocalMap(grid)
+    exact.logodds, exact.known = base, np.ones((64, 64))
+    exact.move(np.array([0.0, 0.0, math.pi / 2]))
+    inner = (slice(16, 48), slice(16, 48))
+    error = np.abs(stepwise.logodds[inner] - exact.logodds[inner])
+    on_bar = exact.logodds[inner] > 1.0
+    # bilinear resampling diffuses: the bar's cells lose about a third of their log-odds to
+    # their neighbours (docs/convert.md: 0.35 mean, 0.94 on the bar, 2.2 at most) ...
+    assert 0.3 < error.mean() < 0.4
+    assert 0.85 < error[on_bar].mean() < 1.0
+    assert error.max() < 2.3
+    # ... but keeps the evidence: the sum moves by < 1 %
+    assert stepwise.logodds[inner].sum() == pytest.approx(exact.logodds[inner].sum(), rel=0.01)
