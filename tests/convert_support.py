@@ -55,7 +55,8 @@ def known_grid_model(
         ),
         "prior": PriorModel.for_grid(grid),
     }
-    return TrainedModel(grid, SENSOR, net, baselines, {"seed": 0}), float(centres[2])
+    meta = {"seed": 0, "network": {"hyper_parameters": net.hyper_parameters(), "ridge": 0.0}}
+    return TrainedModel(grid, SENSOR, net, baselines, meta), float(centres[2])
 
 
 def write_log(
