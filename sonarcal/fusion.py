@@ -111,6 +111,7 @@ class LocalMap:
         side = n + 2 * pad
         self._inner = (slice(pad, pad + n), slice(pad, pad + n))
         self._state = np.zeros((side, side), dtype=np.complex64)
+        self._flat = self._state.reshape(-1)  # a view: the state is only ever written in place
         self._count = np.zeros((side, side), dtype=np.float32) if count_observations else None
         index = np.arange(n, dtype=np.float32)
         # (3, n²) column, row and 1 of every cell, row-major: the move's affine map is one matmul
@@ -242,10 +243,13 @@ class LocalMap:
             targets = ((rows + pad) * (n + 2 * pad) + cols + pad).astype(np.intp)
             self._lookups[key] = (targets, flat[rows, cols].astype(np.intp))
         targets, sources = self._lookups[key]
-        state = self._state.reshape(-1)
-        values = state.real.take(targets) + sensor_logodds.reshape(-1).take(sources)
-        np.clip(values, -LOGODDS_LIMIT, LOGODDS_LIMIT, out=values)
-        state[targets] = values + 1j  # known: 1
+        real = self._flat.real
+        values = real.take(targets)
+        values += sensor_logodds.reshape(-1).take(sources)
+        np.minimum(values, LOGODDS_LIMIT, out=values)
+        np.maximum(values, -LOGODDS_LIMIT, out=values)
+        real[targets] = values
+        self._flat.imag[targets] = 1.0  # known
         if self._count is not None:
             self._count.reshape(-1)[targets] += 1.0
 

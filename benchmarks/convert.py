@@ -1,0 +1,117 @@
+"""convert: readings/s of ``sonarcal convert`` with fusion and output, against conversion alone.
+
+Input: a robot ranging at every odometry sample (10 Hz) on the test drive through the office
+(:func:`sonarcal.ranginglog.write_ranging_log`, ``sonarcal/data/test_drive.toml``). A model is
+trained on synthetic samples with the simulated sonar's limits (its quality does not change the
+work). Measured in the same run, each the median of several repeats after a warm-up:
+
+- **fused**: :func:`sonarcal.convert.convert_logs` with ``--map-cells 64`` and everything on (the
+  default base-rate pass, per-reading sensor grids, local maps, the odom map once a second,
+  ``/tf``, copied ground truth), from the log file to the grids file;
+- **fused, one pass**: the same with ``reading_prior = "0.5"`` (no base-rate pass);
+- **per-reading conversion**: ``model.predict`` of the same readings in one batch.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sonarcal.convert import ConvertOptions, convert_logs
+from sonarcal.logstreams import RangeFilter, decode_ranges
+from sonarcal.ranginglog import write_ranging_log
+from sonarcal.rosio import open_log
+from sonarcal.samples import SensorLimits
+from sonarcal.sim import load_config
+from sonarcal.synthetic import synthetic_samples
+from sonarcal.training import train_model
+
+TEST_DRIVE = Path(__file__).resolve().parents[1] / "sonarcal" / "data" / "test_drive.toml"
+_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _median_seconds(function: Any, repeats: int) -> tuple[float, Any]:
+    result = function()  # warm-up
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = function()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), result
+
+
+def _ranges(path: Path) -> np.ndarray:
+    with open_log(path) as log:
+        store = log.typestore_for("/sonar/range")
+        parts = []
+        for window in log.iter_windows(["/sonar/range"]):
+            batch = decode_ranges(window["/sonar/range"], store)
+            valid, values = RangeFilter().apply(batch)
+            parts.append(values[valid])
+    return np.concatenate(parts)
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    """Measure; returns the ``convert`` entry of the benchmark JSON (unit: readings/s)."""
+    episodes = 60 if quick else 300
+    repeats = 3 if quick else 5
+    config = load_config(TEST_DRIVE)
+    sonar = config.sonar
+    sensor = SensorLimits(sonar.min_range, sonar.max_range, sonar.field_of_view)
+    samples = synthetic_samples(20_000, rng=np.random.default_rng(0), sensor=sensor)
+    model = train_model(samples)
+    with tempfile.TemporaryDirectory() as folder:
+        log = Path(folder) / "drive.mcap"
+        readings = write_ranging_log(log, config, episodes=episodes, seed=1)
+        size = log.stat().st_size
+        out = Path(folder) / "grids.mcap"
+
+        def fused(prior: str) -> Any:
+            options = ConvertOptions(map_cells=64, reading_prior=prior)  # type: ignore[arg-type]
+            return convert_logs([log], model, out, options, force=True)
+
+        fused_s, result = _median_seconds(lambda: fused("readings"), repeats)
+        single_s, _ = _median_seconds(lambda: fused("0.5"), repeats)
+        ranges = _ranges(log)
+        predict_s, _ = _median_seconds(lambda: model.predict(ranges), max(repeats, 5))
+        out_size = out.stat().st_size
+    converted = result.summary["converted"]
+    fused_rate = converted / fused_s
+    per_reading = ranges.shape[0] / predict_s
+    return {
+        "readings_per_s": fused_rate,
+        "fused_one_pass_readings_per_s": converted / single_s,
+        "per_reading": {
+            "name": "model.predict of the same readings, one batch",
+            "readings_per_s": per_reading,
+        },
+        "ratio": per_reading / fused_rate,
+        "input": {
+            "episodes": episodes,
+            "readings": readings,
+            "converted": converted,
+            "log_bytes": size,
+            "grids_bytes": out_size,
+            "messages_written": result.summary["messages"],
+            "map_cells": 64,
+            "sensor_grid": f"{model.grid.cells}x{model.grid.cells} at {model.grid.resolution} m",
+            "repeats": repeats,
+        },
+        "threads": {v: os.environ.get(v) for v in _THREAD_VARIABLES},
+        "targets": {
+            "fused_5k_readings_per_s": fused_rate >= 5_000,
+            "per_reading_100k_readings_per_s": per_reading >= 100_000,
+        },
+    }
+
+
+if __name__ == "__main__":
+    import json
+
+    print(json.dumps(run(quick=False), indent=2))
