@@ -279,8 +279,12 @@ class _LogConversion:
                 time_ns, ranges, poses, mounts, adaptation=run.adaptation, compare=compare
             )
         run.converted += time_ns.size
-        run.truth.observe(time_ns, poses)
         odom_frame, body = self._frames()
+        known = run.truth.map_from_odom is not None
+        run.truth.observe(time_ns, poses)
+        if not known and run.truth.map_from_odom is not None:  # Foxglove overlays the truth
+            first = np.array([time_ns[0]], dtype=np.int64)
+            run.grids.transforms(TF_STATIC, first, run.truth.map_from_odom[None], "map", odom_frame)
         grids, res = run.grids, grid.resolution
         for index in np.unique(sensor).tolist():
             frame = self.stream.sensors.frames[index]

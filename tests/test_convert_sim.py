@@ -151,8 +151,15 @@ def test_output_topics_frames_origins_and_values(
         ("odom", "base_link")
     }
     assert set(reading_times) <= {t for t, _ in tf}
-    (static,) = messages["/tf_static"]
-    assert static[1].transforms[0].child_frame_id == "sonar"
+    static = {
+        (m.transforms[0].header.frame_id, m.transforms[0].child_frame_id): m.transforms[0]
+        for _, m in messages["/tf_static"]
+    }
+    assert set(static) == {("base_link", "sonar"), ("map", "odom")}
+    aligned = static[("map", "odom")].transform.translation
+    assert [aligned.x, aligned.y] == pytest.approx(
+        result.summary["ground_truth"]["map_from_odom"][:2]
+    )
     assert len(messages["/ground_truth/map"]) == 1
     assert len(messages["/ground_truth/pose"]) > 800
 
