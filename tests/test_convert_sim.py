@@ -222,7 +222,7 @@ def test_adaptation_corrects_a_miscalibrated_model_and_keeps_a_correct_one(world
         name: _brier(m, world.held_out)
         for name, m in (("correct", world.correct), ("mis", world.miscalibrated))
     }
-    after = {}
+    after: dict[str, float] = {}
     for name, model in (("correct", world.correct), ("mis", world.miscalibrated)):
         result = convert_logs(
             [world.drive], model, world.folder / f"adapt_{name}.mcap", options, force=False
