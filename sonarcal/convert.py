@@ -12,7 +12,6 @@ and ground truth go to the output MCAP (:mod:`sonarcal.gridswriter`). With the d
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._version import __version__
+from .convertsummary import adapted_model, grids_metadata, map_arrays, maps_meta, run_summary
 from .errors import InputError, LogError
 from .evidence import READING_PRIORS, BaseRate, Evidence, ReadingPrior
 from .fusion import OdomMap
@@ -43,15 +42,11 @@ from .posetrack import PoseTrack
 from .reporting import ProgressFn, no_progress
 from .rosio import LogFile
 from .rosio.writer import LogWriter
-from .samples import file_sha256
 from .tftree import StaticTree
-from .truth import map_scores
 from .truthstream import TRUE_MAP_TOPIC, TRUE_POSE_TOPIC, TruthStream
 
 FloatArray = NDArray[np.float64]
 COMPARABLE = ("gaussian", "histogram", "prior")
-MAPS_KIND = "maps"
-MAPS_FORMAT_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -126,8 +121,8 @@ def _copy_network(net: RBFNetwork) -> RBFNetwork:
 
 
 @dataclass
-class _Run:
-    """Everything shared by the inputs of one conversion."""
+class ConvertRun:
+    """Everything shared by the inputs of one conversion (internal)."""
 
     model: TrainedModel
     options: ConvertOptions
@@ -198,7 +193,7 @@ class _OdometryBuffer:
 class _LogConversion:
     """One input log, streamed into the run's maps and output."""
 
-    def __init__(self, log: LogFile, run: _Run) -> None:
+    def __init__(self, log: LogFile, run: ConvertRun) -> None:
         o = run.options
         self.run = run
         self.stream = LogStream(
@@ -346,20 +341,12 @@ def _base_rates(
     return {name: rate.mean() for name, rate in rates.items()}
 
 
-def _sources(paths: list[Path]) -> list[dict[str, str]]:
-    out = []
-    for path in paths:
-        files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-        out += [{"path": str(p), "sha256": file_sha256(p)} for p in files]
-    return out
-
-
 def _start(
     model: TrainedModel,
     options: ConvertOptions,
     writer: LogWriter,
     bases: dict[str, FloatArray | None],
-) -> _Run:
+) -> ConvertRun:
     def evidence(name: str, predictor: Any = None) -> Evidence:
         return Evidence(predictor or model.models()[name], bases.get(name))
 
@@ -385,7 +372,7 @@ def _start(
         max_odom_cells=options.max_map_cells,
         map_period_ns=round(options.map_period_s * 1e9),
     )
-    return _Run(model, options, GridsWriter(writer), fusion, network, compare, adaptation)
+    return ConvertRun(model, options, GridsWriter(writer), fusion, network, compare, adaptation)
 
 
 def convert_logs(
@@ -430,7 +417,7 @@ def convert_logs(
         bases = _base_rates(paths, model, options, phase(0, "base rates"))
     with atomic_output(output, force=force) as tmp, tmp.open("wb") as stream:
         writer = LogWriter(stream)
-        writer.metadata("sonarcal", _metadata(paths, model, options))
+        writer.metadata("sonarcal", grids_metadata(paths, model, options))
         run = _start(model, options, writer, bases)
 
         def convert(log: LogFile, report: ProgressFn) -> None:
@@ -451,14 +438,14 @@ def convert_logs(
             )
         _finish(run)
         writer.finish()
-    summary, warnings = _summary(run, output)
+    summary, warnings = run_summary(run, output)
     if npz is not None:
-        write_npz(npz, _map_arrays(run), _npz_meta(run, summary), force=force)
-    adapted = _adapted_model(run, paths) if run.adaptation is not None else None
+        write_npz(npz, map_arrays(run), maps_meta(run, summary), force=force)
+    adapted = adapted_model(run, paths) if run.adaptation is not None else None
     return ConvertResult(summary, warnings, adapted)
 
 
-def _finish(run: _Run) -> None:
+def _finish(run: ConvertRun) -> None:
     """The odom map once more at the end; identity mounts for sensors /tf_static lacked."""
     grids, res = run.grids, run.model.grid.resolution
     last = np.array([run.last_time_ns], dtype=np.int64)
@@ -468,132 +455,3 @@ def _finish(run: _Run) -> None:
         time_ns = np.array([run.first_reading.get(frame, run.last_time_ns)], dtype=np.int64)
         grids.transforms(TF_STATIC, time_ns, np.zeros((1, 3)), run.frames[1], frame)
     grids.flush()
-
-
-def _ground_truth(run: _Run, warnings: list[str]) -> dict[str, Any] | None:
-    truth = run.truth
-    if not truth.maps:
-        return None
-    if len(truth.maps) > 1:
-        warnings.append(
-            f"the input holds {len(truth.maps)} different ground-truth maps (several worlds); "
-            "the maps are not compared with the truth"
-        )
-        return None
-    if truth.map_from_odom is None:
-        warnings.append("no ground-truth pose at any converted reading; no truth comparison")
-        return None
-    maps = {"network": run.fusion.odom} | {name: odom for name, (_, odom) in run.compare.items()}
-    scores = {
-        name: map_scores(
-            odom.probabilities(),
-            odom.known,
-            odom.origin,
-            odom.resolution,
-            truth=truth.maps[0],
-            map_from_odom=truth.map_from_odom,
-        )
-        for name, odom in maps.items()
-    }
-    return {
-        "map_from_odom": truth.map_from_odom.tolist(),
-        "odometry_drift": truth.drift(),
-        "models": scores,
-    }
-
-
-def _summary(run: _Run, output: Path) -> tuple[dict[str, Any], list[str]]:
-    totals, odom = run.totals, run.fusion.odom
-    warnings = totals.warnings("every complete reading was converted")
-    warnings += totals.frame_warnings()
-    limits = {v[:2] for v in totals.limits.values()}
-    model_limits = (run.model.sensor.min_range, run.model.sensor.max_range)
-    if any(not np.allclose(lim, model_limits, rtol=1e-6) for lim in limits):  # float32 fields
-        warnings.append(
-            f"the log's sensor limits {sorted(limits)} differ from the model's {model_limits} m; "
-            "readings are clipped onto the model's"
-        )
-    counts = totals.reading_counts()
-    summary: dict[str, Any] = {
-        "output": str(output),
-        "readings": totals.readings,
-        "converted": run.converted,
-        "no_echo": counts["no_echo"],
-        "too_close": counts["too_close"],
-        "max_as_no_echo": counts["max_as_no_echo"],
-        "dropped": {
-            "nan": counts["nan"],
-            "out_of_limits": counts["out_of_limits"],
-            "no_odometry": run.no_odometry,
-            "out_of_order": totals.dropped_late,
-        },
-        "messages": dict(sorted(run.grids.counts.items())),
-        "maps_written": run.grids.counts.get(MAP_TOPIC, 0),
-        "reading_prior": run.options.reading_prior,
-        "odom_map": {
-            "frame": run.frames[0],
-            "width": int(odom.logodds.shape[1]),
-            "height": int(odom.logodds.shape[0]),
-            "resolution": odom.resolution,
-            "origin": odom.origin.tolist(),
-            "known_cells": int(np.count_nonzero(odom.known)),
-            "cells_not_mapped": odom.cells_not_mapped,
-        },
-        "adaptation": None if run.adaptation is None else run.adaptation.to_json(),
-        "ground_truth": _ground_truth(run, warnings),
-        "damage": totals.damage_summary(),
-    }
-    return summary, warnings
-
-
-def _metadata(paths: list[Path], model: TrainedModel, options: ConvertOptions) -> dict[str, str]:
-    return {
-        "sonarcal_version": __version__,
-        "command": "convert",
-        "options": json.dumps(options.to_json(), sort_keys=True),
-        "sources": json.dumps(_sources(paths)),
-        "model": json.dumps(
-            {
-                "grid": model.grid.to_json(),
-                "sensor": model.sensor.to_json(),
-                "samples_sha256": model.meta.get("samples_sha256"),
-            },
-            sort_keys=True,
-        ),
-    }
-
-
-def _map_arrays(run: _Run) -> dict[str, np.ndarray]:
-    odom, local = run.fusion.odom, run.fusion.local
-    return {
-        "odom_logodds": odom.logodds.copy(),
-        "odom_probability": odom.probabilities(),
-        "odom_known": odom.known.copy(),
-        "odom_origin": odom.origin.copy(),
-        "local_logodds": local.logodds.copy(),
-        "local_known": local.known_mask.copy(),
-    }
-
-
-def _npz_meta(run: _Run, summary: dict[str, Any]) -> dict[str, Any]:
-    return {
-        "kind": MAPS_KIND,
-        "format_version": MAPS_FORMAT_VERSION,
-        "sonarcal_version": __version__,
-        "resolution": run.model.grid.resolution,
-        "odom_frame": run.frames[0],
-        "body_frame": run.frames[1],
-        "local_cells": run.fusion.local.grid.cells,
-        "options": run.options.to_json(),
-        "converted": summary["converted"],
-        "ground_truth": summary["ground_truth"],
-    }
-
-
-def _adapted_model(run: _Run, paths: list[Path]) -> TrainedModel:
-    assert run.adaptation is not None
-    model = run.model
-    record = {**run.adaptation.to_json(), "sources": [str(p) for p in paths]}
-    history = [*model.meta.get("adaptation", []), record]
-    meta = {**model.meta, "adaptation": history}
-    return TrainedModel(model.grid, model.sensor, run.adaptation.network, model.baselines, meta)
