@@ -164,7 +164,8 @@ def _result(paths: list[Path], options: ExtractOptions, totals: _Totals) -> Extr
     streams = totals.streams
     if not streams.limits:
         inputs = ", ".join(map(str, paths))
-        damage = f" (damaged: {'; '.join(totals.damage_notes)})" if totals.damage_notes else ""
+        notes = streams.damage_notes
+        damage = f" (damaged: {'; '.join(notes)})" if notes else ""
         raise LogError(f"no valid range readings on {options.range_topic} in {inputs}{damage}")
     cells = options.grid.cells
     parts = totals.parts
