@@ -73,7 +73,7 @@ def _headline(stage: str, entry: dict[str, Any]) -> str:
     )
     ratio = entry.get("ratio")
     return (
-        f"{stage}: {rate}, ratio {ratio:.2f} to {entry['baseline']['name']}"
+        f"{stage}: {rate}, ratio {ratio:.3g} to {entry['baseline']['name']}"
         if ratio
         else f"{stage}: {rate}"
     )

@@ -15,14 +15,13 @@ work). Measured in the same run, each the median of several repeats after a warm
 from __future__ import annotations
 
 import os
-import statistics
 import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from benchmarks._timing import median_seconds
 from sonarcal.convert import ConvertOptions, convert_logs
 from sonarcal.logstreams import RangeFilter, decode_ranges
 from sonarcal.ranginglog import write_ranging_log
@@ -34,16 +33,6 @@ from sonarcal.training import train_model
 
 TEST_DRIVE = Path(__file__).resolve().parents[1] / "sonarcal" / "data" / "test_drive.toml"
 _THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def _median_seconds(function: Any, repeats: int) -> tuple[float, Any]:
-    result = function()  # warm-up
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = function()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), result
 
 
 def _ranges(path: Path) -> np.ndarray:
@@ -76,10 +65,10 @@ def run(quick: bool = False) -> dict[str, Any]:
             options = ConvertOptions(map_cells=64, reading_prior=prior)  # type: ignore[arg-type]
             return convert_logs([log], model, out, options, force=True)
 
-        fused_s, result = _median_seconds(lambda: fused("readings"), repeats)
-        single_s, _ = _median_seconds(lambda: fused("0.5"), repeats)
+        fused_s, result = median_seconds(lambda: fused("readings"), repeats)
+        single_s, _ = median_seconds(lambda: fused("0.5"), repeats)
         ranges = _ranges(log)
-        predict_s, _ = _median_seconds(lambda: model.predict(ranges), max(repeats, 5))
+        predict_s, _ = median_seconds(lambda: model.predict(ranges), max(repeats, 5))
         out_size = out.stat().st_size
     converted = result.summary["converted"]
     fused_rate = converted / fused_s
@@ -87,11 +76,11 @@ def run(quick: bool = False) -> dict[str, Any]:
     return {
         "readings_per_s": fused_rate,
         "fused_one_pass_readings_per_s": converted / single_s,
-        "per_reading": {
-            "name": "model.predict of the same readings, one batch",
+        "baseline": {
+            "name": "per-reading conversion alone (model.predict of the same readings, one batch)",
             "readings_per_s": per_reading,
         },
-        "ratio": per_reading / fused_rate,
+        "ratio": fused_rate / per_reading,
         "input": {
             "episodes": episodes,
             "readings": readings,
