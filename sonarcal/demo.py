@@ -3,7 +3,9 @@
 1. simulate a calibration log: sense-and-drive in random worlds (the simulator's defaults, a new
    world every 100 episodes, seed 0), so that the model's expectation runs over environments;
 2. simulate a test drive in the embedded world ``sonarcal/data/demo_world.toml``, which the
-   calibration never saw: another seed, driving on after each collision (``test_drive.toml``);
+   calibration never saw: another seed, driving on after each collision (``test_drive.toml``),
+   with exact odometry, so that the fused map shows the sensor model rather than metres of drift
+   (docs/convert.md measures both);
 3. extract samples from both, train the network (and the baselines) on the calibration samples,
    evaluate everything on the test drive's samples;
 4. convert the test drive into fused occupancy grids (with the Gaussian baseline's for comparison),
@@ -27,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from .convert import ConvertOptions, convert_logs
 from .errors import OutputError
 from .extract import ExtractOptions, extract_samples, samples_meta
 from .figures import PlotRequest, draw
@@ -45,7 +48,7 @@ FILES = {
     "calibration.mcap": "calibration log: sense-and-drive in random worlds",
     "calibration.npz": "samples extracted from the calibration log",
     "model.npz": "the trained network with its gaussian, histogram and prior baselines",
-    "test_drive.mcap": "test drive in the demo world (continuous, another seed)",
+    "test_drive.mcap": "test drive in the demo world (continuous, exact odometry, another seed)",
     "test_drive.npz": "samples extracted from the test drive",
     "evaluation.json": "scores of every model on the test drive's samples",
     "grids.mcap": "the test drive converted: sensor grids, local and fused maps",
@@ -87,11 +90,25 @@ def calibration_config() -> SimConfig:
     return with_overrides(default_config(), **{"drive.odom_rate_hz": ODOM_RATE_HZ})
 
 
+EXACT_ODOMETRY = {
+    f"odometry.{name}": 0.0
+    for name in (
+        "distance_scale_error",
+        "rotation_scale_error",
+        "curvature_error",
+        "distance_noise",
+        "rotation_noise",
+        "drive_yaw_noise",
+    )
+}
+
+
 def test_drive_config() -> SimConfig:
-    """The test drive: ``test_drive.toml`` in the demo world, odometry at 2 Hz."""
+    """The test drive: ``test_drive.toml`` in the demo world, exact odometry at 2 Hz."""
     return with_overrides(
         load_config(data_file("test_drive.toml")),
         **{"drive.odom_rate_hz": ODOM_RATE_HZ, "world.file": str(data_file("demo_world.toml"))},
+        **EXACT_ODOMETRY,
     )
 
 
@@ -149,11 +166,11 @@ def _weights(options: DemoOptions) -> dict[str, float]:
     cal, test = options.calibration_episodes, options.test_episodes
     return {
         "simulate calibration": 1.2e-3 * cal,
-        "simulate test drive": 2.5e-3 * test,
+        "simulate test drive": 1.9e-3 * test,
         "extract": 1.9e-3 * (cal + test),
         "train": 1.5,
         "evaluate": 0.5,
-        "convert": 5e-3 * test,
+        "convert": 3.5e-3 * test,
         "plot": 4.0,
     }
 
@@ -187,11 +204,6 @@ def run_demo(
     """
     outdir = Path(outdir)
     check_outdir(outdir, force=force)
-    from .convert import (  # type: ignore[import-not-found]  # noqa: PLC0415 (issue 5, in parallel)
-        ConvertOptions,
-        convert_logs,
-    )
-
     try:
         outdir.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -283,7 +295,7 @@ def run_demo(
         requests = {
             "fig4.png": PlotRequest(model=path["model.npz"], compare=("gaussian",)),
             "reliability.png": PlotRequest(model=path["model.npz"], samples=path["test_drive.npz"]),
-            "map.png": PlotRequest(grids=path["grids.mcap"], log=path["test_drive.mcap"]),
+            "map.png": PlotRequest(grids=path["grids.mcap"]),
         }
         for k, (name, request) in enumerate(requests.items()):
             draw(request, path[name], force=force)

@@ -3,7 +3,7 @@
 The adapter between the files (model, samples, log, grids) and the pure figures of
 :mod:`sonarcal.plotting`. The kind of figure follows from the request: ``model`` (the paper's
 figure 4), ``reliability`` (needs samples), ``curve`` (the model's training curve), ``world`` (a
-simulated log) or ``map`` (a grids file, aligned with the log it came from when given).
+simulated log) or ``map`` (a grids file).
 """
 
 from __future__ import annotations
@@ -190,7 +190,7 @@ def build_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
     else:
         if request.grids is None:
             raise InputError("a map figure needs --grids GRIDS.mcap (written by convert)")
-        grids = read_grids(request.grids, log=request.log)
+        grids = read_grids(request.grids)
         summary |= {
             "grids": str(request.grids),
             "maps": grids.maps,
@@ -198,13 +198,7 @@ def build_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
             "ground_truth": grids.truth is not None,
             "aligned": grids.truth_pose is not None,
         }
-        fig = map_figure(
-            grids.fused,
-            grids.truth,
-            truth_pose=grids.truth_pose,
-            path=grids.path,
-            size=request.size,
-        )
+        fig = map_figure(grids.fused, grids.truth, truth_pose=grids.truth_pose, size=request.size)
     width, height = fig.get_size_inches()
     summary |= {
         "width_px": round(width * fig.dpi),

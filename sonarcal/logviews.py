@@ -27,8 +27,8 @@ TRUE_MAP_TOPIC = "/ground_truth/map"
 TRUE_POSE_TOPIC = "/ground_truth/pose"
 FUSED_MAP_TOPIC = "/sonarcal/map"
 RANGE_TOPIC = "/sonar/range"
-ODOM_TOPIC = "/odom"
 CONTACT_TOPIC = "/bumper/contact"
+TF_STATIC_TOPIC = "/tf_static"
 _GRID_FIELDS = (
     "header.frame_id",
     "info.resolution",
@@ -298,24 +298,38 @@ class GridsView:
     """The fused map of a grids file, and the ground truth to compare it with.
 
     ``truth_pose``: the pose (3,) of the truth's frame (``map``) in the fused map's frame
-    (``odom``), when a log gave it; else the two are shown each in its own frame.
-    ``path``: the robot's true positions (k, 2) in the fused map's frame (with ``truth_pose``).
+    (``odom``), from the grids file's static ``map`` → ``odom`` (convert writes it for simulated
+    input: the first reading's true pose against its odometry); None when the file has none.
+    ``maps``: how many maps the fused topic holds (the last is the whole drive's).
     """
 
     fused: OccupancyMap
     truth: OccupancyMap | None
     truth_pose: FloatArray | None
-    path: FloatArray | None
     maps: int
 
 
-def read_grids(path: Path, *, log: Path | None = None, topic: str = FUSED_MAP_TOPIC) -> GridsView:
-    """The last map on ``topic`` of a grids file and its ground truth, aligned by ``log``.
+def _static_pose(log: LogFile, parent: str, child: str) -> FloatArray | None:
+    """``child``'s pose (3,) in ``parent`` from the log's ``/tf_static``, if it has that edge."""
+    if TF_STATIC_TOPIC not in log.topics():
+        return None
+    decode = log.decoder(TF_STATIC_TOPIC)
+    found = None
+    for window in log.iter_windows([TF_STATIC_TOPIC]):
+        for payload in window[TF_STATIC_TOPIC].payloads():
+            for tf in decode(payload).transforms:
+                if (tf.header.frame_id.lstrip("/"), tf.child_frame_id.lstrip("/")) == (
+                    parent,
+                    child,
+                ):
+                    t, q = tf.transform.translation, tf.transform.rotation
+                    yaw = float(se2.yaw_from_quaternion(q.x, q.y, q.z, q.w))
+                    found = np.array([t.x, t.y, yaw])
+    return found
 
-    Args:
-        path: a grids file written by ``sonarcal convert``.
-        log: the simulated log it was converted from (aligns the truth with the fused map).
-        topic: the fused map's topic.
+
+def read_grids(path: Path, *, topic: str = FUSED_MAP_TOPIC) -> GridsView:
+    """The last map on ``topic`` of a grids file, and its ground truth placed in its frame.
 
     Raises:
         LogError: not a log, no such topic, or no readable map on it.
@@ -324,49 +338,12 @@ def read_grids(path: Path, *, log: Path | None = None, topic: str = FUSED_MAP_TO
         require_topics(grids, {"fused map": topic})
         wanted = [topic] + ([TRUE_MAP_TOPIC] if TRUE_MAP_TOPIC in grids.topics() else [])
         found = grid_topics(grids, wanted)
-    fused = found[topic]
-    if fused.last is None:
-        raise LogError(f"{path}: topic {topic} holds no readable map")
-    truth = found[TRUE_MAP_TOPIC].last if TRUE_MAP_TOPIC in found else None
-    pose = path_odom = None
-    if log is not None:
-        with open_log(log) as source:
-            if truth is None and TRUE_MAP_TOPIC in source.topics():
-                truth = grid_topics(source, [TRUE_MAP_TOPIC])[TRUE_MAP_TOPIC].last
-        pose, path_odom = map_to_odom(log)
-    return GridsView(fused.last, truth, pose, path_odom, fused.count)
-
-
-def map_to_odom(path: Path) -> tuple[FloatArray, FloatArray]:
-    """From a simulated log: (pose (3,) of ``map`` in ``odom``, true path (k, 2) in ``odom``).
-
-    The transform is the one at the first odometry message: ``odom_T_map = odom_T_base ·
-    (map_T_base)⁻¹`` with the true pose at the same log time (the simulator logs both at once).
-
-    Raises:
-        LogError: the log lacks ``/odom`` or ``/ground_truth/pose``.
-    """
-    with open_log(path) as log:
-        require_topics(log, {"odometry": ODOM_TOPIC, "true pose": TRUE_POSE_TOPIC})
-        first_odom: FloatArray | None = None
-        first_time = 0
-        times, poses = [], []
-        for window in log.iter_windows([ODOM_TOPIC, TRUE_POSE_TOPIC]):
-            if first_odom is None and ODOM_TOPIC in window:
-                batch = window[ODOM_TOPIC]
-                first = RawBatch.from_payloads(
-                    ODOM_TOPIC, batch.msgtype, batch.log_time[:1], [batch.payload(0)]
-                )
-                first_odom = _poses(first, log.typestore_for(ODOM_TOPIC), "pose.")[0]
-                first_time = int(batch.log_time[0])
-            if TRUE_POSE_TOPIC in window:
-                batch = window[TRUE_POSE_TOPIC]
-                times.append(batch.log_time.astype(np.int64))
-                poses.append(_poses(batch, log.typestore_for(TRUE_POSE_TOPIC)))
-    if first_odom is None or not times:
-        raise LogError(f"{path} has no odometry or true-pose messages to align the maps with")
-    t = np.concatenate(times)
-    pose = np.concatenate(poses)
-    at = int(np.clip(np.searchsorted(t, first_time), 0, t.size - 1))
-    odom_t_map = se2.compose(first_odom, se2.invert(pose[at]))
-    return odom_t_map, se2.transform_points(odom_t_map, pose[:, :2])
+        fused = found[topic].last
+        if fused is None:
+            raise LogError(f"{path}: topic {topic} holds no readable map")
+        truth = found[TRUE_MAP_TOPIC].last if TRUE_MAP_TOPIC in found else None
+        odom_in_map = None
+        if truth is not None:
+            odom_in_map = _static_pose(grids, truth.frame.lstrip("/"), fused.frame.lstrip("/"))
+    pose = None if odom_in_map is None else se2.invert(odom_in_map)
+    return GridsView(fused, truth, pose, found[topic].count)

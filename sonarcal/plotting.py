@@ -367,8 +367,15 @@ def curve_figure(
     return fig
 
 
-def _draw_map(ax: Axes, grid: OccupancyMap, pose: FloatArray | None = None) -> None:
-    """Draw an occupancy grid in its frame (or moved by ``pose``, its frame's pose in the axes')."""
+def _placement(grid: OccupancyMap, pose: FloatArray | None) -> Affine2D:
+    """From the grid's cell-corner coordinates (metres from cell (0, 0)) to the axes' frame."""
+    placement = se2.compose(np.zeros(3) if pose is None else pose, grid.origin)
+    return Affine2D().rotate(float(placement[2])).translate(*placement[:2].tolist())
+
+
+def _draw_map(ax: Axes, grid: OccupancyMap, pose: FloatArray | None = None) -> FloatArray:
+    """Draw an occupancy grid in its frame, or moved by ``pose`` (its frame's pose in the axes'
+    frame). Returns the box (2, 2) ``[[x0, y0], [x1, y1]]`` of its known cells, metres."""
     cmap = mpl.colormaps[MAP_CMAP].with_extremes(bad=UNKNOWN_COLOUR)
     width, height = grid.size_m
     image = ax.imshow(
@@ -379,14 +386,21 @@ def _draw_map(ax: Axes, grid: OccupancyMap, pose: FloatArray | None = None) -> N
         norm=Normalize(0.0, 1.0),
         interpolation="nearest",
     )
-    placement = se2.compose(np.zeros(3) if pose is None else pose, grid.origin)
-    transform = Affine2D().rotate(float(placement[2])).translate(*placement[:2].tolist())
+    transform = _placement(grid, pose)
     image.set_transform(transform + ax.transData)
-    corners = transform.transform(np.array([[0, 0], [width, 0], [width, height], [0, height]]))
-    lo, hi = corners.min(axis=0), corners.max(axis=0)
-    ax.update_datalim(np.array([lo, hi]))
-    ax.autoscale_view()
     ax.set_aspect("equal")
+    rows, cols = np.nonzero(grid.data >= 0)
+    if rows.size == 0:
+        rows, cols = np.array([0, grid.height - 1]), np.array([0, grid.width - 1])
+    box = np.array([[cols.min(), rows.min()], [cols.max() + 1, rows.max() + 1]], dtype=np.float64)
+    corners = np.array([[box[i, 0], box[j, 1]] for i in (0, 1) for j in (0, 1)])
+    placed = transform.transform(corners * grid.resolution)
+    return np.array([placed.min(axis=0), placed.max(axis=0)])
+
+
+def _set_limits(ax: Axes, box: FloatArray, margin: float = 0.5) -> None:
+    ax.set_xlim(box[0, 0] - margin, box[1, 0] + margin)
+    ax.set_ylim(box[0, 1] - margin, box[1, 1] + margin)
 
 
 def world_figure(
@@ -402,7 +416,7 @@ def world_figure(
     fig = _figure(size, min(12.0, 2.0 + 7.0 * w / max(h, 1e-9) * 0.8), 7.0 * 0.8 + 0.6)
     ax = fig.add_subplot()
     ax.set_label("world")
-    _draw_map(ax, view.truth)
+    _set_limits(ax, _draw_map(ax, view.truth), margin=0.2)
     ax.add_collection(
         LineCollection(view.paths, lw=0.6, color="#1f77b4", alpha=0.55, label="true paths")
     )
@@ -445,21 +459,22 @@ def map_figure(
     truth: OccupancyMap | None,
     *,
     truth_pose: FloatArray | None = None,
-    path: FloatArray | None = None,
     title: str | None = None,
     size: FigureSize = DEFAULT_SIZE,
 ) -> Figure:
-    """The fused map beside the ground truth. With ``truth_pose`` (the truth frame's pose in the
-    fused map's frame) both are drawn in the fused map's frame with the same limits.
-    Axes labels: ``"fused"``, ``"truth"``."""
+    """The fused map beside the ground truth.
+
+    With ``truth_pose`` (the truth frame's pose in the fused map's frame) both panels are in the
+    fused map's frame with the same limits, and the truth's obstacles are outlined in red on the
+    fused map; without it each panel is in its own frame. Axes labels: ``"fused"``, ``"truth"``.
+    """
     panels = 1 if truth is None else 2
+    aligned = truth is not None and truth_pose is not None
     fig = _figure(size, 5.5 * panels + 0.8, 5.6)
-    axes = fig.subplots(
-        1, panels, squeeze=False, sharex=truth_pose is not None, sharey=truth_pose is not None
-    )[0]
+    axes = fig.subplots(1, panels, squeeze=False, sharex=aligned, sharey=aligned)[0]
     ax = axes[0]
     ax.set_label("fused")
-    _draw_map(ax, fused)
+    box = _draw_map(ax, fused)
     ax.set_title(
         f"fused map {fused.topic} ({fused.frame}), {fused.width}×{fused.height} cells "
         f"of {fused.resolution:g} m",
@@ -470,19 +485,36 @@ def map_figure(
     if truth is not None:
         other = axes[1]
         other.set_label("truth")
-        _draw_map(other, truth, truth_pose)
-        frame = fused.frame if truth_pose is not None else truth.frame
+        truth_box = _draw_map(other, truth, truth_pose)
+        frame = fused.frame if aligned else truth.frame
         other.set_title(
-            f"ground truth {truth.topic}"
-            + (f" (in {fused.frame})" if truth_pose is not None else f" ({frame})"),
+            f"ground truth {truth.topic}" + (f" (in {frame})" if aligned else f" ({frame})"),
             fontsize=9,
         )
         other.set_xlabel(f"x [m] ({frame})")
-    if path is not None:
-        axes[-1].plot(path[:, 0], path[:, 1], lw=0.4, color="#ff7f0e", alpha=0.6, label="true path")
-        axes[-1].legend(loc="lower right", fontsize=8)
+        if aligned:
+            box = np.array([np.minimum(box[0], truth_box[0]), np.maximum(box[1], truth_box[1])])
+            centres = (np.arange(truth.width) + 0.5) * truth.resolution
+            rows = (np.arange(truth.height) + 0.5) * truth.resolution
+            ax.contour(
+                centres,
+                rows,
+                (truth.data == 100).astype(float),
+                levels=[0.5],
+                colors="#d62728",
+                linewidths=0.7,
+                transform=_placement(truth, truth_pose) + ax.transData,
+            )
+        else:
+            _set_limits(other, truth_box)
+    _set_limits(ax, box)
     cmap = mpl.colormaps[MAP_CMAP]
     bar = fig.colorbar(mpl.cm.ScalarMappable(Normalize(0, 1), cmap), ax=list(axes), shrink=0.8)
     bar.set_label("P(occupied) (pale blue: unknown)")
-    fig.suptitle(title or "Fused occupancy map and the ground truth", fontsize=11)
+    fig.suptitle(
+        title
+        or "Fused occupancy map and the ground truth"
+        + (" (its obstacles outlined in red on the map)" if aligned else ""),
+        fontsize=11,
+    )
     return fig

@@ -12,11 +12,13 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from sonarcal import load_model
+from sonarcal import load_model, se2
 from sonarcal.cli.demo import _summary
 from sonarcal.demo import FILES, DemoOptions, DemoResult, bundle_profile, check_outdir, run_demo
 from sonarcal.errors import OutputError
 from sonarcal.info import describe
+from sonarcal.logviews import read_grids
+from sonarcal.rosio import open_log
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +31,7 @@ def demo(tmp_path_factory: pytest.TempPathFactory) -> DemoResult:
 def test_it_makes_every_file_it_lists(demo: DemoResult) -> None:
     assert set(demo.files) == set(FILES)
     assert sorted(p.name for p in demo.outdir.iterdir()) == sorted(FILES)
-    kinds = {name: describe(demo.outdir / name)["kind"] for name in FILES if "." in name}
+    kinds = {n: describe(demo.outdir / n)["kind"] for n in FILES if n.endswith((".mcap", ".npz"))}
     assert kinds["calibration.mcap"] == kinds["test_drive.mcap"] == "log"
     assert kinds["calibration.npz"] == kinds["test_drive.npz"] == "samples"
     assert kinds["model.npz"] == "model"
@@ -129,8 +131,6 @@ def test_the_cli_prints_the_table_the_files_and_what_to_open(
 
 
 def test_the_grids_file_holds_the_maps_and_the_map_figure_aligns_them(demo: DemoResult) -> None:
-    from sonarcal.logviews import read_grids
-
     info = describe(demo.outdir / "grids.mcap")
     maps = {m["topic"]: m for m in info["maps"]}
     assert maps["/sonarcal/map"]["frames"] == ["odom"]
@@ -138,30 +138,25 @@ def test_the_grids_file_holds_the_maps_and_the_map_figure_aligns_them(demo: Demo
     assert maps["/sonarcal/sensor_grid"]["frames"] == ["sonar"]
     assert maps["/sonarcal/sensor_grid"]["count"] == 300  # one per reading
     assert maps["/ground_truth/map"]["count"] == 1
-    view = read_grids(demo.outdir / "grids.mcap", log=demo.outdir / "test_drive.mcap")
+    view = read_grids(demo.outdir / "grids.mcap")
     assert view.truth is not None
     assert view.truth_pose is not None
-    assert view.path is not None
-    # the drive starts at the odom origin: its first true position, in odom, is (0, 0)
-    assert np.allclose(view.path[0], 0.0, atol=1e-6)
-    # cells the fused map calls occupied lie mostly on or near the truth's obstacles
-    fused = view.fused
-    occupied = np.argwhere(fused.data > 65)
-    assert len(occupied) > 20
-    centres = fused.origin[:2] + (occupied[:, ::-1] + 0.5) * fused.resolution
-    from sonarcal import se2
-
+    assert view.maps == maps["/sonarcal/map"]["count"]
+    # the truth is placed right: the drive's first true pose lands on the odom origin ...
+    with open_log(demo.outdir / "grids.mcap") as grids:
+        batch = next(w for w in grids.iter_windows(["/ground_truth/pose"]) if w)[
+            "/ground_truth/pose"
+        ]
+        first = grids.decoder("/ground_truth/pose")(batch.payload(0)).pose.position
+    assert np.allclose(se2.transform_points(view.truth_pose, [first.x, first.y]), 0, atol=1e-6)
+    # ... and the fused map is darker on the truth's obstacles than in its free space
+    fused, truth = view.fused, view.truth
+    rows, cols = np.nonzero(fused.data >= 0)
+    centres = fused.origin[:2] + (np.column_stack([cols, rows]) + 0.5) * fused.resolution
     in_map = se2.transform_points(se2.invert(view.truth_pose), centres)
-    truth = view.truth
     col = np.floor((in_map[:, 0] - truth.origin[0]) / truth.resolution).astype(int)
     row = np.floor((in_map[:, 1] - truth.origin[1]) / truth.resolution).astype(int)
     inside = (row >= 0) & (row < truth.height) & (col >= 0) & (col < truth.width)
-    assert inside.mean() > 0.9
-    row, col = row[inside], col[inside]
-    reach = round(0.5 / truth.resolution)  # within half a metre (a cell of 0.25 m, and drift)
-    near = np.zeros(len(col), dtype=bool)
-    padded = np.pad(truth.data == 100, reach)
-    for dr in range(-reach, reach + 1):
-        for dc in range(-reach, reach + 1):
-            near |= padded[row + reach + dr, col + reach + dc]
-    assert near.mean() > 0.7
+    label = truth.data[row[inside], col[inside]]
+    p = fused.data[rows[inside], cols[inside]] / 100
+    assert p[label == 0].mean() + 0.15 < p[label == 100].mean()

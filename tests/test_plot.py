@@ -155,7 +155,7 @@ def test_map_figure_aligns_the_truth_and_colours_occupied_free_unknown(tmp_path:
     assert np.allclose(_at(fig, image, "truth", (4.5, 1.0)), grey(0.0)[:3], atol=0.05)
     # fused panel: unknown pale blue, occupied dark, free light
     unknown = mpl.colors.to_rgb(UNKNOWN_COLOUR)
-    assert np.allclose(_at(fig, image, "fused", (1.0, 2.0)), unknown, atol=0.05)
+    assert np.allclose(_at(fig, image, "fused", (2.5, 2.0)), unknown, atol=0.05)
     assert np.allclose(_at(fig, image, "fused", (3.15, 2.0)), grey(0.9)[:3], atol=0.05)
     assert np.allclose(_at(fig, image, "fused", (5.0, 2.0)), grey(0.05)[:3], atol=0.05)
     # the two panels share their limits in the fused map's frame

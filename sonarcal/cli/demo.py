@@ -56,7 +56,7 @@ def _summary(result: DemoResult, seconds: float) -> dict[str, Any]:
         "files": {str(result.outdir / name): what for name, what in result.files.items()},
         "evaluation": {k: result.evaluation[k] for k in ("n_samples", "n_labels", "models")},
         "bundle": result.bundle,
-        "convert": result.convert,
+        "maps": (result.convert.get("ground_truth") or {}).get("models"),
     }
 
 
@@ -87,6 +87,17 @@ def _print(result: DemoResult, seconds: float) -> None:
         f"front of the sensor stay below the prior (at most {max(ahead, default=0.0):.2f}).",
         markup=False,
     )
+    truth = (result.convert.get("ground_truth") or {}).get("models") or {}
+    if {"network", "gaussian"} <= set(truth):
+        net, gauss = truth["network"], truth["gaussian"]
+        stdout.print(
+            f"Fused into a map of the test drive and compared with the ground truth, the "
+            f"network's map scores Brier {net['brier']:.3f} against the Gaussian's "
+            f"{gauss['brier']:.3f} (obstacle cells occupied {net['obstacles_occupied']:.0%} "
+            f"against {gauss['obstacles_occupied']:.0%}, free cells free "
+            f"{net['free_free']:.0%} against {gauss['free_free']:.0%}).",
+            markup=False,
+        )
     files = Table(title=f"made in {result.outdir}/ in {seconds:.0f} s", title_justify="left")
     files.add_column("file", style="bold")
     files.add_column("what")
@@ -96,8 +107,8 @@ def _print(result: DemoResult, seconds: float) -> None:
     out = result.outdir
     stdout.print(
         f"Next: open {out / 'fig4.png'} (the learned model) and {out / 'map.png'}; open "
-        f"{out / 'grids.mcap'} in Foxglove (3D panel, display frame odom, topics "
-        "/sonarcal/map and /ground_truth/map); `sonarcal info` on any of the files says what "
-        "it holds.",
+        f"{out / 'grids.mcap'} in Foxglove (3D panel, display frame map, topics "
+        "/sonarcal/map, /sonarcal/local_map and /ground_truth/map); `sonarcal info` on any of "
+        "the files says what it holds.",
         markup=False,
     )

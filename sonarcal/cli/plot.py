@@ -78,10 +78,7 @@ def plot_command(
     ] = None,
     log: Annotated[
         Path | None,
-        typer.Option(
-            help="Simulated log: its world (the world figure), or the log a --grids file was "
-            "converted from (aligns the ground truth with the fused map)."
-        ),
+        typer.Option(help="Simulated log: its world, paths and collisions (the world figure)."),
     ] = None,
     grids: Annotated[
         Path | None, typer.Option(help="Grids file written by convert (the map figure).")
