@@ -110,7 +110,7 @@ def test_an_earlier_demo_is_kept_without_force(tmp_path: Path, invoke: Callable[
 def test_the_cli_prints_the_table_the_files_and_what_to_open(
     tmp_path: Path, invoke: Callable[..., Any], demo: DemoResult
 ) -> None:
-    result = invoke("demo", tmp_path / "d", "--episodes", "400", "--test-episodes", "80")
+    result = invoke("demo", tmp_path / "d", "--episodes", "150", "--test-episodes", "50")
     assert result.exit_code == 0, result.stderr
     out = result.stdout
     for expected in (
