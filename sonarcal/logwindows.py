@@ -26,6 +26,7 @@ from .tftree import StaticTree
 
 FloatArray = NDArray[np.float64]
 TF_STATIC = "/tf_static"
+MIN_WINDOW_MESSAGES = 20_000  # messages of the wanted topics decoded together
 
 
 @dataclass
@@ -140,12 +141,31 @@ class LogStream:
         return self.sensors.resolve(self.tree, self.body)
 
     def windows(self, progress: ProgressFn) -> Iterator[Window]:
-        """Every window of the log, in order."""
+        """Every window of the log, in order.
+
+        Consecutive reader windows are merged until they hold :data:`MIN_WINDOW_MESSAGES`
+        messages: decoding a batch has a fixed cost, and logs closed chunk by chunk every few
+        seconds (as ``sonarcal simulate`` does) would otherwise pay it per chunk.
+        """
         tf_decode = self.log.decoder(TF_STATIC) if TF_STATIC in self.wanted else None
-        for raw in self.log.iter_windows(self.wanted, progress=progress):
+        for raw in self._merged(self.log.iter_windows(self.wanted, progress=progress)):
             if tf_decode is not None and TF_STATIC in raw:
                 add_static_transforms(self.tree, [tf_decode(p) for p in raw[TF_STATIC].payloads()])
             yield Window(self._readings(raw), self._odometry(raw), raw)
+
+    @staticmethod
+    def _merged(windows: Iterator[dict[str, RawBatch]]) -> Iterator[dict[str, RawBatch]]:
+        pending: dict[str, list[RawBatch]] = {}
+        count = 0
+        for window in windows:
+            for topic, batch in window.items():
+                pending.setdefault(topic, []).append(batch)
+                count += len(batch)
+            if count >= MIN_WINDOW_MESSAGES:
+                yield {topic: RawBatch.concat(parts) for topic, parts in pending.items()}
+                pending, count = {}, 0
+        if pending:
+            yield {topic: RawBatch.concat(parts) for topic, parts in pending.items()}
 
     def _odometry(self, raw: dict[str, RawBatch]) -> Odometry:
         if self.odom_topic not in raw:

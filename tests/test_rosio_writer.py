@@ -86,3 +86,14 @@ def test_rosbags_and_sonarcal_read_it_as_intact(tmp_path: Path) -> None:
         )
         assert n == len(written)
         assert not log.damage
+
+
+def test_concatenated_batches_keep_every_payload_in_log_time_order() -> None:
+    from sonarcal.rosio import RawBatch
+
+    first = RawBatch.from_payloads("/a", "std_msgs/msg/Int32", [1, 5, 9], [b"a1", b"a5", b"a9"])
+    second = RawBatch.from_payloads("/a", "std_msgs/msg/Int32", [7, 12], [b"b7", b"b12"])
+    merged = RawBatch.concat([first, second])
+    assert merged.log_time.tolist() == [1, 5, 7, 9, 12]  # a late message sorted into place
+    assert merged.payloads() == [b"a1", b"a5", b"b7", b"a9", b"b12"]
+    assert RawBatch.concat([first]) is first

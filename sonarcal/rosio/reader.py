@@ -73,6 +73,25 @@ class RawBatch:
         )
 
     @staticmethod
+    def concat(batches: Sequence[RawBatch]) -> RawBatch:
+        """One batch of the messages of ``batches`` (one topic), sorted by log time (stable)."""
+        if len(batches) == 1:
+            return batches[0]
+        parts = [batch.compact() for batch in batches]
+        shifts = np.cumsum([0] + [part.buffer.size for part in parts[:-1]])
+        log_time = np.concatenate([part.log_time for part in parts])
+        offsets = np.concatenate(
+            [part.offsets + shift for part, shift in zip(parts, shifts, strict=True)]
+        )
+        lengths = np.concatenate([part.lengths for part in parts])
+        if log_time.size > 1 and np.any(log_time[1:] < log_time[:-1]):
+            order = np.argsort(log_time, kind="stable")
+            log_time, offsets, lengths = log_time[order], offsets[order], lengths[order]
+        buffer = np.concatenate([part.buffer for part in parts])
+        first = batches[0]
+        return RawBatch(first.topic, first.msgtype, log_time, buffer, offsets, lengths)
+
+    @staticmethod
     def from_payloads(
         topic: str, msgtype: str, log_time: Sequence[int] | np.ndarray, payloads: Sequence[bytes]
     ) -> RawBatch:
