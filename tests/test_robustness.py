@@ -370,3 +370,74 @@ def test_a_contact_after_the_odometry_ends_gives_no_hit(tmp_path: Path) -> None:
     assert _cells(samples.labels[0], 1) == set()  # type: ignore[attr-defined]
     assert len(samples) == 1  # type: ignore[arg-type]  # the second reading has no odometry
     assert result.summary["dropped"]["no_odometry"] == 1  # type: ignore[attr-defined]
+
+
+# --- the later commands: convert, plot, info ----------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def model(log: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("robust-model")
+    assert run_sonarcal("extract", log, "-o", folder / "s.npz").returncode == 0
+    result = run_sonarcal("train", folder / "s.npz", "-o", folder / "m.npz")
+    assert result.returncode == 0, result.stderr
+    return folder / "m.npz"
+
+
+@pytest.mark.parametrize("fraction", [0.2, 0.5, 0.9])
+def test_convert_salvages_a_cut_log_and_strict_refuses_it(
+    log: Path, model: Path, tmp_path: Path, fraction: float
+) -> None:
+    data = log.read_bytes()
+    chunks = [r for r in records(data) if r[0] == "chunk"]
+    chunk = chunks[int(fraction * (len(chunks) - 1))]
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: (chunk[1] + chunk[2]) // 2])
+    result = run_sonarcal("convert", cut, "--model", model, "-o", tmp_path / "g.mcap")
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr
+    assert "warning: damaged input: 1 chunk(s)" in result.stderr
+    strict = run_sonarcal("convert", cut, "--model", model, "-o", tmp_path / "s.mcap", "--strict")
+    assert "--strict" in assert_clean_error(strict)
+    _no_leftovers(tmp_path, "cut.mcap", "g.mcap")
+
+
+def test_info_reports_damage_instead_of_failing(log: Path, tmp_path: Path) -> None:
+    data = bytearray(log.read_bytes())
+    chunk = [r for r in records(bytes(data)) if r[0] == "chunk"][3]
+    data[chunk[2] - 20] ^= 0x55
+    flipped = tmp_path / "flipped.mcap"
+    flipped.write_bytes(bytes(data))
+    result = run_sonarcal("info", flipped)
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr
+    assert "1 chunk(s) lost" in result.stdout + result.stderr
+
+
+def test_plot_and_info_refuse_a_crafted_model(tmp_path: Path) -> None:
+    evil = tmp_path / "evil.npz"
+    np.savez(
+        evil,
+        meta=np.array('{"kind": "model", "format_version": 1}'),
+        weights=np.array([object()], dtype=object),
+    )
+    for args in (
+        ("plot", evil, "-o", tmp_path / "f.png"),
+        ("info", evil),
+        ("convert", "x.mcap", "--model", evil, "-o", tmp_path / "g.mcap"),
+    ):
+        result = run_sonarcal(*args)
+        assert result.returncode == 1, (args, result.stderr)
+        assert "Traceback" not in result.stderr
+    _no_leftovers(tmp_path, "evil.npz")
+
+
+def test_same_inputs_give_byte_identical_figures_and_grids(
+    log: Path, model: Path, tmp_path: Path
+) -> None:
+    for name in ("a", "b"):
+        assert run_sonarcal("plot", model, "-o", tmp_path / f"{name}.png").returncode == 0
+        result = run_sonarcal("convert", log, "--model", model, "-o", tmp_path / f"{name}.mcap")
+        assert result.returncode == 0, result.stderr
+    assert (tmp_path / "a.png").read_bytes() == (tmp_path / "b.png").read_bytes()
+    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
