@@ -117,3 +117,14 @@ def test_grid_cells_follow_the_occupancy_grid_convention() -> None:
     assert centres.shape == (16, 16, 2)
     np.testing.assert_allclose(centres[0, 0], [-1.875, -1.875])
     np.testing.assert_allclose(centres[3, 5], [-2 + 5.5 * 0.25, -2 + 3.5 * 0.25])
+
+
+def test_debug_shows_the_traceback_a_bug_report_needs(tmp_path: Path) -> None:
+    missing = tmp_path / "missing.npz"
+    plain = run_sonarcal("train", missing, "-o", tmp_path / "m.npz")
+    assert plain.returncode == 1
+    assert "Traceback" not in plain.stderr
+    debug = run_sonarcal("--debug", "train", missing, "-o", tmp_path / "m.npz")
+    assert debug.returncode == 1
+    assert "Traceback" in debug.stderr
+    assert "InputError" in debug.stderr
