@@ -27,6 +27,7 @@ def _decoded_messages(path: Path) -> list[tuple[str, str, int, Any]]:
     out = []
     with path.open("rb") as stream:
         for schema, channel, message in make_reader(stream).iter_messages():
+            assert schema is not None, "sonarcal writes a schema for every channel"
             msg = typestore.deserialize_cdr(message.data, schema.name)
             out.append((channel.topic, schema.name, message.log_time, msg))
     return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 import subprocess
 import sys
@@ -58,3 +59,18 @@ def assert_clean_error(result: subprocess.CompletedProcess[str], *, code: int = 
     errors = [line for line in result.stderr.splitlines() if line.startswith("error: ")]
     assert len(errors) == 1, result.stderr
     return errors[0]
+
+
+def assert_same_bytes(made: Path, expected: Path) -> None:
+    """Two files hold the same bytes, compared by digest.
+
+    Comparing the bytes themselves would have pytest diff megabytes on a failure, which with
+    ``CI`` set (no truncation) takes hours.
+    """
+
+    def digest(path: Path) -> str:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+
+    assert digest(made) == digest(expected), (
+        f"{made} ({made.stat().st_size} B) differs from {expected} ({expected.stat().st_size} B)"
+    )

@@ -25,7 +25,7 @@ from sonarcal.sim import load_config
 from sonarcal.sim.config import SimConfig, config_from_dict
 from sonarcal.simlog import write_simulation_log
 from sonarcal.training import evaluate_model, train_model
-from tests.conftest import assert_clean_error, run_sonarcal
+from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
 from tests.convert_support import grid_value, known_grid_model, read_messages, write_log
 
 DATA = Path(__file__).resolve().parents[1] / "sonarcal" / "data"
@@ -248,7 +248,7 @@ def test_the_same_input_gives_the_same_bytes(world: World, tmp_path: Path) -> No
     options = ConvertOptions(map_cells=32, compare=("gaussian",))
     for name in ("a.mcap", "b.mcap"):
         convert_logs([world.drifting_drive], world.correct, tmp_path / name, options, force=False)
-    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+    assert_same_bytes(tmp_path / "a.mcap", tmp_path / "b.mcap")
 
 
 def test_a_truncated_log_is_salvaged_and_strict_refuses_it(world: World, tmp_path: Path) -> None:

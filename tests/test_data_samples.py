@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from tests.conftest import REPO
+from tests.conftest import REPO, assert_same_bytes
 
 SAMPLES = REPO / "data_samples"
 
@@ -53,4 +53,4 @@ def test_regenerating_gives_the_same_bytes(
         result = invoke(*args)
         assert result.exit_code == 0, (args, result.stdout, result.stderr)
         output = _output(args)
-        assert (tmp_path / output).read_bytes() == (REPO / output).read_bytes(), output
+        assert_same_bytes(tmp_path / output, REPO / output)

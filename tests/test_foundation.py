@@ -12,7 +12,7 @@ import pytest
 from sonarcal import Grid, InputError, OutputError, __version__
 from sonarcal.npzfile import read_npz, write_npz
 from sonarcal.outputs import atomic_output
-from tests.conftest import REPO, run_sonarcal
+from tests.conftest import REPO, assert_same_bytes, run_sonarcal
 
 
 def test_version_is_printed() -> None:
@@ -74,7 +74,7 @@ def test_npz_is_deterministic_and_round_trips(tmp_path: Path) -> None:
     meta = {"kind": "samples", "format_version": 1, "x": [1, 2]}
     write_npz(tmp_path / "one.npz", arrays, meta, force=False)
     write_npz(tmp_path / "two.npz", arrays, meta, force=False)
-    assert (tmp_path / "one.npz").read_bytes() == (tmp_path / "two.npz").read_bytes()
+    assert_same_bytes(tmp_path / "one.npz", tmp_path / "two.npz")
     back, meta_back = read_npz(tmp_path / "one.npz", kind="samples", max_version=1)
     np.testing.assert_array_equal(back["a"], arrays["a"])
     np.testing.assert_array_equal(back["b"], arrays["b"])

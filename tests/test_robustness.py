@@ -19,7 +19,7 @@ from sonarcal.errors import SonarcalError
 from sonarcal.extract import ExtractOptions, extract_samples
 from sonarcal.npzfile import write_npz
 from sonarcal.samples import load_samples
-from tests.conftest import assert_clean_error, run_sonarcal
+from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
 
 KINDS = {
     1: "header",
@@ -297,8 +297,8 @@ def test_same_seed_gives_byte_identical_samples_and_models(log: Path, tmp_path: 
             ).returncode
             == 0
         )
-    assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
-    assert (tmp_path / "ma.npz").read_bytes() == (tmp_path / "mb.npz").read_bytes()
+    assert_same_bytes(tmp_path / "a.npz", tmp_path / "b.npz")
+    assert_same_bytes(tmp_path / "ma.npz", tmp_path / "mb.npz")
 
 
 # --- odd values in otherwise valid logs --------------------------------------------------------
@@ -439,5 +439,5 @@ def test_same_inputs_give_byte_identical_figures_and_grids(
         assert run_sonarcal("plot", model, "-o", tmp_path / f"{name}.png").returncode == 0
         result = run_sonarcal("convert", log, "--model", model, "-o", tmp_path / f"{name}.mcap")
         assert result.returncode == 0, result.stderr
-    assert (tmp_path / "a.png").read_bytes() == (tmp_path / "b.png").read_bytes()
-    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+    assert_same_bytes(tmp_path / "a.png", tmp_path / "b.png")
+    assert_same_bytes(tmp_path / "a.mcap", tmp_path / "b.mcap")

@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
 from sonarcal.sim.config import default_config
-from tests.conftest import assert_clean_error, run_sonarcal
+from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
 
 EPISODES = 40
 
@@ -114,7 +114,7 @@ def test_same_seed_same_bytes_other_seed_other_bytes(tmp_path: Path) -> None:
             "simulate", "-o", tmp_path / f"{name}.mcap", "--episodes", 5, "--seed", seed
         )
         assert result.returncode == 0, result.stderr
-    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+    assert_same_bytes(tmp_path / "a.mcap", tmp_path / "b.mcap")
     assert (tmp_path / "a.mcap").read_bytes() != (tmp_path / "c.mcap").read_bytes()
 
 

@@ -20,6 +20,7 @@ from sonarcal.rangestats import InputAxis
 from sonarcal.samples import Samples, SensorLimits, save_samples
 from sonarcal.synthetic import synthetic_samples
 from sonarcal.training import evaluate_model, range_bin_index, train_model
+from tests.conftest import assert_same_bytes
 
 SPEC_KEYS = {"n_samples", "n_labels", "models"}
 MODELS = {"network", "gaussian", "histogram", "prior"}
@@ -73,7 +74,7 @@ def test_same_seed_gives_a_byte_identical_model_file(tmp_path: Path, samples: Sa
             model = train_model(small, optimizer=optimizer, epochs=3, seed=7)  # type: ignore[arg-type]
             paths.append(tmp_path / f"{optimizer}{run}.npz")
             save_model(paths[-1], model, force=False)
-        assert paths[0].read_bytes() == paths[1].read_bytes(), optimizer
+        assert_same_bytes(paths[0], paths[1])
 
 
 def test_validation_scores_are_those_of_the_validation_split(
