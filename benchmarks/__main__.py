@@ -24,10 +24,11 @@ STAGES = ("simulate", "extract", "train", "convert", "demo")
 ROOT = Path(__file__).resolve().parents[1]
 _THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 _CHILD = """
-import json, resource, sys, importlib
+import json, sys, importlib, pathlib
 stage, quick = sys.argv[1], sys.argv[2] == "1"
 result = importlib.import_module("benchmarks." + stage).run(quick)
-result["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+status = pathlib.Path("/proc/self/status").read_text().splitlines()
+result["peak_rss_mb"] = int(next(l for l in status if l.startswith("VmHWM:")).split()[1]) / 1024
 print("RESULT " + json.dumps(result))
 """
 

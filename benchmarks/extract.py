@@ -29,16 +29,17 @@ def _iterate(path: Path) -> int:
 
 
 _PEAK_RSS = """
-import resource, sys
+import sys
 from pathlib import Path
 from sonarcal.extract import ExtractOptions, extract_samples
 extract_samples([Path(sys.argv[1])], ExtractOptions())
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+status = Path("/proc/self/status").read_text()
+print(int(next(l for l in status.splitlines() if l.startswith("VmHWM:")).split()[1]) / 1024)
 """
 
 
 def _peak_rss_mb(path: Path) -> float:
-    """Peak RSS of a fresh process extracting ``path``, MiB."""
+    """Peak RSS (VmHWM: ru_maxrss would carry the parent's over exec) extracting ``path``, MiB."""
     child = subprocess.run(
         [sys.executable, "-c", _PEAK_RSS, str(path)], capture_output=True, text=True, check=True
     )

@@ -26,7 +26,8 @@ from .tftree import StaticTree
 
 FloatArray = NDArray[np.float64]
 TF_STATIC = "/tf_static"
-MIN_WINDOW_MESSAGES = 20_000  # messages of the wanted topics decoded together
+MIN_WINDOW_MESSAGES = 20_000  # messages of the wanted topics decoded together ...
+MAX_WINDOW_READINGS = 500  # ... unless that many readings come first (bounds per-reading outputs)
 
 
 @dataclass
@@ -144,8 +145,10 @@ class LogStream:
         """Every window of the log, in order.
 
         Consecutive reader windows are merged until they hold :data:`MIN_WINDOW_MESSAGES`
-        messages: decoding a batch has a fixed cost, and logs closed chunk by chunk every few
-        seconds (as ``sonarcal simulate`` does) would otherwise pay it per chunk.
+        messages or :data:`MAX_WINDOW_READINGS` readings: decoding a batch has a fixed cost, and
+        logs closed chunk by chunk every few seconds (as ``sonarcal simulate`` does) would
+        otherwise pay it per chunk; the reading bound keeps what a consumer holds per reading
+        (convert's maps) small.
         """
         tf_decode = self.log.decoder(TF_STATIC) if TF_STATIC in self.wanted else None
         for raw in self._merged(self.log.iter_windows(self.wanted, progress=progress)):
@@ -153,17 +156,17 @@ class LogStream:
                 add_static_transforms(self.tree, [tf_decode(p) for p in raw[TF_STATIC].payloads()])
             yield Window(self._readings(raw), self._odometry(raw), raw)
 
-    @staticmethod
-    def _merged(windows: Iterator[dict[str, RawBatch]]) -> Iterator[dict[str, RawBatch]]:
+    def _merged(self, windows: Iterator[dict[str, RawBatch]]) -> Iterator[dict[str, RawBatch]]:
         pending: dict[str, list[RawBatch]] = {}
-        count = 0
+        messages = readings = 0
         for window in windows:
             for topic, batch in window.items():
                 pending.setdefault(topic, []).append(batch)
-                count += len(batch)
-            if count >= MIN_WINDOW_MESSAGES:
+                messages += len(batch)
+            readings += len(window[self.range_topic]) if self.range_topic in window else 0
+            if messages >= MIN_WINDOW_MESSAGES or readings >= MAX_WINDOW_READINGS:
                 yield {topic: RawBatch.concat(parts) for topic, parts in pending.items()}
-                pending, count = {}, 0
+                pending, messages, readings = {}, 0, 0
         if pending:
             yield {topic: RawBatch.concat(parts) for topic, parts in pending.items()}
 
