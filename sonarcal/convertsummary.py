@@ -137,7 +137,7 @@ def map_arrays(run: ConvertRun) -> dict[str, np.ndarray]:
         "odom_known": odom.known.copy(),
         "odom_origin": odom.origin.copy(),
         "local_logodds": local.logodds.copy(),
-        "local_known": local.known_mask.copy(),
+        "local_known": local.known.copy(),
     }
 
 

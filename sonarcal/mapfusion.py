@@ -1,8 +1,9 @@
 """Readings into maps, one after another: the sequential core of ``sonarcal convert``.
 
-Pure numpy, no I/O. :class:`MapFusion` keeps the robot-centred :class:`~sonarcal.fusion.LocalMap`
-aligned with the body (resampled with the odometry between readings) and the
-:class:`~sonarcal.fusion.OdomMap`, and adds each reading's evidence to both. With an
+Pure numpy, no I/O. :class:`MapFusion` keeps the robot-centred :class:`~sonarcal.localmap.LocalMap`
+(moved with the odometry to each reading) and the :class:`~sonarcal.fusion.OdomMap`, and adds each
+reading's evidence to both (and to the compared models' odom maps) over one set of
+:class:`~sonarcal.fusion.Footprints`. With an
 :class:`Adaptation` the network converts each reading as adapted so far and, once the reading is
 fused, takes one delta-rule step towards the local map as it was *before* that reading (paper
 §4.4, run-time adaptation; the guards are in :class:`AdaptSettings`).
@@ -20,8 +21,10 @@ from numpy.typing import NDArray
 from . import se2
 from .errors import InputError
 from .evidence import Evidence
-from .fusion import LocalMap, OdomMap, occupancy_values, probability
+from .fusion import FUSE_BLOCK, Footprints, OdomMap, occupancy_values, probability
 from .grid import Grid
+from .keyframemap import KeyframeMap
+from .localmap import LocalMap
 from .network import RBFNetwork
 
 FloatArray = NDArray[np.float64]
@@ -128,7 +131,7 @@ class Adaptation:
         self.settings = settings
         self.sensor_grid = sensor_grid
         self.lines = sight_lines(sensor_grid)
-        self.local = LocalMap(Grid(local_cells, sensor_grid.resolution), count_observations=True)
+        self.local = KeyframeMap(Grid(local_cells, sensor_grid.resolution), count_observations=True)
         self.readings = 0
         self.keyframes = 0
         self.steps = 0
@@ -262,7 +265,6 @@ class MapFusion:
         self.map_period_ns = map_period_ns
         self.next_map_ns: int | None = None
         self.readings = 0
-        self._pose: FloatArray | None = None
 
     def fuse(
         self,
@@ -287,42 +289,54 @@ class MapFusion:
             compare: further odom maps, each with its model's evidence (k, c, c).
         """
         k = time_ns.shape[0]
-        c, n = self.sensor_grid.cells, self.local.grid.cells
+        c = self.sensor_grid.cells
         if adaptation is None and (probabilities is None or evidence is None):
             raise InputError("MapFusion.fuse needs the readings' grids or an adaptation")
         sensor = np.zeros((k, c, c)) if probabilities is None else probabilities
         readings = np.zeros((k, c, c)) if evidence is None else evidence
-        local_lo = np.empty((k, n, n), dtype=np.float32)
-        local_known = np.empty((k, n, n), dtype=bool)
-        publish: list[int] = []  # readings after which the odom map is published
-        local = self.local
-        for i in range(k):
-            pose, mount = poses[i], mounts[i]
-            if self._pose is not None:
-                local.move(_relative(self._pose, pose))
-            self._pose = pose
-            if adaptation is not None:
-                sensor[i] = adaptation.convert(float(ranges[i]))
-                readings[i] = adaptation.evidence.of_probabilities(sensor[i])
-                adaptation.observe(pose, mount, float(ranges[i]), sensor[i], readings[i])
-            local.fuse(readings[i], self.sensor_grid, mount)
-            local_lo[i] = local.logodds
-            np.greater(local.known, 0.5, out=local_known[i])
-            t = int(time_ns[i])
-            if self.next_map_ns is None or t >= self.next_map_ns:
-                publish.append(i)
-                self.next_map_ns = t + self.map_period_ns
+        publish = self._publications(time_ns)
         sensor_poses = se2.compose(poses, mounts)
-        snapshots = self.odom.fuse_many(readings, self.sensor_grid, sensor_poses, snapshots=publish)
-        for other, other_evidence in compare or ():
-            other.fuse_many(other_evidence, self.sensor_grid, sensor_poses)
+        res = self.sensor_grid.resolution
+        local_values, snapshots = [], []
+        for start in range(0, k, 1 if adaptation is not None else FUSE_BLOCK):
+            part = slice(start, start + (1 if adaptation is not None else FUSE_BLOCK))
+            if adaptation is not None:  # each reading converted by the network as adapted so far
+                sensor[start] = adaptation.convert(float(ranges[start]))
+                readings[start] = adaptation.evidence.of_probabilities(sensor[start])
+                adaptation.observe(
+                    poses[start],
+                    mounts[start],
+                    float(ranges[start]),
+                    sensor[start],
+                    readings[start],
+                )
+            footprints = Footprints.of(sensor_poses[part], self.sensor_grid, res)
+            local_values.append(self.local.fuse(readings[part], footprints, poses[part]))
+            wanted = [i - start for i in publish if start <= i < part.stop]
+            snapshots += self.odom.fuse_footprints(readings[part], footprints, snapshots=wanted)
+            for other, other_evidence in compare or ():
+                other.fuse_footprints(other_evidence[part], footprints)
         maps = [
             (i, occupancy_values(lo, known), origin)
             for i, (lo, known, origin) in zip(publish, snapshots, strict=True)
         ]
         self.readings += k
         sensor_values = np.rint(np.clip(sensor, 0.0, 1.0) * 100.0).astype(np.int8)
-        return FusedBatch(sensor_values, occupancy_values(local_lo, local_known), maps)
+        local = (
+            np.concatenate(local_values)
+            if local_values
+            else np.zeros((0, *self.local.values().shape), np.int8)
+        )
+        return FusedBatch(sensor_values, local, maps)
+
+    def _publications(self, time_ns: NDArray[np.int64]) -> list[int]:
+        """The readings after which the odom map is published (one per ``map_period_ns``)."""
+        publish = []
+        for i, t in enumerate(time_ns.tolist()):
+            if self.next_map_ns is None or t >= self.next_map_ns:
+                publish.append(i)
+                self.next_map_ns = t + self.map_period_ns
+        return publish
 
     def map_values(self) -> tuple[NDArray[np.int8], FloatArray]:
         """The odom map now: values (h, w) int8 and origin (2,) m."""

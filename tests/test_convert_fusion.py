@@ -10,8 +10,9 @@ import pytest
 
 from sonarcal import se2
 from sonarcal.convert import ConvertOptions, convert_logs
-from sonarcal.fusion import LOGODDS_LIMIT, LocalMap, OdomMap, logodds
+from sonarcal.fusion import LOGODDS_LIMIT, Footprints, OdomMap, logodds
 from sonarcal.grid import Grid
+from sonarcal.localmap import LocalMap
 from sonarcal.mapfusion import MapFusion
 from tests.convert_support import T0, grid_value, known_grid_model, read_messages, write_log
 
@@ -179,25 +180,102 @@ def test_map_fusion_publishes_the_odom_map_once_a_second() -> None:
     np.testing.assert_array_equal(values, occupancy_values(reference.logodds, reference.known))
 
 
-def test_resampling_error_after_many_small_turns_is_bounded() -> None:
-    """90 turns of 1° against one exact quarter turn (the figure docs/convert.md quotes)."""
+def _bar_map(grid: Grid) -> LocalMap:
+    """A 64-cell local map holding a bar of confident occupancy ahead of the robot."""
+    local = LocalMap(grid)
+    sensor = Grid(8, 0.25)
+    bar = np.zeros((8, 8))
+    bar[:, 3:5] = 3.0
+    for y in (-1.0, 0.0, 1.0):
+        pose = np.array([[1.0, y, 0.0]])
+        local.fuse(bar[None], Footprints.of(pose, sensor, 0.25), np.zeros((1, 3)))
+    return local
+
+
+def test_many_small_moves_read_out_what_one_move_does() -> None:
+    """No resampling error accumulates: 90 turns of 1° or 100 shifts of a tenth of a cell read
+    out exactly what one quarter turn or one 10-cell shift does (docs/convert.md)."""
     grid = Grid(64, 0.25)
-    base = np.zeros((64, 64))
-    base[20:44, 28:36] = 3.0  # a bar of confident occupancy
-    stepwise = LocalMap(grid)
-    stepwise.logodds, stepwise.known = base, np.ones((64, 64))
-    for _ in range(90):
-        stepwise.move(np.array([0.0, 0.0, math.radians(1.0)]))
-    exact = LocalMap(grid)
-    exact.logodds, exact.known = base, np.ones((64, 64))
-    exact.move(np.array([0.0, 0.0, math.pi / 2]))
-    inner = (slice(16, 48), slice(16, 48))
-    error = np.abs(stepwise.logodds[inner] - exact.logodds[inner])
-    on_bar = exact.logodds[inner] > 1.0
-    # bilinear resampling diffuses: the bar's cells lose about a third of their log-odds to
-    # their neighbours (docs/convert.md: 0.35 mean, 0.94 on the bar, 2.2 at most) ...
-    assert 0.3 < error.mean() < 0.4
-    assert 0.85 < error[on_bar].mean() < 1.0
-    assert error.max() < 2.3
-    # ... but keeps the evidence: the sum moves by < 1 %
-    assert stepwise.logodds[inner].sum() == pytest.approx(exact.logodds[inner].sum(), rel=0.01)
+    for steps in (
+        [np.array([0.0, 0.0, math.radians(d)]) for d in range(1, 91)],
+        [np.array([0.025 * i, 0.0, 0.0]) for i in range(1, 101)],
+    ):
+        stepwise, once = _bar_map(grid), _bar_map(grid)
+        for pose in steps:
+            stepwise.move_to(pose)
+        once.move_to(steps[-1])
+        np.testing.assert_array_equal(stepwise.values(), once.values())
+        assert (stepwise.logodds > 2.9).sum() == 16 * 2  # the whole bar, 4 m by 2 cells, unblurred
+
+
+def _brute_force_local(
+    local: LocalMap,
+    evidence: np.ndarray,
+    sensor: Grid,
+    bodies: np.ndarray,
+    mounts: np.ndarray,
+) -> list[np.ndarray]:
+    """Reference: a dict of lattice cells, forgotten beyond the window's radius at every pose,
+    each reading added cell by cell, the body cells read out one by one."""
+    res, n = local.grid.resolution, local.grid.cells
+    cells: dict[tuple[int, int], float] = {}
+    out = []
+    for lo, body, mount in zip(evidence, bodies, mounts, strict=True):
+        centre = body[:2] / res
+
+        def inside(col: int, row: int, centre: np.ndarray = centre) -> bool:
+            return math.hypot(col + 0.5 - centre[0], row + 0.5 - centre[1]) <= local.radius
+
+        cells = {cell: v for cell, v in cells.items() if inside(*cell)}
+        sensor_pose = se2.compose(body, mount)
+        span = math.ceil(sensor.half_extent * 1.5 / res)
+        base = np.floor(sensor_pose[:2] / res).astype(int)
+        for col in range(base[0] - span, base[0] + span + 1):
+            for row in range(base[1] - span, base[1] + span + 1):
+                centre_xy = (np.array([col, row]) + 0.5) * res
+                x, y = se2.transform_points(se2.invert(sensor_pose), centre_xy)
+                c = math.floor((x + sensor.half_extent) / sensor.resolution)
+                r = math.floor((y + sensor.half_extent) / sensor.resolution)
+                if 0 <= c < sensor.cells and 0 <= r < sensor.cells and inside(col, row):
+                    total = cells.get((col, row), 0.0) + lo[r, c]
+                    cells[(col, row)] = min(max(total, -LOGODDS_LIMIT), LOGODDS_LIMIT)
+        values = np.full((n, n), np.nan)
+        centres = local.grid.cell_centres()
+        for r, c in np.ndindex(n, n):
+            point = se2.transform_points(body, centres[r, c]) / res
+            key = (math.floor(point[0]), math.floor(point[1]))
+            values[r, c] = cells.get(key, np.nan)
+        out.append(values)
+    return out
+
+
+def test_the_local_map_equals_a_brute_force_reference_on_a_random_drive() -> None:
+    rng = np.random.default_rng(5)
+    k = 120
+    steps = np.column_stack(
+        [rng.normal(0.08, 0.05, k), rng.normal(0, 0.02, k), rng.normal(0, 0.15, k)]
+    )
+    steps[40] = [3.0, 0.5, 1.0]  # a jump: the whole buffer outside the window is cleared
+    poses = np.zeros((k, 3))
+    for i in range(1, k):
+        poses[i] = se2.compose(poses[i - 1], steps[i])
+    mounts = np.tile([0.2, 0.1, 0.3], (k, 1))
+    sensor = Grid(6, 0.25)
+    evidence = logodds(rng.random((k, 6, 6))) * 2.0  # strong: sums reach the clamp
+    local = LocalMap(Grid(12, 0.25))
+    sensor_poses = se2.compose(poses, mounts)
+    read_out = []
+    for start in range(0, k, 50):  # batches of several readings, as convert fuses them
+        part = slice(start, start + 50)
+        footprints = Footprints.of(sensor_poses[part], sensor, 0.25)
+        fused = local.fuse(evidence[part], footprints, poses[part])
+        read_out += list(fused)
+    expected = _brute_force_local(local, evidence, sensor, poses, mounts)
+    for got, want in zip(read_out, expected, strict=True):
+        known = ~np.isnan(want)
+        np.testing.assert_array_equal(got >= 0, known)
+        percent = 100.0 / (1.0 + np.exp(-want[known]))  # float32 sums: rounding may differ by 1
+        np.testing.assert_allclose(got[known], percent, atol=0.5 + 0.02)
+    final = np.nan_to_num(expected[-1])
+    np.testing.assert_allclose(local.logodds, final, atol=1e-5)
+    assert np.count_nonzero(np.abs(final) == LOGODDS_LIMIT) > 0
