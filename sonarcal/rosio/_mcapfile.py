@@ -180,6 +180,7 @@ class McapSource(McapLayout):
     def _decode(self, block: Block, wanted: frozenset[int] | None) -> tuple[bytes, Found] | None:
         """The block's records and messages (all channels, or ``wanted`` ones); None if lost."""
         mm = self._mm
+        self.release_before(block.record_offset)  # blocks are read in file order
         if isinstance(block, RunRef):
             data = mm[block.record_offset : block.record_end]
             try:

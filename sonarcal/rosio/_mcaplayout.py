@@ -65,6 +65,7 @@ class McapLayout:
             raise LogError(f"{path} is empty (0 bytes): not an MCAP log")
         with path.open("rb") as f:
             self._mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        self._released = 0  # pages before this byte were released (see release_before)
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
         self.statistics: Statistics | None = None
@@ -173,6 +174,7 @@ class McapLayout:
                 try:
                     for chunk in chunks:
                         self._check_header(chunk)
+                    self._release(data_start, summary_start)  # a page per chunk, and its neighbours
                 except ChunkError:
                     self.damage.note(
                         "its summary's chunk index disagrees with the chunks: read by scanning "
@@ -379,6 +381,18 @@ class McapLayout:
         ):
             raise ChunkError("has a header that disagrees with the summary's chunk index")
         block.crc = own.crc
+
+    def release_before(self, offset: int) -> None:
+        """Drop the mapped pages before byte ``offset`` from this process's memory: what a
+        stream has read no longer counts in its resident size (the OS keeps it cached)."""
+        self._release(self._released, offset)
+        self._released = max(self._released, offset - offset % mmap.PAGESIZE)
+
+    def _release(self, start: int, stop: int) -> None:
+        start -= start % mmap.PAGESIZE
+        stop -= stop % mmap.PAGESIZE
+        if stop > start and hasattr(mmap, "MADV_DONTNEED"):
+            self._mm.madvise(mmap.MADV_DONTNEED, start, stop - start)
 
     def close(self) -> None:
         mm = getattr(self, "_mm", None)
