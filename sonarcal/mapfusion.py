@@ -297,22 +297,17 @@ class MapFusion:
         publish = self._publications(time_ns)
         sensor_poses = se2.compose(poses, mounts)
         res = self.sensor_grid.resolution
+        if adaptation is not None:  # each reading converted by the network as adapted so far
+            for i in range(k):
+                sensor[i] = adaptation.convert(float(ranges[i]))
+                readings[i] = adaptation.evidence.of_probabilities(sensor[i])
+                adaptation.observe(poses[i], mounts[i], float(ranges[i]), sensor[i], readings[i])
         local_values, snapshots = [], []
-        for start in range(0, k, 1 if adaptation is not None else FUSE_BLOCK):
-            part = slice(start, start + (1 if adaptation is not None else FUSE_BLOCK))
-            if adaptation is not None:  # each reading converted by the network as adapted so far
-                sensor[start] = adaptation.convert(float(ranges[start]))
-                readings[start] = adaptation.evidence.of_probabilities(sensor[start])
-                adaptation.observe(
-                    poses[start],
-                    mounts[start],
-                    float(ranges[start]),
-                    sensor[start],
-                    readings[start],
-                )
+        for start in range(0, k, FUSE_BLOCK):
+            part = slice(start, start + FUSE_BLOCK)
             footprints = Footprints.of(sensor_poses[part], self.sensor_grid, res)
             local_values.append(self.local.fuse(readings[part], footprints, poses[part]))
-            wanted = [i - start for i in publish if start <= i < part.stop]
+            wanted = [i - start for i in publish if start <= i < start + FUSE_BLOCK]
             snapshots += self.odom.fuse_footprints(readings[part], footprints, snapshots=wanted)
             for other, other_evidence in compare or ():
                 other.fuse_footprints(other_evidence[part], footprints)
