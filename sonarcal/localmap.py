@@ -29,7 +29,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from . import se2
 from .fusion import LOGODDS_LIMIT, Footprints, percent_in_range
 from .grid import Grid
 
@@ -85,12 +84,11 @@ class LocalMap:
 
     Args:
         grid: the read-out's cells per side and resolution (the lattice's).
-        count_observations: also count the readings that covered each cell.
 
     Poses are ``(x, y, yaw)`` of the body in odom, metres and rad.
     """
 
-    def __init__(self, grid: Grid, *, count_observations: bool = False) -> None:
+    def __init__(self, grid: Grid) -> None:
         self.grid = grid
         n = grid.cells
         self.radius = n / math.sqrt(2.0) + WINDOW_MARGIN  # the window, cells
@@ -99,7 +97,6 @@ class LocalMap:
         size = self.side**2
         self._lo = np.zeros(size, dtype=np.float32)
         self._pct = np.full(size, -1, dtype=np.int8)  # percent, -1 unknown: the read-out's values
-        self._count = np.zeros(size, dtype=np.float32) if count_observations else None
         self._offsets = np.arange(n) + 0.5 - n / 2.0  # body cell centres, cells
         self._origin: IntArray | None = None
         self._pose: FloatArray | None = None  # (3,) m, rad
@@ -121,11 +118,6 @@ class LocalMap:
         """(L, L) cells a reading covered since they entered the window."""
         return self.values() >= 0
 
-    @property
-    def observations(self) -> NDArray[np.float32] | None:
-        """(L, L) readings that covered each cell since it entered the window, if counted."""
-        return None if self._count is None else self._readout(self._count, 0)
-
     def probabilities(self) -> FloatArray:
         """(L, L) P(occupied); 0.5 where nothing is known."""
         return 1.0 / (1.0 + np.exp(-self.logodds.astype(np.float64)))
@@ -135,28 +127,6 @@ class LocalMap:
         if self._read is None:
             return np.full((n, n), empty, dtype=layer.dtype)
         return layer.take(self._read).reshape(n, n)
-
-    def sample(self, points: FloatArray) -> FloatArray:
-        """Log-odds, known[, observations] at points (..., 2) m in the body frame, nearest.
-
-        Returns:
-            (layers, ...) float64; zero outside the window.
-        """
-        points = np.asarray(points, dtype=np.float64)
-        layers = 2 if self._count is None else 3
-        out = np.zeros((layers, *points.shape[:-1]))
-        if self._pose is None or self._origin is None:
-            return out
-        res = self.grid.resolution
-        cell = np.floor(se2.transform_points(self._pose, points) / res).astype(np.int64)
-        cell -= self._origin
-        inside = ((cell >= 0) & (cell < self.side)).all(axis=-1)
-        flat = np.where(inside, cell[..., 1] * self.side + cell[..., 0], 0)
-        out[0] = np.where(inside, self._lo.take(flat), 0.0)
-        out[1] = np.where(inside, self._pct.take(flat) >= 0, 0.0)
-        if self._count is not None:
-            out[2] = np.where(inside, self._count.take(flat), 0.0)
-        return out
 
     # -- moving and fusing ---------------------------------------------------------------------
 
@@ -197,8 +167,6 @@ class LocalMap:
         np.maximum(lo, -LOGODDS_LIMIT, out=lo)
         self._lo[target] = lo
         self._pct[target] = percent_in_range(lo, clamped=True)
-        if self._count is not None:
-            self._count[target] += 1.0
 
     def _move(self, moves: _Moves, i: int) -> None:
         if moves.recentre[i]:
@@ -211,14 +179,11 @@ class LocalMap:
         self._read = moves.read[i]
 
     def _layers(self) -> list[NDArray[Any]]:
-        layers: list[NDArray[Any]] = [self._lo, self._pct]
-        return layers if self._count is None else [*layers, self._count]
+        return [self._lo, self._pct]
 
     def _clear(self, cells: IntArray | NDArray[np.bool_]) -> None:
         self._lo[cells] = 0.0
         self._pct[cells] = -1
-        if self._count is not None:
-            self._count[cells] = 0.0
 
     def _recentre(self, origin: IntArray) -> None:
         """Shift the buffer by whole cells so that its cell (0, 0) is lattice cell ``origin``."""
