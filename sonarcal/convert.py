@@ -185,9 +185,12 @@ class _OdometryBuffer:
         self.decimator = Decimator(tf_period_ns)
 
     def add(self, odometry: Odometry) -> tuple[NDArray[np.int64], FloatArray]:
-        self.track.append(odometry.time_ns, odometry.pose)
-        keep = self.decimator.keep(odometry.time_ns)
-        return odometry.time_ns[keep], odometry.pose[keep]
+        """Odometry (k,) in; the messages (time_ns, pose) to publish as ``/tf``, finite only."""
+        finite = np.isfinite(odometry.pose).all(axis=1)
+        time_ns, pose = odometry.time_ns[finite], odometry.pose[finite]
+        self.track.append(time_ns, pose)
+        keep = self.decimator.keep(time_ns)
+        return time_ns[keep], pose[keep]
 
 
 class _LogConversion:

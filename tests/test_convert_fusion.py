@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -279,3 +280,21 @@ def test_the_local_map_equals_a_brute_force_reference_on_a_random_drive() -> Non
     final = np.nan_to_num(expected[-1])
     np.testing.assert_allclose(local.logodds, final, atol=1e-5)
     assert np.count_nonzero(np.abs(final) == LOGODDS_LIMIT) > 0
+
+
+def test_odometry_with_nan_is_left_out_of_tf_and_of_the_poses(tmp_path: Path) -> None:
+    model, reading = known_grid_model(GRID)
+    odometry = [(0.0, 0.0, 0.0, 0.0), (0.5, math.nan, 0.0, 0.0), (1.0, 1.0, 0.0, 0.0)]
+    log = write_log(
+        tmp_path / "in.mcap",
+        odometry=[*odometry, (2.0, 2.0, 0.0, 0.0)],
+        readings=[(0.5, reading), (1.5, reading)],
+    )
+    options = ConvertOptions(map_cells=16, reading_prior="0.5")
+    result = convert_logs([log], model, tmp_path / "g.mcap", options, force=False)
+    assert result.summary["converted"] == 2
+    tf = [
+        (t - T0, m.transforms[0].transform.translation.x)
+        for t, m in read_messages(tmp_path / "g.mcap")["/tf"]
+    ]
+    assert tf == [(0, 0.0), (5 * 10**8, 0.5), (10**9, 1.0), (15 * 10**8, 1.5), (2 * 10**9, 2.0)]
