@@ -110,9 +110,21 @@ class Footprints:
         """k, the readings."""
         return int(self.first.shape[0])
 
-    def bounds(self) -> IntArray:
-        """(k + 1,) where each reading's cells start and end."""
-        return np.searchsorted(self.reading, np.arange(self.count + 1)).astype(np.int64)
+    def part(self, readings: slice) -> Footprints:
+        """The footprints of readings ``start:stop`` (renumbered from 0)."""
+        start, stop, _ = readings.indices(self.count)
+        lo, hi = np.searchsorted(self.reading, [start, stop]).tolist()
+        if start == 0 and stop == self.count:
+            return self
+        cells = slice(lo, hi)
+        return Footprints(
+            self.reading[cells] - start,
+            self.col[cells],
+            self.row[cells],
+            self.source[cells],
+            self.first[start:stop],
+            self.last[start:stop],
+        )
 
     @classmethod
     def of(cls, sensor_poses: FloatArray, sensor_grid: Grid, resolution: float) -> Footprints:

@@ -37,6 +37,7 @@ IntArray = NDArray[np.int64]
 WINDOW_MARGIN = 0.25  # cells beyond the read-out's corners that belong to the window
 RING_LIMIT = 4.0  # cells: a move farther than this clears the whole buffer outside the window
 SLACK = 16  # cells the robot may move from the buffer's centre before it is re-centred
+READ_BLOCK_CELLS = 1 << 22  # read-out cells of the moves worked out together (int32)
 _SLOP = 1e-6  # cells: the crescent's margin for rounding (its cells are then tested exactly)
 _FIXED = 16  # bits of a cell in the read-out's fixed-point coordinates
 
@@ -147,18 +148,27 @@ class LocalMap:
         poses = np.asarray(poses, dtype=np.float64)
         k, n = poses.shape[0], self.grid.cells
         out = np.empty((k, n * n), dtype=np.int8)
-        if k == 0:
-            return out.reshape(0, n, n)
+        step = max(1, READ_BLOCK_CELLS // (n * n))  # the moves' read-out cells: ≤ 16 MB at once
+        for start in range(0, k, step):
+            part = slice(start, min(start + step, k))
+            self._fuse_part(evidence[part], footprints.part(part), poses[part], out[part])
+        return out.reshape(k, n, n)
+
+    def _fuse_part(
+        self,
+        evidence: FloatArray,
+        footprints: Footprints,
+        poses: FloatArray,
+        out: NDArray[np.int8],
+    ) -> None:
         moves = self._moves(poses)
         reading, target, source = self._targets(footprints, moves)
         values = evidence.reshape(-1).take(reading * evidence[0].size + source).astype(np.float32)
-        bounds = np.searchsorted(reading, np.arange(k + 1))
-        for i in range(k):
+        bounds = np.searchsorted(reading, np.arange(poses.shape[0] + 1)).tolist()
+        for i in range(poses.shape[0]):
             self._move(moves, i)
-            part = slice(bounds[i], bounds[i + 1])
-            self._add(target[part], values[part])
+            self._add(target[bounds[i] : bounds[i + 1]], values[bounds[i] : bounds[i + 1]])
             self._pct.take(moves.read[i], out=out[i])
-        return out.reshape(k, n, n)
 
     def _add(self, target: IntArray, evidence: NDArray[np.float32]) -> None:
         lo = self._lo.take(target)

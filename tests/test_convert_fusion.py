@@ -250,7 +250,12 @@ def _brute_force_local(
     return out
 
 
-def test_the_local_map_equals_a_brute_force_reference_on_a_random_drive() -> None:
+@pytest.mark.parametrize("read_block", [None, 12 * 12 * 7])  # and in parts of 7 readings
+def test_the_local_map_equals_a_brute_force_reference_on_a_random_drive(
+    read_block: int | None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    if read_block is not None:
+        monkeypatch.setattr("sonarcal.localmap.READ_BLOCK_CELLS", read_block)
     rng = np.random.default_rng(5)
     k = 120
     steps = np.column_stack(
