@@ -255,13 +255,9 @@ class OdomMap:
         self._cover(low.min(axis=0), high.max(axis=0))
         height, width = self.logodds.shape
         corner = np.rint(self.origin / res).astype(np.int64)  # lattice cell of array cell (0, 0)
-        first = np.maximum(footprints.first - corner, 0)
-        last = np.minimum(footprints.last - corner, [width - 1, height - 1])
-        mapped = np.prod(np.maximum(last - first + 1, 0), axis=1)
-        wanted_cells = np.prod(footprints.last - footprints.first + 1, axis=1)
-        self.cells_not_mapped += int((wanted_cells - mapped).sum())
         cols, rows = footprints.col - corner[0], footprints.row - corner[1]
         ok = (cols >= 0) & (cols < width) & (rows >= 0) & (rows < height)
+        self.cells_not_mapped += int(np.count_nonzero(~ok))
         reading = footprints.reading[ok]
         source = reading * lo[0].size + footprints.source[ok]
         target = rows[ok] * width + cols[ok]

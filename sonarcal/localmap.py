@@ -202,6 +202,9 @@ class LocalMap:
             return
         dx, dy = (int(v) for v in origin - old)
         side = self.side
+        if abs(dx) >= side or abs(dy) >= side:  # nothing of the old buffer is in the new one
+            self._clear(np.ones(side * side, dtype=bool))
+            return
         for layer in self._layers():
             grid = layer.reshape(side, side)
             kept = grid[max(dy, 0) : side + min(dy, 0), max(dx, 0) : side + min(dx, 0)].copy()
@@ -306,7 +309,7 @@ class LocalMap:
 
     def _reads(self, poses: FloatArray, origin: IntArray) -> NDArray[np.int32]:
         """(k, L²) the buffer cell each body cell centre lies in, at each pose (fixed point:
-        coordinates within 2⁻¹⁷ cells of a lattice line go to the cell above it)."""
+        the two rounded terms put a centre within 2⁻¹⁶ cells of a lattice line in either cell)."""
         res, n = self.grid.resolution, self.grid.cells
         cos, sin = np.cos(poses[:, 2]), np.sin(poses[:, 2])
         cos = np.where(np.abs(cos) < 1e-12, 0.0, cos)[:, None]  # quarter turns read exactly

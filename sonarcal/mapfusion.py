@@ -308,13 +308,15 @@ class MapFusion:
             footprints = Footprints.of(sensor_poses[part], self.sensor_grid, res)
             local_values.append(self.local.fuse(readings[part], footprints, poses[part]))
             wanted = [i - start for i in publish if start <= i < start + FUSE_BLOCK]
-            snapshots += self.odom.fuse_footprints(readings[part], footprints, snapshots=wanted)
+            snapshots += [  # as int8 right away: a window may publish the whole map many times
+                (occupancy_values(lo, known), origin)
+                for lo, known, origin in self.odom.fuse_footprints(
+                    readings[part], footprints, snapshots=wanted
+                )
+            ]
             for other, other_evidence in compare or ():
                 other.fuse_footprints(other_evidence[part], footprints)
-        maps = [
-            (i, occupancy_values(lo, known), origin)
-            for i, (lo, known, origin) in zip(publish, snapshots, strict=True)
-        ]
+        maps = [(i, *snapshot) for i, snapshot in zip(publish, snapshots, strict=True)]
         self.readings += k
         sensor_values = np.rint(np.clip(sensor, 0.0, 1.0) * 100.0).astype(np.int8)
         local = (

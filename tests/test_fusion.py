@@ -114,10 +114,12 @@ def test_turning_in_place_forgets_nothing_and_cells_that_leave_come_back_unknown
     for x in np.arange(4.0, -0.01, -0.05):
         local.move_to(np.array([x, 0.0, 0.0]))
     assert not local.known.any()
-    _random_map(local, np.random.default_rng(3))
-    local.move_to(np.array([50.0, 0.0, 0.0]))  # a jump: the buffer moves, the map is forgotten
-    local.move_to(np.array([0.0, 0.0, 0.0]))
-    assert not local.known.any()
+    for jump in (15.0, 50.0):  # the buffer (11.5 m) moves by one to two sides, and by more
+        _random_map(local, np.random.default_rng(3))
+        local.move_to(np.array([jump, 0.0, 0.0]))
+        assert not local.known.any()
+        local.move_to(np.array([0.0, 0.0, 0.0]))
+        assert not local.known.any()
 
 
 def test_odom_map_places_a_reading_at_its_pose_and_grows_to_negative_coordinates() -> None:
