@@ -37,7 +37,7 @@ from .modelfile import TrainedModel, save_model
 from .outputs import atomic_output
 from .reporting import ProgressFn, no_progress
 from .samples import Samples, file_sha256, save_samples
-from .sim.config import SimConfig, default_config, load_config, with_overrides
+from .sim.config import EXACT_ODOMETRY, SimConfig, default_config, load_config, with_overrides
 from .simlog import write_simulation_log
 from .training import evaluate_model, train_model
 
@@ -88,19 +88,6 @@ def data_file(name: str) -> Path:
 def calibration_config() -> SimConfig:
     """The calibration run: the simulator's defaults (random worlds), odometry at 2 Hz."""
     return with_overrides(default_config(), **{"drive.odom_rate_hz": ODOM_RATE_HZ})
-
-
-EXACT_ODOMETRY = {
-    f"odometry.{name}": 0.0
-    for name in (
-        "distance_scale_error",
-        "rotation_scale_error",
-        "curvature_error",
-        "distance_noise",
-        "rotation_noise",
-        "drive_yaw_noise",
-    )
-}
 
 
 def test_drive_config() -> SimConfig:

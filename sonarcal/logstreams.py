@@ -19,14 +19,13 @@ from .tftree import StaticTree
 FloatArray = NDArray[np.float64]
 
 RANGE_FIELDS = ("header.frame_id", "range", "min_range", "max_range", "field_of_view")
-ODOM_FIELDS = (
-    "child_frame_id",
-    "pose.pose.position.x",
-    "pose.pose.position.y",
-    "pose.pose.orientation.x",
-    "pose.pose.orientation.y",
-    "pose.pose.orientation.z",
-    "pose.pose.orientation.w",
+_POSE_FIELDS = (  # of a geometry_msgs/msg/Pose
+    "position.x",
+    "position.y",
+    "orientation.x",
+    "orientation.y",
+    "orientation.z",
+    "orientation.w",
 )
 
 
@@ -64,19 +63,20 @@ def decode_ranges(batch: RawBatch, typestore: Any) -> RangeBatch:
     )
 
 
+def decode_planar_poses(
+    batch: RawBatch, typestore: Any, pose: str, *extra: str
+) -> tuple[FloatArray, dict[str, np.ndarray]]:
+    """(k, 3) x, y, yaw (from the quaternion) of the ``geometry_msgs/msg/Pose`` at field path
+    ``pose`` (e.g. ``"pose.pose"`` of an Odometry) of each message, and the ``extra`` fields."""
+    f = decode_fields(batch, typestore, [*(f"{pose}.{name}" for name in _POSE_FIELDS), *extra])
+    x, y, qx, qy, qz, qw = (f[f"{pose}.{name}"].astype(np.float64) for name in _POSE_FIELDS)
+    return np.column_stack([x, y, se2.yaw_from_quaternion(qx, qy, qz, qw)]), f
+
+
 def decode_odometry(batch: RawBatch, typestore: Any) -> OdometryBatch:
     """Planar poses of ``nav_msgs/msg/Odometry`` (yaw from the quaternion)."""
-    f = decode_fields(batch, typestore, ODOM_FIELDS)
-    yaw = se2.yaw_from_quaternion(
-        f["pose.pose.orientation.x"],
-        f["pose.pose.orientation.y"],
-        f["pose.pose.orientation.z"],
-        f["pose.pose.orientation.w"],
-    )
-    pose = np.column_stack([f["pose.pose.position.x"], f["pose.pose.position.y"], yaw])
-    return OdometryBatch(
-        batch.log_time.astype(np.int64), pose.astype(np.float64), f["child_frame_id"]
-    )
+    pose, f = decode_planar_poses(batch, typestore, "pose.pose", "child_frame_id")
+    return OdometryBatch(batch.log_time.astype(np.int64), pose, f["child_frame_id"])
 
 
 def add_static_transforms(tree: StaticTree, messages: list[Any]) -> None:

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from . import se2
 from .errors import LogError
+from .logstreams import decode_planar_poses
 from .rosio import LogFile, RawBatch, decode_fields, open_log, require_topics
 
 FloatArray = NDArray[np.float64]
@@ -40,14 +41,6 @@ _GRID_FIELDS = (
     "info.origin.orientation.y",
     "info.origin.orientation.z",
     "info.origin.orientation.w",
-)
-_POSE_FIELDS = (
-    "pose.position.x",
-    "pose.position.y",
-    "pose.orientation.x",
-    "pose.orientation.y",
-    "pose.orientation.z",
-    "pose.orientation.w",
 )
 _DEFAULT_JUMP = 0.5  # m: a step longer than this between two true poses is a relocation
 
@@ -177,12 +170,6 @@ def grid_topics(log: LogFile, topics: list[str]) -> dict[str, GridTopic]:
     return {t: a.result(log) for t, a in acc.items()}
 
 
-def _poses(batch: RawBatch, store: Any, prefix: str = "") -> FloatArray:
-    f = decode_fields(batch, store, [prefix + name for name in _POSE_FIELDS])
-    p = [f[prefix + name].astype(np.float64) for name in _POSE_FIELDS]
-    return np.column_stack([p[0], p[1], se2.yaw_from_quaternion(p[2], p[3], p[4], p[5])])
-
-
 @dataclass(frozen=True)
 class WorldView:
     """One world of a simulated log and what the robot did in it (all in the ``map`` frame).
@@ -249,7 +236,8 @@ def read_world(path: Path, *, index: int = 0) -> WorldView:
             if TRUE_POSE_TOPIC in window:
                 batch = window[TRUE_POSE_TOPIC]
                 times.append(batch.log_time.astype(np.int64))
-                poses.append(_poses(batch, log.typestore_for(TRUE_POSE_TOPIC)))
+                store = log.typestore_for(TRUE_POSE_TOPIC)
+                poses.append(decode_planar_poses(batch, store, "pose")[0])
             if has_contacts and CONTACT_TOPIC in window:
                 batch = window[CONTACT_TOPIC]
                 f = decode_fields(batch, log.typestore_for(CONTACT_TOPIC), ["point.x", "point.y"])

@@ -19,21 +19,14 @@ from numpy.typing import NDArray
 
 from . import se2
 from .gridswriter import Decimator, GridsWriter
+from .logstreams import decode_planar_poses
 from .posetrack import PoseTrack
-from .rosio import LogFile, RawBatch, decode_fields
+from .rosio import LogFile, RawBatch
 from .truth import TruthMap
 
 FloatArray = NDArray[np.float64]
 TRUE_MAP_TOPIC = "/ground_truth/map"
 TRUE_POSE_TOPIC = "/ground_truth/pose"
-_POSE_FIELDS = (
-    "pose.position.x",
-    "pose.position.y",
-    "pose.orientation.x",
-    "pose.orientation.y",
-    "pose.orientation.z",
-    "pose.orientation.w",
-)
 
 
 @dataclass
@@ -83,15 +76,8 @@ class TruthStream:
                 batch.log_time[keep],
                 [p for p, k in zip(payloads, keep.tolist(), strict=True) if k],
             )
-            f = decode_fields(batch, decoders.pose_store, _POSE_FIELDS)
-            yaw = se2.yaw_from_quaternion(
-                f["pose.orientation.x"],
-                f["pose.orientation.y"],
-                f["pose.orientation.z"],
-                f["pose.orientation.w"],
-            )
-            pose = np.column_stack([f["pose.position.x"], f["pose.position.y"], yaw])
-            self.track.append(batch.log_time.astype(np.int64), pose.astype(np.float64))
+            pose, _ = decode_planar_poses(batch, decoders.pose_store, "pose")
+            self.track.append(batch.log_time.astype(np.int64), pose)
 
     def observe(self, time_ns: NDArray[np.int64], pose_odom: FloatArray) -> None:
         """Converted readings at ``time_ns`` (k,) and their odometry poses (k, 3)."""

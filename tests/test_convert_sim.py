@@ -22,26 +22,13 @@ from sonarcal.modelfile import TrainedModel, load_model, save_model
 from sonarcal.npzfile import read_npz
 from sonarcal.samples import Samples
 from sonarcal.sim import load_config
-from sonarcal.sim.config import SimConfig, config_from_dict
+from sonarcal.sim.config import EXACT_ODOMETRY, SimConfig, with_overrides
 from sonarcal.simlog import write_simulation_log
 from sonarcal.training import evaluate_model, train_model
 from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
 from tests.convert_support import grid_value, known_grid_model, read_messages, write_log
 
 DATA = Path(__file__).resolve().parents[1] / "sonarcal" / "data"
-EXACT_ODOMETRY = {
-    "odometry": dict.fromkeys(
-        (
-            "distance_scale_error",
-            "rotation_scale_error",
-            "curvature_error",
-            "distance_noise",
-            "rotation_noise",
-            "drive_yaw_noise",
-        ),
-        0.0,
-    )
-}
 
 
 @dataclasses.dataclass
@@ -76,7 +63,7 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> World:
     miscalibrated = train_model(_read_long(samples, 1.5))
     write_simulation_log(folder / "held.mcap", config, episodes=600, seed=32)
     held_out = extract_samples([folder / "held.mcap"], ExtractOptions()).samples
-    exact = config_from_dict(EXACT_ODOMETRY, base=config)
+    exact = with_overrides(config, **EXACT_ODOMETRY)
     write_simulation_log(folder / "drive.mcap", exact, episodes=800, seed=33)
     write_simulation_log(folder / "drifting.mcap", config, episodes=300, seed=33)
     return World(

@@ -22,21 +22,11 @@ from sonarcal.sim import (
     run_simulation,
     with_overrides,
 )
+from sonarcal.sim.config import EXACT_ODOMETRY
 from sonarcal.sim.geometry import point_segment_distance
 from sonarcal.sim.motion import compose, wrap_angle
 
 EXAMPLE = Path(str(resources.files("sonarcal") / "data" / "example_world.toml"))
-EXACT_ODOMETRY = {
-    f"odometry.{k}": 0.0
-    for k in (
-        "distance_scale_error",
-        "rotation_scale_error",
-        "curvature_error",
-        "distance_noise",
-        "rotation_noise",
-        "drive_yaw_noise",
-    )
-}
 
 
 def _run(cfg: SimConfig, episodes: int, seed: int = 0, world: World | None = None) -> list[Episode]:

@@ -344,6 +344,19 @@ def config_from_dict(data: Mapping[str, Any], base: SimConfig | None = None) -> 
     return dataclasses.replace(cfg, **replaced)
 
 
+EXACT_ODOMETRY = {  # overrides for odometry without systematic or random error
+    f"odometry.{name}": 0.0
+    for name in (
+        "distance_scale_error",
+        "rotation_scale_error",
+        "curvature_error",
+        "distance_noise",
+        "rotation_noise",
+        "drive_yaw_noise",
+    )
+}
+
+
 def with_overrides(cfg: SimConfig, /, **dotted: Any) -> SimConfig:
     """``cfg`` with dotted keys replaced, e.g. ``with_overrides(cfg, **{"drive.segments": 3})``.
 
