@@ -73,20 +73,6 @@ def percent_in_range(lo: NDArray[np.floating], *, clamped: bool = False) -> NDAr
     return values
 
 
-def occupancy_values(lo: NDArray[np.floating], known: NDArray[np.bool_]) -> NDArray[np.int8]:
-    """``nav_msgs/OccupancyGrid`` data: probability in percent 0–100, -1 where unknown.
-
-    Log-odds within ``±LOGODDS_LIMIT`` (every map's range) go through
-    :func:`percent_in_range`; values beyond are exact.
-    """
-    lo = np.asarray(lo)
-    bound = LOGODDS_LIMIT * (1.0 + 1e-6)  # float32 rounds the clamp bound up by < 1e-7
-    if lo.size and not (lo.min() >= -bound and lo.max() <= bound):
-        exact = np.rint(probability(lo.astype(np.float64)) * 100.0).astype(np.int8)
-        return np.where(known, exact, np.int8(-1)).astype(np.int8)
-    return np.where(known, percent_in_range(lo), np.int8(-1)).astype(np.int8)
-
-
 @dataclass(frozen=True)
 class Footprints:
     """The lattice cells k readings cover, in reading order.
@@ -167,8 +153,9 @@ class OdomMap:
     """A map in the ``odom`` frame that grows to cover what the sensor saw.
 
     ``origin`` is the lower-left corner of cell (0, 0) in odom, metres, a lattice corner; the
-    arrays grow in blocks of :data:`GROW_BLOCK` cells and at most to ``max_cells`` per side (13
-    bytes a cell with the fusion's scratch slots: at most 218 MB at the default 4096).
+    arrays grow in blocks of :data:`GROW_BLOCK` cells and at most to ``max_cells`` per side (14
+    bytes a cell: float64 log-odds, a known flag, the OccupancyGrid values kept up to date, and
+    the fusion's scratch slots; at most 235 MB at the default 4096).
     """
 
     resolution: float
@@ -176,6 +163,7 @@ class OdomMap:
     origin: FloatArray = field(default_factory=lambda: np.zeros(2))
     logodds: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
     known: NDArray[np.bool_] = field(default_factory=lambda: np.zeros((0, 0), dtype=bool))
+    values: NDArray[np.int8] = field(default_factory=lambda: np.zeros((0, 0), dtype=np.int8))
     cells_not_mapped: int = 0
     _slots: NDArray[np.int32] = field(default_factory=lambda: np.zeros(0, np.int32), repr=False)
 
@@ -186,6 +174,7 @@ class OdomMap:
             self.origin = np.floor(lo / res / GROW_BLOCK) * GROW_BLOCK * res
             self.logodds = np.zeros((GROW_BLOCK, GROW_BLOCK))
             self.known = np.zeros((GROW_BLOCK, GROW_BLOCK), dtype=bool)
+            self.values = np.full((GROW_BLOCK, GROW_BLOCK), -1, dtype=np.int8)
         height, width = self.logodds.shape
         extent = np.array([width, height]) * res
         if (lo >= self.origin).all() and (hi <= self.origin + extent).all():
@@ -203,6 +192,7 @@ class OdomMap:
         pad = ((grow_lo[1], grow_hi[1]), (grow_lo[0], grow_hi[0]))
         self.logodds = np.pad(self.logodds, pad)
         self.known = np.pad(self.known, pad)
+        self.values = np.pad(self.values, pad, constant_values=-1)
         self.origin = self.origin - grow_lo * res
 
     def fuse(self, sensor_logodds: FloatArray, sensor_grid: Grid, sensor_pose: FloatArray) -> None:
@@ -216,15 +206,15 @@ class OdomMap:
         sensor_poses: FloatArray,
         *,
         snapshots: Sequence[int] = (),
-    ) -> list[tuple[FloatArray, NDArray[np.bool_], FloatArray]]:
+    ) -> list[tuple[NDArray[np.int8], FloatArray]]:
         """:meth:`fuse` of k readings (k, c, c) at poses (k, 3), in order, vectorised.
 
         Returns:
-            For each index in ``snapshots`` (ascending): ``(logodds, known, origin)`` of the map
-            right after that reading.
+            For each index in ``snapshots`` (ascending): ``(values, origin)`` of the map right
+            after that reading (:attr:`values`, the OccupancyGrid data).
         """
         wanted = sorted(snapshots)
-        out: list[tuple[FloatArray, NDArray[np.bool_], FloatArray]] = []
+        out: list[tuple[NDArray[np.int8], FloatArray]] = []
         for start in range(0, sensor_poses.shape[0], FUSE_BLOCK):
             part = slice(start, start + FUSE_BLOCK)
             footprints = Footprints.of(sensor_poses[part], sensor_grid, self.resolution)
@@ -234,7 +224,7 @@ class OdomMap:
 
     def fuse_footprints(
         self, lo: FloatArray, footprints: Footprints, *, snapshots: Sequence[int] = ()
-    ) -> list[tuple[FloatArray, NDArray[np.bool_], FloatArray]]:
+    ) -> list[tuple[NDArray[np.int8], FloatArray]]:
         """Fuse k readings' evidence (k, c, c) over their :class:`Footprints`, in order.
 
         The sums equal fusing the readings one by one bit for bit: they are accumulated in
@@ -286,13 +276,14 @@ class OdomMap:
         if wanted:
             first_seen = np.full(touched.shape[0], k)
             np.minimum.at(first_seen, column, reading)
-            for i in wanted:
-                snapshot, known = self.logodds.copy(), self.known.copy()
-                snapshot.reshape(-1)[touched] = running[i + 1]
-                known.reshape(-1)[touched[first_seen <= i]] = True
-                out.append((snapshot, known, self.origin.copy()))
+            for i in wanted:  # the values before the batch, and the cells seen by reading i
+                seen = first_seen <= i
+                snapshot = self.values.copy()
+                snapshot.reshape(-1)[touched[seen]] = percent_in_range(running[i + 1, seen])
+                out.append((snapshot, self.origin.copy()))
         flat[touched] = running[-1]
         self.known.reshape(-1)[touched] = True
+        self.values.reshape(-1)[touched] = percent_in_range(running[-1])
         return out
 
     def _columns(self, target: IntArray) -> tuple[IntArray, NDArray[np.int32]]:

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from . import se2
 from .errors import InputError
 from .evidence import Evidence
-from .fusion import FUSE_BLOCK, Footprints, OdomMap, occupancy_values, probability
+from .fusion import FUSE_BLOCK, Footprints, OdomMap, probability
 from .grid import Grid
 from .keyframemap import KeyframeMap
 from .localmap import LocalMap
@@ -308,12 +308,7 @@ class MapFusion:
             footprints = Footprints.of(sensor_poses[part], self.sensor_grid, res)
             local_values.append(self.local.fuse(readings[part], footprints, poses[part]))
             wanted = [i - start for i in publish if start <= i < start + FUSE_BLOCK]
-            snapshots += [  # as int8 right away: a window may publish the whole map many times
-                (occupancy_values(lo, known), origin)
-                for lo, known, origin in self.odom.fuse_footprints(
-                    readings[part], footprints, snapshots=wanted
-                )
-            ]
+            snapshots += self.odom.fuse_footprints(readings[part], footprints, snapshots=wanted)
             for other, other_evidence in compare or ():
                 other.fuse_footprints(other_evidence[part], footprints)
         maps = [(i, *snapshot) for i, snapshot in zip(publish, snapshots, strict=True)]
@@ -337,4 +332,4 @@ class MapFusion:
 
     def map_values(self) -> tuple[NDArray[np.int8], FloatArray]:
         """The odom map now: values (h, w) int8 and origin (2,) m."""
-        return occupancy_values(self.odom.logodds, self.odom.known), self.odom.origin.copy()
+        return self.odom.values.copy(), self.odom.origin.copy()

@@ -176,9 +176,8 @@ def test_map_fusion_publishes_the_odom_map_once_a_second() -> None:
     reference.fuse_many(logodds(probabilities[:5]), model.grid, poses[:5])
     _, values, origin = batch.maps[1]
     np.testing.assert_array_equal(origin, reference.origin)
-    from sonarcal.fusion import occupancy_values
-
-    np.testing.assert_array_equal(values, occupancy_values(reference.logodds, reference.known))
+    np.testing.assert_array_equal(values, reference.values)
+    np.testing.assert_array_equal(values >= 0, reference.known)
 
 
 def _bar_map(grid: Grid) -> LocalMap:

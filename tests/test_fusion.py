@@ -11,7 +11,7 @@ from sonarcal.fusion import (
     Footprints,
     OdomMap,
     logodds,
-    occupancy_values,
+    percent_in_range,
     probability,
 )
 from sonarcal.grid import Grid
@@ -145,12 +145,26 @@ def test_odom_map_growth_is_bounded() -> None:
     assert odom.cells_not_mapped > 0
 
 
-def test_occupancy_values_follow_nav_msgs() -> None:
-    values = occupancy_values(
-        np.array([0.0, 10.0, -10.0, 1.0]), np.array([True, True, True, False])
-    )
-    assert values.tolist() == [50, 100, 0, -1]
+def test_percent_values_follow_nav_msgs_within_the_clamp() -> None:
+    lo = np.linspace(-LOGODDS_LIMIT, LOGODDS_LIMIT, 100_001)
+    exact = probability(lo) * 100.0  # the table's step moves a value by < 0.014 points
+    assert np.abs(percent_in_range(lo) - exact).max() <= 0.5 + 0.014
+    assert np.mean(percent_in_range(lo) == np.rint(exact)) > 0.998
+    assert percent_in_range(np.array([0.0, LOGODDS_LIMIT, -LOGODDS_LIMIT])).tolist() == [50, 99, 1]
+    lo32 = lo.astype(np.float32)  # float32 rounds the bound up: still the first and last entries
+    assert percent_in_range(lo32, clamped=True)[[0, -1]].tolist() == [1, 99]
     assert probability(logodds(np.array([0.3])))[0] == pytest.approx(0.3)
+
+
+def test_the_odom_map_keeps_its_occupancy_grid_values() -> None:
+    odom = OdomMap(resolution=0.25)
+    lo = logodds(_sensor_grid())
+    odom.fuse(lo, SENSOR, np.array([0.3, -0.2, 0.4]))
+    odom.fuse(lo, SENSOR, np.array([0.5, -0.2, 0.0]))
+    assert odom.known.sum() > 16  # two footprints, overlapping
+    np.testing.assert_array_equal(odom.values >= 0, odom.known)
+    exact = probability(odom.logodds[odom.known]) * 100.0
+    assert np.abs(odom.values[odom.known] - exact).max() <= 0.5 + 0.014
 
 
 def test_keyframe_map_two_readings_add_their_log_odds_where_the_grid_covers() -> None:
