@@ -24,11 +24,11 @@ STAGES = ("simulate", "extract", "train", "convert", "demo")
 ROOT = Path(__file__).resolve().parents[1]
 _THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 _CHILD = """
-import json, sys, importlib, pathlib
+import json, sys, importlib
+from benchmarks._timing import peak_rss_mb
 stage, quick = sys.argv[1], sys.argv[2] == "1"
 result = importlib.import_module("benchmarks." + stage).run(quick)
-status = pathlib.Path("/proc/self/status").read_text().splitlines()
-result["peak_rss_mb"] = int(next(l for l in status if l.startswith("VmHWM:")).split()[1]) / 1024
+result["peak_rss_mb"] = peak_rss_mb()
 print("RESULT " + json.dumps(result))
 """
 

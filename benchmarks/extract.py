@@ -31,15 +31,15 @@ def _iterate(path: Path) -> int:
 _PEAK_RSS = """
 import sys
 from pathlib import Path
+from benchmarks._timing import peak_rss_mb
 from sonarcal.extract import ExtractOptions, extract_samples
 extract_samples([Path(sys.argv[1])], ExtractOptions())
-status = Path("/proc/self/status").read_text()
-print(int(next(l for l in status.splitlines() if l.startswith("VmHWM:")).split()[1]) / 1024)
+print(peak_rss_mb())
 """
 
 
 def _peak_rss_mb(path: Path) -> float:
-    """Peak RSS (VmHWM: ru_maxrss would carry the parent's over exec) extracting ``path``, MiB."""
+    """Peak RSS extracting ``path`` in a fresh process, MiB."""
     child = subprocess.run(
         [sys.executable, "-c", _PEAK_RSS, str(path)], capture_output=True, text=True, check=True
     )

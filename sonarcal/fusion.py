@@ -99,10 +99,9 @@ class Footprints:
     def part(self, readings: slice) -> Footprints:
         """The footprints of readings ``start:stop`` (renumbered from 0)."""
         start, stop, _ = readings.indices(self.count)
-        lo, hi = np.searchsorted(self.reading, [start, stop]).tolist()
         if start == 0 and stop == self.count:
             return self
-        cells = slice(lo, hi)
+        cells = slice(*np.searchsorted(self.reading, [start, stop]).tolist())
         return Footprints(
             self.reading[cells] - start,
             self.col[cells],

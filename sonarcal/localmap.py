@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .fusion import LOGODDS_LIMIT, Footprints, percent_in_range
+from .fusion import LOGODDS_LIMIT, Footprints, percent_in_range, probability
 from .grid import Grid
 
 FloatArray = NDArray[np.float64]
@@ -121,7 +121,7 @@ class LocalMap:
 
     def probabilities(self) -> FloatArray:
         """(L, L) P(occupied); 0.5 where nothing is known."""
-        return 1.0 / (1.0 + np.exp(-self.logodds.astype(np.float64)))
+        return probability(self.logodds)
 
     def _readout(self, layer: NDArray[Any], empty: float) -> NDArray[Any]:
         n = self.grid.cells
@@ -188,9 +188,6 @@ class LocalMap:
         self._pose = moves.pose[i]
         self._read = moves.read[i]
 
-    def _layers(self) -> list[NDArray[Any]]:
-        return [self._lo, self._pct]
-
     def _clear(self, cells: IntArray | NDArray[np.bool_]) -> None:
         self._lo[cells] = 0.0
         self._pct[cells] = -1
@@ -205,10 +202,10 @@ class LocalMap:
         if abs(dx) >= side or abs(dy) >= side:  # nothing of the old buffer is in the new one
             self._clear(np.ones(side * side, dtype=bool))
             return
-        for layer in self._layers():
+        for layer, empty in ((self._lo, 0.0), (self._pct, -1)):
             grid = layer.reshape(side, side)
             kept = grid[max(dy, 0) : side + min(dy, 0), max(dx, 0) : side + min(dx, 0)].copy()
-            grid[...] = -1 if layer.dtype == np.int8 else 0
+            grid[...] = empty
             grid[max(-dy, 0) : side + min(-dy, 0), max(-dx, 0) : side + min(-dx, 0)] = kept
 
     def _clear_outside(self, centre: FloatArray) -> None:
