@@ -1,12 +1,12 @@
 """convert: readings/s of ``sonarcal convert`` with fusion and output, against conversion alone.
 
 Input: a robot ranging at every odometry sample (10 Hz) on the test drive through the office
-(:func:`sonarcal.ranginglog.write_ranging_log`, ``sonarcal/data/test_drive.toml``). A model is
+(:func:`sonarcal.logs.ranginglog.write_ranging_log`, ``sonarcal/data/test_drive.toml``). A model is
 trained on synthetic samples with the simulated sonar's limits (its quality does not change the
 work). Measured in the same run, each the median of several repeats after a warm-up:
 
-- **fused**: :func:`sonarcal.convert.convert_logs` with ``--map-cells 64`` and everything on (the
-  default base-rate pass, per-reading sensor grids, local maps, the odom map once a second,
+- **fused**: :func:`sonarcal.maps.convert.convert_logs` with ``--map-cells 64`` and everything on
+  (the default base-rate pass, per-reading sensor grids, local maps, the odom map once a second,
   ``/tf``, copied ground truth), from the log file to the grids file;
 - **fused, one pass**: the same with ``reading_prior = "0.5"`` (no base-rate pass);
 - **per-reading conversion**: ``model.predict`` of the same readings in one batch.
@@ -22,14 +22,14 @@ from typing import Any
 import numpy as np
 
 from benchmarks._timing import median_seconds
-from sonarcal.convert import ConvertOptions, convert_logs
-from sonarcal.logstreams import RangeFilter, decode_ranges
-from sonarcal.ranginglog import write_ranging_log
-from sonarcal.rosio import open_log
-from sonarcal.samples import SensorLimits
+from sonarcal.core.samples import SensorLimits
+from sonarcal.logs.decode import RangeFilter, decode_ranges
+from sonarcal.logs.ranginglog import write_ranging_log
+from sonarcal.logs.rosio import open_log
+from sonarcal.maps.convert import ConvertOptions, convert_logs
+from sonarcal.models.synthetic import synthetic_samples
+from sonarcal.models.training import train_model
 from sonarcal.sim import load_config
-from sonarcal.synthetic import synthetic_samples
-from sonarcal.training import train_model
 
 TEST_DRIVE = Path(__file__).resolve().parents[1] / "sonarcal" / "data" / "test_drive.toml"
 _THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")

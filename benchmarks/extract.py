@@ -18,9 +18,9 @@ from typing import Any
 from mcap.reader import make_reader
 
 from benchmarks._timing import median_seconds
-from sonarcal.extract import ExtractOptions, extract_samples
+from sonarcal.labels.extract import ExtractOptions, extract_samples
+from sonarcal.logs.simlog import write_simulation_log
 from sonarcal.sim.config import default_config
-from sonarcal.simlog import write_simulation_log
 
 
 def _iterate(path: Path) -> int:
@@ -32,7 +32,7 @@ _PEAK_RSS = """
 import sys
 from pathlib import Path
 from benchmarks._timing import peak_rss_mb
-from sonarcal.extract import ExtractOptions, extract_samples
+from sonarcal.labels.extract import ExtractOptions, extract_samples
 extract_samples([Path(sys.argv[1])], ExtractOptions())
 print(peak_rss_mb())
 """

@@ -26,7 +26,7 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from sonarcal.rosio import decode_fields, open_log
+from sonarcal.logs.rosio import decode_fields, open_log
 
 FIELDS = {
     "/sonar/range": [

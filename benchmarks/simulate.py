@@ -18,8 +18,8 @@ from mcap.writer import Writer
 from rosbags.typesys import Stores, get_typestore
 
 from benchmarks._timing import median_seconds
+from sonarcal.logs.simlog import write_simulation_log
 from sonarcal.sim.config import default_config
-from sonarcal.simlog import write_simulation_log
 
 
 def _decoded_messages(path: Path) -> list[tuple[str, str, int, Any]]:

@@ -1,9 +1,10 @@
 """How fast ``fast`` and ``delta`` train the RBF network to the same validation loss.
 
-On synthetic samples from a known P(occ | s) (:mod:`sonarcal.synthetic`, 16 × 16 grid, readings at
-whole millimetres), each optimiser is fitted from scratch several times. From each fit's curve of
-validation loss against wall time since ``fit()`` was called (statistics building included), the
-time to come within 0.1 % of a target loss is read off; the figures are medians over the repeats.
+On synthetic samples from a known P(occ | s) (:mod:`sonarcal.models.synthetic`, 16 × 16 grid,
+readings at whole millimetres), each optimiser is fitted from scratch several times. From each fit's
+curve of validation loss against wall time since ``fit()`` was called (statistics building
+included), the time to come within 0.1 % of a target loss is read off; the figures are medians over
+the repeats.
 
 Two targets: the best validation loss any run reached (which only ``fast`` may reach) and the best
 loss the delta rule reached (the same loss for both, giving the speed ratio).
@@ -25,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from sonarcal.network import RBFNetwork
-from sonarcal.synthetic import synthetic_samples
+from sonarcal.models.network import RBFNetwork
+from sonarcal.models.synthetic import synthetic_samples
 
 TOLERANCE = 1e-3  # "within 0.1 %"
 _THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")

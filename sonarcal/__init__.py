@@ -5,10 +5,10 @@ Mobile Robot". The commands (``sonarcal --help``) are thin layers over the funct
 """
 
 from ._version import __version__
+from .core.grid import Grid
+from .core.samples import Samples, load_samples, save_samples
 from .errors import ConfigError, InputError, LogError, OutputError, SonarcalError
-from .grid import Grid
-from .modelfile import TrainedModel, load_model
-from .samples import Samples, load_samples, save_samples
+from .models.modelfile import TrainedModel, load_model
 
 __all__ = [
     "ConfigError",

@@ -29,17 +29,17 @@ from typing import Any
 
 import numpy as np
 
-from .convert import ConvertOptions, convert_logs
+from .core.outputs import atomic_output
+from .core.progress import ProgressFn, no_progress
+from .core.samples import Samples, file_sha256, save_samples
 from .errors import OutputError
-from .extract import ExtractOptions, extract_samples, samples_meta
-from .figures import PlotRequest, draw
-from .modelfile import TrainedModel, save_model
-from .outputs import atomic_output
-from .reporting import ProgressFn, no_progress
-from .samples import Samples, file_sha256, save_samples
+from .labels.extract import ExtractOptions, extract_samples, samples_meta
+from .logs.simlog import write_simulation_log
+from .maps.convert import ConvertOptions, convert_logs
+from .models.modelfile import TrainedModel, save_model
+from .models.training import evaluate_model, train_model
+from .report.drawing import PlotRequest, draw
 from .sim.config import EXACT_ODOMETRY, SimConfig, default_config, load_config, with_overrides
-from .simlog import write_simulation_log
-from .training import evaluate_model, train_model
 
 ODOM_RATE_HZ = 2.0
 CALIBRATION_SEED = 0

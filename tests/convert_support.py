@@ -10,13 +10,13 @@ from typing import Any
 import numpy as np
 from rosbags.highlevel import AnyReader
 
-from sonarcal.baselines import GaussianModel, GaussianParameters, HistogramModel, PriorModel
-from sonarcal.grid import Grid
-from sonarcal.modelfile import Predictor, TrainedModel
-from sonarcal.network import RBFNetwork
-from sonarcal.rangestats import InputAxis
-from sonarcal.rosio.writer import LogWriter
-from sonarcal.samples import SensorLimits
+from sonarcal.core.grid import Grid
+from sonarcal.core.samples import SensorLimits
+from sonarcal.logs.rosio.writer import LogWriter
+from sonarcal.models.baselines import GaussianModel, GaussianParameters, HistogramModel, PriorModel
+from sonarcal.models.modelfile import Predictor, TrainedModel
+from sonarcal.models.network import RBFNetwork
+from sonarcal.models.rangestats import InputAxis
 
 S = 10**9
 T0 = 1_700_000_000 * S

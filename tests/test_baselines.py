@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from sonarcal import Grid, InputError
-from sonarcal.baselines import (
+from sonarcal.core.samples import Samples, SensorLimits
+from sonarcal.models.baselines import (
     GaussianModel,
     GaussianParameters,
     HistogramModel,
@@ -17,7 +18,6 @@ from sonarcal.baselines import (
     nelder_mead,
     normal_sf,
 )
-from sonarcal.samples import Samples, SensorLimits
 
 SENSOR = SensorLimits(0.2, 3.0, 0.5)
 PARAMS = GaussianParameters(

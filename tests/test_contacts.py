@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sonarcal.contacts import ContactInterpreter, check_contact_type
 from sonarcal.errors import LogError
+from sonarcal.logs.contacts import ContactInterpreter, check_contact_type
 from tests.robot_msgs import robot_typestore
 
 TS = robot_typestore()

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sonarcal.modelfile import load_model, save_model
-from sonarcal.npzfile import read_npz
+from sonarcal.core.npzfile import read_npz
+from sonarcal.models.modelfile import load_model, save_model
 from tests.conftest import assert_clean_error, run_sonarcal
 from tests.convert_support import known_grid_model, read_messages, write_log
 

@@ -9,12 +9,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from sonarcal import se2
-from sonarcal.convert import ConvertOptions, convert_logs
-from sonarcal.fusion import LOGODDS_LIMIT, Footprints, OdomMap, logodds
-from sonarcal.grid import Grid
-from sonarcal.localmap import LocalMap
-from sonarcal.mapfusion import MapFusion
+from sonarcal.core import se2
+from sonarcal.core.grid import Grid
+from sonarcal.maps.convert import ConvertOptions, convert_logs
+from sonarcal.maps.fusion import LOGODDS_LIMIT, Footprints, OdomMap, logodds
+from sonarcal.maps.localmap import LocalMap
+from sonarcal.maps.mapfusion import MapFusion
 from tests.convert_support import T0, grid_value, known_grid_model, read_messages, write_log
 
 # 4 × 4 cells of 0.25 m: row 1 = y in [-0.25, 0), col 3 = x in [0.25, 0.5) of the sensor
@@ -254,7 +254,7 @@ def test_the_local_map_equals_a_brute_force_reference_on_a_random_drive(
     read_block: int | None, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     if read_block is not None:
-        monkeypatch.setattr("sonarcal.localmap.READ_BLOCK_CELLS", read_block)
+        monkeypatch.setattr("sonarcal.maps.localmap.READ_BLOCK_CELLS", read_block)
     rng = np.random.default_rng(5)
     k = 120
     steps = np.column_stack(

@@ -16,15 +16,15 @@ from typing import Any
 import numpy as np
 import pytest
 
-from sonarcal.convert import ConvertOptions, ConvertResult, convert_logs
-from sonarcal.extract import ExtractOptions, extract_samples
-from sonarcal.modelfile import TrainedModel, load_model, save_model
-from sonarcal.npzfile import read_npz
-from sonarcal.samples import Samples
+from sonarcal.core.npzfile import read_npz
+from sonarcal.core.samples import Samples
+from sonarcal.labels.extract import ExtractOptions, extract_samples
+from sonarcal.logs.simlog import write_simulation_log
+from sonarcal.maps.convert import ConvertOptions, ConvertResult, convert_logs
+from sonarcal.models.modelfile import TrainedModel, load_model, save_model
+from sonarcal.models.training import evaluate_model, train_model
 from sonarcal.sim import load_config
 from sonarcal.sim.config import EXACT_ODOMETRY, SimConfig, with_overrides
-from sonarcal.simlog import write_simulation_log
-from sonarcal.training import evaluate_model, train_model
 from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
 from tests.convert_support import grid_value, known_grid_model, read_messages, write_log
 

@@ -12,18 +12,19 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from sonarcal import load_model, se2
+from sonarcal import load_model
 from sonarcal.cli.demo import _summary
+from sonarcal.core import se2
 from sonarcal.demo import FILES, DemoOptions, DemoResult, bundle_profile, check_outdir, run_demo
 from sonarcal.errors import OutputError
-from sonarcal.info import describe
-from sonarcal.logviews import read_grids
-from sonarcal.rosio import open_log
+from sonarcal.logs.rosio import open_log
+from sonarcal.report.info import describe
+from sonarcal.report.views import read_grids
 
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory: pytest.TempPathFactory) -> DemoResult:
-    pytest.importorskip("sonarcal.convert")
+    pytest.importorskip("sonarcal.maps.convert")
     outdir = tmp_path_factory.mktemp("demo") / "out"
     return run_demo(outdir, DemoOptions(calibration_episodes=3000, test_episodes=300))
 
@@ -69,7 +70,7 @@ def test_the_bundle_widens_with_range_and_the_free_space_is_below_the_prior(
 
 def test_bundle_profile_measures_a_known_bundle() -> None:
     """On a model that is exactly a bundle of half-width ∝ s, the width follows s."""
-    from sonarcal.grid import Grid
+    from sonarcal.core.grid import Grid
 
     grid = Grid()
     centres = grid.cell_centres()

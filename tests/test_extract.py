@@ -16,9 +16,9 @@ from rosbags.rosbag2 import Writer as BagWriter
 from rosbags.rosbag2.enums import StoragePlugin
 from rosbags.typesys import Stores
 
-from sonarcal.extract import ExtractOptions, extract_samples
-from sonarcal.grid import Grid
-from sonarcal.samples import load_samples
+from sonarcal.core.grid import Grid
+from sonarcal.core.samples import load_samples
+from sonarcal.labels.extract import ExtractOptions, extract_samples
 from tests.conftest import assert_clean_error, run_sonarcal
 from tests.robot_msgs import robot_typestore
 

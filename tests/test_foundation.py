@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from sonarcal import Grid, InputError, OutputError, __version__
-from sonarcal.npzfile import read_npz, write_npz
-from sonarcal.outputs import atomic_output
+from sonarcal.core.npzfile import read_npz, write_npz
+from sonarcal.core.outputs import atomic_output
 from tests.conftest import REPO, assert_same_bytes, run_sonarcal
 
 

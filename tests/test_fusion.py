@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sonarcal import se2
-from sonarcal.fusion import (
+from sonarcal.core import se2
+from sonarcal.core.grid import Grid
+from sonarcal.maps.fusion import (
     LOGODDS_LIMIT,
     Footprints,
     OdomMap,
@@ -14,9 +15,8 @@ from sonarcal.fusion import (
     percent_in_range,
     probability,
 )
-from sonarcal.grid import Grid
-from sonarcal.keyframemap import KeyframeMap
-from sonarcal.localmap import LocalMap
+from sonarcal.maps.keyframemap import KeyframeMap
+from sonarcal.maps.localmap import LocalMap
 
 SENSOR = Grid(4, 0.25)
 

@@ -11,14 +11,14 @@ from typing import Any
 import numpy as np
 import pytest
 
+from sonarcal.core.samples import save_samples
 from sonarcal.errors import InputError
-from sonarcal.info import describe, detect_kind
-from sonarcal.modelfile import save_model
-from sonarcal.samples import save_samples
+from sonarcal.logs.simlog import write_simulation_log
+from sonarcal.models.modelfile import save_model
+from sonarcal.models.synthetic import synthetic_samples
+from sonarcal.models.training import train_model
+from sonarcal.report.info import describe, detect_kind
 from sonarcal.sim.config import default_config, with_overrides
-from sonarcal.simlog import write_simulation_log
-from sonarcal.synthetic import synthetic_samples
-from sonarcal.training import train_model
 from tests.conftest import run_sonarcal
 
 

@@ -8,8 +8,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sonarcal.grid import Grid
-from sonarcal.labelling import _liang_barsky, label_path, path_cells, swept_cells
+from sonarcal.core.grid import Grid
+from sonarcal.labels.labelling import _liang_barsky, label_path, path_cells, swept_cells
 
 GRID = Grid(cells=16, resolution=0.25)
 # micrometre coordinates: at 1e-16 m from a grid line, rounding (not geometry) decides the cell

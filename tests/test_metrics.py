@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sonarcal import InputError
-from sonarcal.metrics import (
+from sonarcal.models.metrics import (
     LOG_LOSS_EPS,
     ScoreAccumulator,
     brier_score,

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from sonarcal import Grid, InputError
-from sonarcal.deltarule import DeltaState, SparseSamples
-from sonarcal.fastfit import ReducedObjective
-from sonarcal.network import RBFNetwork
-from sonarcal.rangestats import InputAxis, stats_from_labels
-from sonarcal.rbf import design
-from sonarcal.samples import Samples, SensorLimits
-from sonarcal.synthetic import ConeArcModel
+from sonarcal.core.samples import Samples, SensorLimits
+from sonarcal.models.deltarule import DeltaState, SparseSamples
+from sonarcal.models.fastfit import ReducedObjective
+from sonarcal.models.network import RBFNetwork
+from sonarcal.models.rangestats import InputAxis, stats_from_labels
+from sonarcal.models.rbf import design
+from sonarcal.models.synthetic import ConeArcModel
 
 SENSOR = SensorLimits(0.2, 3.0, 0.5)
 

@@ -8,9 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sonarcal import InputError
-from sonarcal.rangestats import InputAxis, stats_from_labels, stats_from_targets
-from sonarcal.samples import SensorLimits
-from sonarcal.synthetic import ConeArcModel, synthetic_samples
+from sonarcal.core.samples import SensorLimits
+from sonarcal.models.rangestats import InputAxis, stats_from_labels, stats_from_targets
+from sonarcal.models.synthetic import ConeArcModel, synthetic_samples
 
 
 def test_axis_places_inf_on_the_outer_centres() -> None:

@@ -18,11 +18,14 @@ from matplotlib.figure import Figure
 from matplotlib.image import imread
 
 from sonarcal import load_model
+from sonarcal.core.samples import save_samples
 from sonarcal.errors import InputError
-from sonarcal.figures import PlotRequest, panel_ranges, parse_ranges
-from sonarcal.logviews import OccupancyMap, read_world
-from sonarcal.modelfile import save_model
-from sonarcal.plotting import (
+from sonarcal.logs.simlog import write_simulation_log
+from sonarcal.models.modelfile import save_model
+from sonarcal.models.synthetic import ConeArcModel, synthetic_samples
+from sonarcal.models.training import train_model
+from sonarcal.report.drawing import PlotRequest, panel_ranges, parse_ranges
+from sonarcal.report.figures import (
     MAP_CMAP,
     PROBABILITY_CMAP,
     UNKNOWN_COLOUR,
@@ -32,11 +35,8 @@ from sonarcal.plotting import (
     save_figure,
     world_figure,
 )
-from sonarcal.samples import save_samples
+from sonarcal.report.views import OccupancyMap, read_world
 from sonarcal.sim.config import default_config, with_overrides
-from sonarcal.simlog import write_simulation_log
-from sonarcal.synthetic import ConeArcModel, synthetic_samples
-from sonarcal.training import train_model
 from tests.conftest import run_sonarcal
 
 

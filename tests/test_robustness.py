@@ -15,10 +15,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from sonarcal.core.npzfile import write_npz
+from sonarcal.core.samples import load_samples
 from sonarcal.errors import SonarcalError
-from sonarcal.extract import ExtractOptions, extract_samples
-from sonarcal.npzfile import write_npz
-from sonarcal.samples import load_samples
+from sonarcal.labels.extract import ExtractOptions, extract_samples
 from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
 
 KINDS = {
@@ -268,7 +268,7 @@ def test_a_full_disk_is_a_clear_error_and_leaves_nothing(
     from typer.testing import CliRunner
 
     from sonarcal.cli import app
-    from sonarcal.rosio import _mcapwriter
+    from sonarcal.logs.rosio import _mcapwriter
 
     written = {"bytes": 0}
     original = _mcapwriter.BatchMcapWriter._write

@@ -21,7 +21,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
 from sonarcal.errors import LogError
-from sonarcal.rosio import decode_fields, open_log, require_topics
+from sonarcal.logs.rosio import decode_fields, open_log, require_topics
 
 from .test_rosio_support import (
     JAZZY,

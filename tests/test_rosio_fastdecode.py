@@ -20,8 +20,8 @@ from rosbags.interfaces import Nodetype
 from rosbags.typesys.store import Typestore
 
 from sonarcal.errors import LogError
-from sonarcal.rosio import RawBatch, decode_fields, leaf_fields
-from sonarcal.rosio.fastdecode import needs_rosbags
+from sonarcal.logs.rosio import RawBatch, decode_fields, leaf_fields
+from sonarcal.logs.rosio.fastdecode import needs_rosbags
 
 from .test_rosio_support import BOOL, HUMBLE, JAZZY, ODOM, POINT, POSE, RANGE, TF
 

@@ -13,7 +13,7 @@ from mcap.writer import Writer
 from rosbags.typesys import Stores, get_types_from_idl, get_typestore
 
 from sonarcal.errors import LogError
-from sonarcal.rosio import decode_fields, open_log, require_topics
+from sonarcal.logs.rosio import decode_fields, open_log, require_topics
 
 from .test_rosio_support import (
     HUMBLE,

@@ -240,7 +240,7 @@ def chunk_facts(path: Path) -> list[ChunkFacts]:
 
 def read_all(path: Path, topics: list[str] | None = None) -> list[tuple[str, int, bytes]]:
     """Every (topic, log time, payload) that sonarcal's reader yields, in yield order."""
-    from sonarcal.rosio import open_log
+    from sonarcal.logs.rosio import open_log
 
     with open_log(path) as log:
         wanted = topics if topics is not None else list(log.topics())

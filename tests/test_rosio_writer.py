@@ -9,8 +9,8 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from rosbags.highlevel import AnyReader
 
-from sonarcal.rosio import open_log
-from sonarcal.rosio.writer import LogWriter
+from sonarcal.logs.rosio import open_log
+from sonarcal.logs.rosio.writer import LogWriter
 
 
 def _write(path: Path) -> list[tuple[str, int, bytes]]:
@@ -89,7 +89,7 @@ def test_rosbags_and_sonarcal_read_it_as_intact(tmp_path: Path) -> None:
 
 
 def test_concatenated_batches_keep_every_payload_in_log_time_order() -> None:
-    from sonarcal.rosio import RawBatch
+    from sonarcal.logs.rosio import RawBatch
 
     first = RawBatch.from_payloads("/a", "std_msgs/msg/Int32", [1, 5, 9], [b"a1", b"a5", b"a9"])
     second = RawBatch.from_payloads("/a", "std_msgs/msg/Int32", [7, 12], [b"b7", b"b12"])

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from sonarcal import se2
-from sonarcal.tftree import StaticTree
+from sonarcal.core import se2
+from sonarcal.logs.tf import StaticTree
 
 
 def test_chain_through_an_intermediate_frame() -> None:

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from sonarcal import Grid, load_model
-from sonarcal.npzfile import write_npz
-from sonarcal.samples import Samples, save_samples
-from sonarcal.synthetic import synthetic_samples
+from sonarcal.core.npzfile import write_npz
+from sonarcal.core.samples import Samples, save_samples
+from sonarcal.models.synthetic import synthetic_samples
 from tests.conftest import assert_clean_error, run_sonarcal
 
 MODELS = ["network", "gaussian", "histogram", "prior"]

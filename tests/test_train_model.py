@@ -12,14 +12,14 @@ import pytest
 
 import sonarcal
 from sonarcal import Grid, InputError
-from sonarcal.baselines import HistogramModel, PriorModel
-from sonarcal.modelfile import TrainedModel, save_model
-from sonarcal.network import RBFNetwork, time_split
-from sonarcal.npzfile import write_npz
-from sonarcal.rangestats import InputAxis
-from sonarcal.samples import Samples, SensorLimits, save_samples
-from sonarcal.synthetic import synthetic_samples
-from sonarcal.training import evaluate_model, range_bin_index, train_model
+from sonarcal.core.npzfile import write_npz
+from sonarcal.core.samples import Samples, SensorLimits, save_samples
+from sonarcal.models.baselines import HistogramModel, PriorModel
+from sonarcal.models.modelfile import TrainedModel, save_model
+from sonarcal.models.network import RBFNetwork, time_split
+from sonarcal.models.rangestats import InputAxis
+from sonarcal.models.synthetic import synthetic_samples
+from sonarcal.models.training import evaluate_model, range_bin_index, train_model
 from tests.conftest import assert_same_bytes
 
 SPEC_KEYS = {"n_samples", "n_labels", "models"}

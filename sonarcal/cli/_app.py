@@ -21,8 +21,8 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from rich.table import Table
 
 from .._version import __version__
+from ..core.progress import ProgressFn, no_progress
 from ..errors import SonarcalError
-from ..reporting import ProgressFn, no_progress
 
 app = typer.Typer(
     name="sonarcal",

@@ -8,10 +8,10 @@ from typing import Annotated, Any
 
 import typer
 
-from ..convert import ConvertOptions, convert_logs
-from ..mapfusion import AdaptSettings
-from ..modelfile import load_model, save_model
-from ..outputs import check_output
+from ..core.outputs import check_output
+from ..maps.convert import ConvertOptions, convert_logs
+from ..maps.mapfusion import AdaptSettings
+from ..models.modelfile import load_model, save_model
 from ._app import app, friendly, print_json, print_table, progress_bar, warn
 
 

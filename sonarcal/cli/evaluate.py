@@ -8,9 +8,9 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from ..modelfile import load_model
-from ..samples import load_samples
-from ..training import evaluate_model
+from ..core.samples import load_samples
+from ..models.modelfile import load_model
+from ..models.training import evaluate_model
 from ._app import app, friendly, print_json, stdout, warn
 
 _METRICS = (("brier", "Brier"), ("log_loss", "log-loss"), ("ece", "ECE"))

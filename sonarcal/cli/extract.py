@@ -7,11 +7,11 @@ from typing import Annotated
 
 import typer
 
-from ..extract import ExtractOptions, extract_samples, samples_meta
-from ..grid import Grid
-from ..labelling import Footprint
-from ..outputs import check_output
-from ..samples import save_samples
+from ..core.grid import Grid
+from ..core.outputs import check_output
+from ..core.samples import save_samples
+from ..labels.extract import ExtractOptions, extract_samples, samples_meta
+from ..labels.labelling import Footprint
 from ._app import app, friendly, print_json, print_table, progress_bar, warn
 
 

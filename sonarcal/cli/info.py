@@ -10,7 +10,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from ..info import describe
+from ..report.info import describe
 from ._app import app, friendly, print_json, print_table, stdout, warn
 
 

@@ -12,8 +12,8 @@ from typing import Annotated
 
 import typer
 
-from ..figures import DEFAULT_DPI, FigureSize, PlotRequest, draw, parse_ranges
-from ..outputs import check_output
+from ..core.outputs import check_output
+from ..report.drawing import DEFAULT_DPI, FigureSize, PlotRequest, draw, parse_ranges
 from ._app import app, friendly, print_json, stdout
 
 

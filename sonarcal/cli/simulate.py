@@ -7,9 +7,9 @@ from typing import Annotated
 
 import typer
 
-from ..outputs import check_output
+from ..core.outputs import check_output
+from ..logs.simlog import write_simulation_log
 from ..sim.config import default_config, load_config, with_overrides
-from ..simlog import write_simulation_log
 from ._app import app, friendly, print_json, print_table, progress_bar
 
 

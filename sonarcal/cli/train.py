@@ -9,10 +9,10 @@ from typing import Annotated, Any
 
 import typer
 
-from ..modelfile import save_model
-from ..outputs import check_output
-from ..samples import file_sha256, load_samples
-from ..training import train_model
+from ..core.outputs import check_output
+from ..core.samples import file_sha256, load_samples
+from ..models.modelfile import save_model
+from ..models.training import train_model
 from ._app import app, friendly, print_json, print_table, progress_bar
 
 

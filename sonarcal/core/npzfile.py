@@ -1,0 +1,87 @@
+"""Deterministic, pickle-free ``.npz`` files with a JSON ``meta`` entry (samples and models).
+
+``numpy.savez`` stamps each member with the wall-clock time, so two identical runs would give
+different bytes; this writer fixes the timestamps. Reading never unpickles (``allow_pickle=False``):
+a file from someone else cannot execute code, and an object array in it is refused.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from .outputs import atomic_output
+
+_FIXED_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+def write_npz(
+    path: Path, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any], *, force: bool
+) -> None:
+    """Write ``arrays`` and ``meta`` (as a JSON string entry) to ``path`` atomically."""
+    with (
+        atomic_output(Path(path), force=force) as tmp,
+        zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as archive,
+    ):
+        members = dict(arrays)
+        members["meta"] = np.array(json.dumps(meta, sort_keys=True, allow_nan=False))
+        for name in sorted(members):
+            buffer = io.BytesIO()
+            np.lib.format.write_array(buffer, np.asarray(members[name]), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=_FIXED_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            archive.writestr(info, buffer.getvalue())
+
+
+def read_npz(
+    path: Path, *, kind: str, max_version: int
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Read a sonarcal ``.npz`` of ``kind`` ("samples" or "model").
+
+    Returns:
+        ``(arrays, meta)``: every entry but ``meta`` as an array, and ``meta`` parsed.
+
+    Raises:
+        InputError: not a readable npz, an object array, no valid ``meta``, another kind, or a
+            ``format_version`` newer than ``max_version``.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path} does not exist or is not a file")
+    if not zipfile.is_zipfile(path):
+        raise InputError(f"{path} is not a readable .npz file (not a zip archive)")
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            arrays = {name: archive[name] for name in archive.files}
+    except ValueError as err:
+        if "pickle" in str(err).lower():
+            raise InputError(f"{path} holds an object array; refusing to unpickle it") from err
+        raise InputError(f"{path} is not a readable .npz file: {err}") from err
+    except (OSError, zipfile.BadZipFile, EOFError) as err:
+        raise InputError(f"{path} is not a readable .npz file ({err})") from err
+    if "meta" not in arrays or arrays["meta"].dtype.kind != "U" or arrays["meta"].ndim != 0:
+        raise InputError(f"{path} is not a sonarcal {kind} file (no 'meta' entry)")
+    try:
+        meta = json.loads(str(arrays.pop("meta")))
+    except json.JSONDecodeError as err:
+        raise InputError(f"{path}: its 'meta' entry is not valid JSON ({err})") from err
+    if not isinstance(meta, dict) or meta.get("kind") != kind:
+        found = meta.get("kind") if isinstance(meta, dict) else None
+        raise InputError(f"{path} is not a sonarcal {kind} file (it says kind={found!r})")
+    version = meta.get("format_version")
+    if not isinstance(version, int):
+        raise InputError(f"{path} has no integer format_version in its meta")
+    if version > max_version:
+        raise InputError(
+            f"{path} has format_version {version}, newer than this sonarcal reads ({max_version}); "
+            "upgrade sonarcal"
+        )
+    return arrays, meta

@@ -1,0 +1,145 @@
+"""The samples file of SPEC §3: the ``(s, G_bin)`` pairs that extract makes and train reads.
+
+Arrays: ``ranges`` float32 (n,) metres (``+inf`` no echo, ``-inf`` too close); ``labels`` int8
+(n, cells, cells) with -1 unknown, 0 free, 1 hit, indexed ``[sample, row=y, col=x]`` in the sensor
+grid; ``stamps`` float64 (n,) log time of each reading in seconds (for the time-ordered validation
+split); ``meta`` JSON.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._version import __version__
+from ..errors import InputError
+from .grid import Grid
+from .npzfile import read_npz, write_npz
+
+FORMAT_VERSION = 1
+UNKNOWN, FREE, HIT = -1, 0, 1
+
+
+@dataclass(frozen=True)
+class SensorLimits:
+    """What the Range messages said about the sensor (REP 117 limits), metres and radians."""
+
+    min_range: float
+    max_range: float
+    field_of_view: float = float("nan")
+
+    def to_json(self) -> dict[str, float | None]:
+        fov = None if np.isnan(self.field_of_view) else self.field_of_view
+        return {"min_range": self.min_range, "max_range": self.max_range, "field_of_view": fov}
+
+    @classmethod
+    def from_json(cls, data: Any) -> SensorLimits:
+        try:
+            fov = data.get("field_of_view")
+            return cls(
+                float(data["min_range"]),
+                float(data["max_range"]),
+                float("nan") if fov is None else float(fov),
+            )
+        except (KeyError, TypeError, ValueError, AttributeError) as err:
+            raise InputError(f"sensor limits malformed in meta: {data!r}") from err
+
+
+@dataclass(frozen=True)
+class Samples:
+    """A set of labelled readings in time order."""
+
+    ranges: NDArray[np.float32]
+    labels: NDArray[np.int8]
+    stamps: NDArray[np.float64]
+    grid: Grid
+    sensor: SensorLimits
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = self.ranges.shape[0]
+        cells = self.grid.cells
+        if (
+            self.ranges.ndim != 1
+            or self.labels.shape != (n, cells, cells)
+            or self.stamps.shape != (n,)
+        ):
+            raise InputError(
+                f"samples arrays disagree: ranges {self.ranges.shape}, labels {self.labels.shape}, "
+                f"stamps {self.stamps.shape} for a {cells}×{cells} grid"
+            )
+        if np.isnan(self.ranges).any():
+            raise InputError("samples hold NaN ranges; NaN readings must be dropped by extract")
+
+    def __len__(self) -> int:
+        return int(self.ranges.shape[0])
+
+    @property
+    def n_labels(self) -> int:
+        """Number of labelled (free or hit) cells over all samples."""
+        return int(np.count_nonzero(self.labels != UNKNOWN))
+
+    def select(self, index: slice | NDArray[np.int64] | NDArray[np.bool_]) -> Samples:
+        """A subset of the samples (same grid, sensor and meta)."""
+        return Samples(
+            self.ranges[index],
+            self.labels[index],
+            self.stamps[index],
+            self.grid,
+            self.sensor,
+            self.meta,
+        )
+
+
+def save_samples(path: Path, samples: Samples, *, meta: dict[str, Any], force: bool) -> None:
+    """Write ``samples`` to ``path`` atomically; ``meta`` adds sources, counts and options."""
+    full_meta = {
+        **meta,
+        "kind": "samples",
+        "format_version": FORMAT_VERSION,
+        "sonarcal_version": __version__,
+        "grid": samples.grid.to_json(),
+        "sensor": samples.sensor.to_json(),
+    }
+    arrays: dict[str, np.ndarray] = {
+        "ranges": samples.ranges.astype(np.float32),
+        "labels": samples.labels.astype(np.int8),
+        "stamps": samples.stamps.astype(np.float64),
+    }
+    write_npz(path, arrays, full_meta, force=force)
+
+
+def load_samples(path: Path) -> Samples:
+    """Read and validate a samples file; anything malformed is an :class:`InputError`."""
+    arrays, meta = read_npz(path, kind="samples", max_version=FORMAT_VERSION)
+    for name, kind in (("ranges", "f"), ("labels", "i")):
+        if name not in arrays or arrays[name].dtype.kind != kind:
+            raise InputError(f"{path}: samples file lacks a valid '{name}' array")
+    grid = Grid.from_json(meta.get("grid"))
+    labels = arrays["labels"]
+    if labels.size and (labels.min() < UNKNOWN or labels.max() > HIT):
+        raise InputError(f"{path}: labels must be -1 (unknown), 0 (free) or 1 (hit)")
+    ranges = arrays["ranges"].astype(np.float32)
+    stamps = arrays.get("stamps", np.arange(ranges.shape[0], dtype=np.float64)).astype(np.float64)
+    return Samples(
+        ranges,
+        labels.astype(np.int8),
+        stamps,
+        grid,
+        SensorLimits.from_json(meta.get("sensor")),
+        meta,
+    )
+
+
+def file_sha256(path: Path) -> str:
+    """Hex sha256 of a file's bytes, read in blocks."""
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as stream:
+        for block in iter(lambda: stream.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()

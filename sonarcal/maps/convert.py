@@ -1,0 +1,460 @@
+"""``sonarcal convert``: range logs into per-reading, local and odom grids (docs/convert.md).
+
+The adapter between the logs and the pure core. Every input is streamed window by window
+(:mod:`sonarcal.logs.stream`, as extract does); each valid reading is placed at its odometry pose,
+interpolated at the reading's log time, with its sensor's mount from ``/tf_static``; the readings of
+a window are converted by the network in one batch (one at a time while adapting) and fused in
+order by :class:`~sonarcal.maps.mapfusion.MapFusion`; the grids, ``/tf`` and the copied
+``/tf_static`` and ground truth go to the output MCAP (:mod:`sonarcal.maps.gridswriter`). With the
+default ``reading_prior = "readings"`` a first pass over the inputs measures each model's base rate
+(:mod:`sonarcal.maps.evidence`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..core.npzfile import write_npz
+from ..core.outputs import atomic_output, check_output
+from ..core.progress import ProgressFn, no_progress
+from ..core.records import Odometry, Readings
+from ..errors import InputError, LogError
+from ..logs.poses import PoseTrack
+from ..logs.rosio import LogFile
+from ..logs.rosio.writer import LogWriter
+from ..logs.stream import TF_STATIC, LogStream, StreamTotals, read_logs
+from ..logs.tf import StaticTree
+from ..models.modelfile import TrainedModel
+from ..models.network import RBFNetwork
+from .evidence import READING_PRIORS, BaseRate, Evidence, ReadingPrior
+from .fusion import OdomMap
+from .gridswriter import (
+    LOCAL_MAP_TOPIC,
+    MAP_TOPIC,
+    SENSOR_GRID_TOPIC,
+    TF_TOPIC,
+    Decimator,
+    GridsWriter,
+)
+from .mapfusion import Adaptation, AdaptSettings, MapFusion
+from .summary import adapted_model, grids_metadata, map_arrays, maps_meta, run_summary
+from .truthstream import TRUE_MAP_TOPIC, TRUE_POSE_TOPIC, TruthStream
+
+FloatArray = NDArray[np.float64]
+COMPARABLE = ("gaussian", "histogram", "prior")
+
+
+@dataclass(frozen=True)
+class ConvertOptions:
+    """What ``sonarcal convert`` was asked to do (its flags); validated when built."""
+
+    range_topic: str = "/sonar/range"
+    odom_topic: str = "/odom"
+    map_cells: int = 64
+    adapt: bool = False
+    adapt_learning_rate: float = AdaptSettings.learning_rate
+    adapt_min_confidence: float = AdaptSettings.min_confidence
+    adapt_min_observations: int = AdaptSettings.min_observations
+    adapt_min_disagreement: float = AdaptSettings.min_disagreement
+    adapt_min_travel: float = AdaptSettings.min_travel
+    adapt_min_turn: float = AdaptSettings.min_turn
+    compare: tuple[str, ...] = ()
+    max_is_no_echo: bool = False
+    strict: bool = False
+    reading_prior: ReadingPrior = "readings"
+    max_gap_s: float = 1.0
+    map_period_s: float = 1.0
+    tf_period_s: float = 0.2
+    max_map_cells: int = 4096
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.map_cells, int) and 2 <= self.map_cells <= 1024):
+            raise InputError(f"--map-cells must be an integer in [2, 1024], got {self.map_cells}")
+        for name in self.compare:
+            if name not in COMPARABLE:
+                raise InputError(f"--compare takes {', '.join(COMPARABLE)}; got {name!r}")
+        if self.reading_prior not in READING_PRIORS:
+            raise InputError(f"--reading-prior takes {' or '.join(READING_PRIORS)}")
+        for key in ("max_gap_s", "map_period_s", "tf_period_s"):
+            if not getattr(self, key) > 0:
+                raise InputError(f"{key} must be positive, got {getattr(self, key)}")
+        if self.max_map_cells < 64:
+            raise InputError(f"max_map_cells must be >= 64, got {self.max_map_cells}")
+        self.adapt_settings()  # validates the adaptation's parameters
+
+    def adapt_settings(self) -> AdaptSettings:
+        return AdaptSettings(
+            self.adapt_learning_rate,
+            self.adapt_min_confidence,
+            self.adapt_min_observations,
+            self.adapt_min_disagreement,
+            self.adapt_min_travel,
+            self.adapt_min_turn,
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["compare"] = list(self.compare)
+        return out
+
+
+@dataclass
+class ConvertResult:
+    """The summary, the warnings, and (with ``adapt``) the adapted model."""
+
+    summary: dict[str, Any]
+    warnings: list[str]
+    adapted_model: TrainedModel | None
+
+
+def _copy_network(net: RBFNetwork) -> RBFNetwork:
+    copy = RBFNetwork.from_parameters(
+        net.axis_, net.grid_, net.centres_, net.widths_, net.weights_, **net.hyper_parameters()
+    )
+    copy.ridge_ = getattr(net, "ridge_", 0.0)
+    return copy
+
+
+@dataclass
+class ConvertRun:
+    """Everything shared by the inputs of one conversion (internal)."""
+
+    model: TrainedModel
+    options: ConvertOptions
+    grids: GridsWriter
+    fusion: MapFusion
+    network: Evidence
+    compare: dict[str, tuple[Evidence, OdomMap]]
+    adaptation: Adaptation | None
+    truth: TruthStream = field(default_factory=TruthStream)
+    tree: StaticTree = field(default_factory=StaticTree)
+    totals: StreamTotals = field(default_factory=StreamTotals)
+    converted: int = 0
+    no_odometry: int = 0
+    first_reading: dict[str, int] = field(default_factory=dict)  # sensor frame → log time
+    last_time_ns: int | None = None
+    frames: tuple[str, str] = ("odom", "base_link")
+
+
+@dataclass
+class _Pending:
+    """Readings waiting for the odometry that covers them."""
+
+    time_ns: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    ranges: FloatArray = field(default_factory=lambda: np.zeros(0))
+    sensor: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    @property
+    def count(self) -> int:
+        return int(self.time_ns.shape[0])
+
+    def add(self, readings: Readings) -> None:
+        self.time_ns = np.concatenate([self.time_ns, readings.time_ns])
+        self.ranges = np.concatenate([self.ranges, readings.range_m])
+        self.sensor = np.concatenate([self.sensor, readings.sensor])
+
+    def ready(self, horizon: int | None) -> int:
+        """How many (from the front) have odometry at or after them."""
+        if horizon is None:
+            return 0
+        return int(np.searchsorted(self.time_ns, horizon, side="right"))
+
+    def oldest(self) -> int:
+        return int(self.time_ns[0])
+
+    def take(self, k: int) -> tuple[NDArray[np.int64], FloatArray, NDArray[np.int64]]:
+        out = self.time_ns[:k], self.ranges[:k], self.sensor[:k]
+        self.time_ns, self.ranges, self.sensor = (
+            self.time_ns[k:],
+            self.ranges[k:],
+            self.sensor[k:],
+        )
+        return out
+
+
+class _OdometryBuffer:
+    """The odometry track, and which odometry messages also become ``/tf``."""
+
+    def __init__(self, max_gap_s: float, tf_period_ns: int) -> None:
+        self.track = PoseTrack(max_gap_s)
+        self.decimator = Decimator(tf_period_ns)
+
+    def add(self, odometry: Odometry) -> tuple[NDArray[np.int64], FloatArray]:
+        """Odometry (k,) in; the messages (time_ns, pose) to publish as ``/tf``, finite only."""
+        finite = np.isfinite(odometry.pose).all(axis=1)
+        time_ns, pose = odometry.time_ns[finite], odometry.pose[finite]
+        self.track.append(time_ns, pose)
+        keep = self.decimator.keep(time_ns)
+        return time_ns[keep], pose[keep]
+
+
+class _LogConversion:
+    """One input log, streamed into the run's maps and output."""
+
+    def __init__(self, log: LogFile, run: ConvertRun) -> None:
+        o = run.options
+        self.run = run
+        self.stream = LogStream(
+            log,
+            range_topic=o.range_topic,
+            odom_topic=o.odom_topic,
+            tree=run.tree,
+            max_is_no_echo=o.max_is_no_echo,
+            optional=(TRUE_MAP_TOPIC, TRUE_POSE_TOPIC),
+        )
+        for topic in self.stream.wanted:
+            if topic in (TRUE_MAP_TOPIC, TRUE_POSE_TOPIC):
+                info = self.stream.topics.get(topic) or log.topics()[topic]
+                run.grids.channel(topic, info.msgtype, latched=topic == TRUE_MAP_TOPIC)
+        self.truth_decoders = run.truth.decoders(
+            log, self.stream.wanted, Decimator(round(o.tf_period_s * 1e9))
+        )
+        self.odometry = _OdometryBuffer(o.max_gap_s, round(o.tf_period_s * 1e9))
+        self.pending = _Pending()
+
+    def convert(self, progress: ProgressFn) -> None:
+        grids = self.run.grids
+        for window in self.stream.windows(progress):
+            batches = window.batches
+            if TF_STATIC in batches:
+                batch = batches[TF_STATIC]
+                grids.raw(TF_STATIC, batch.log_time, batch.payloads())
+            self.run.truth.add(batches, grids, self.truth_decoders)
+            tf_time, tf_pose = self.odometry.add(window.odometry)
+            grids.transforms(TF_TOPIC, tf_time, tf_pose, *self._frames())
+            self.pending.add(window.readings)
+            self._convert_ready(final=False)
+            grids.flush()
+        self._convert_ready(final=True)
+        grids.flush()
+        self.run.totals.add_stream(self.stream)
+
+    def _frames(self) -> tuple[str, str]:
+        self.run.frames = (self.stream.odom_frame, self.stream.body)
+        return self.run.frames
+
+    def _convert_ready(self, *, final: bool) -> None:
+        horizon = self.odometry.track.horizon
+        cut = self.pending.count if final else self.pending.ready(horizon)
+        if cut == 0:
+            return
+        time_ns, ranges, sensor = self.pending.take(cut)
+        poses, ok = self.odometry.track.at(time_ns)
+        self.run.no_odometry += int(np.count_nonzero(~ok))
+        keep_from = self.pending.oldest() if self.pending.count else int(time_ns[-1])
+        self.odometry.track.trim(keep_from)
+        if ok.any():
+            self._fuse(time_ns[ok], ranges[ok], sensor[ok], poses[ok])
+
+    def _fuse(
+        self,
+        time_ns: NDArray[np.int64],
+        ranges: FloatArray,
+        sensor: NDArray[np.int64],
+        poses: FloatArray,
+    ) -> None:
+        run, grid = self.run, self.run.model.grid
+        mounts = self.stream.mounts()[sensor]
+        compare = [(odom, ev(ranges)) for ev, odom in run.compare.values()]
+        if run.adaptation is None:
+            probabilities = run.network.predictor.predict(ranges)
+            batch = run.fusion.fuse(
+                time_ns,
+                ranges,
+                poses,
+                mounts,
+                probabilities=probabilities,
+                evidence=run.network.of_probabilities(probabilities),
+                compare=compare,
+            )
+        else:
+            batch = run.fusion.fuse(
+                time_ns, ranges, poses, mounts, adaptation=run.adaptation, compare=compare
+            )
+        run.converted += time_ns.size
+        odom_frame, body = self._frames()
+        known = run.truth.map_from_odom is not None
+        run.truth.observe(time_ns, poses)
+        if not known and run.truth.map_from_odom is not None:  # Foxglove overlays the truth
+            first = np.array([time_ns[0]], dtype=np.int64)
+            run.grids.transforms(TF_STATIC, first, run.truth.map_from_odom[None], "map", odom_frame)
+        grids, res = run.grids, grid.resolution
+        for index in np.unique(sensor).tolist():
+            frame = self.stream.sensors.frames[index]
+            run.first_reading.setdefault(frame, int(time_ns[sensor == index][0]))
+            pick = sensor == index
+            corner = np.full(2, -grid.half_extent)
+            grids.grids(
+                SENSOR_GRID_TOPIC,
+                frame,
+                time_ns[pick],
+                batch.sensor_values[pick],
+                resolution=res,
+                origin=corner,
+            )
+        local = run.fusion.local.grid
+        grids.grids(
+            LOCAL_MAP_TOPIC,
+            body,
+            time_ns,
+            batch.local_values,
+            resolution=res,
+            origin=np.full(2, local.origin),
+        )
+        for i, values, origin in batch.maps:
+            grids.grids(
+                MAP_TOPIC,
+                odom_frame,
+                time_ns[i : i + 1],
+                values[None],
+                resolution=res,
+                origin=origin,
+            )
+        grids.transforms(TF_TOPIC, time_ns, poses, odom_frame, body)
+        run.last_time_ns = int(time_ns[-1])
+
+
+def _base_rates(
+    paths: list[Path], model: TrainedModel, options: ConvertOptions, progress: ProgressFn
+) -> dict[str, FloatArray | None]:
+    """Each model's mean sensor grid over the inputs' valid readings (the first pass)."""
+    names = ["network", *options.compare]
+    rates = {name: BaseRate(model.models()[name]) for name in names}
+    tree = StaticTree()
+
+    def run(log: LogFile, report: ProgressFn) -> None:
+        stream = LogStream(
+            log,
+            range_topic=options.range_topic,
+            odom_topic=options.odom_topic,
+            tree=tree,
+            max_is_no_echo=options.max_is_no_echo,
+            readings_only=True,
+        )
+        for window in stream.windows(report):
+            for rate in rates.values():
+                rate.add(window.readings.range_m)
+
+    read_logs(paths, run, strict=options.strict, totals=StreamTotals(), progress=progress)
+    return {name: rate.mean() for name, rate in rates.items()}
+
+
+def _start(
+    model: TrainedModel,
+    options: ConvertOptions,
+    writer: LogWriter,
+    bases: dict[str, FloatArray | None],
+) -> ConvertRun:
+    def evidence(name: str, predictor: Any = None) -> Evidence:
+        return Evidence(predictor or model.models()[name], bases.get(name))
+
+    adaptation = None
+    network = evidence("network")
+    if options.adapt:
+        copy = _copy_network(model.network)
+        adaptation = Adaptation(
+            copy,
+            evidence("network", copy),
+            options.adapt_settings(),
+            sensor_grid=model.grid,
+            local_cells=options.map_cells,
+        )
+    res = model.grid.resolution
+    compare = {
+        name: (evidence(name), OdomMap(res, max_cells=options.max_map_cells))
+        for name in options.compare
+    }
+    fusion = MapFusion(
+        model.grid,
+        options.map_cells,
+        max_odom_cells=options.max_map_cells,
+        map_period_ns=round(options.map_period_s * 1e9),
+    )
+    return ConvertRun(model, options, GridsWriter(writer), fusion, network, compare, adaptation)
+
+
+def convert_logs(
+    paths: list[Path],
+    model: TrainedModel,
+    output: Path,
+    options: ConvertOptions,
+    *,
+    force: bool,
+    npz: Path | None = None,
+    progress: ProgressFn = no_progress,
+) -> ConvertResult:
+    """Convert ``paths`` (one recording, in order) into the grids file ``output``.
+
+    Args:
+        paths: logs (MCAP files or rosbag2 folders).
+        model: the trained model (not modified; ``adapt`` works on a copy).
+        output: the grids MCAP to write (atomically).
+        options: the flags.
+        force: overwrite existing outputs.
+        npz: also write the final maps as arrays here.
+        progress: bytes read (twice the inputs with the default reading prior).
+
+    Raises:
+        LogError: an input is not a log, lacks a topic, holds no valid reading, or (with
+            ``strict``) is damaged.
+        OutputError: an output exists (without ``force``) or cannot be written.
+    """
+    check_output(output, force=force)
+    if npz is not None:
+        check_output(npz, force=force)
+    passes = 2.0 if options.reading_prior == "readings" else 1.0
+
+    def phase(index: int, status: str) -> ProgressFn:
+        def report(done: float, total: float, _status: str = "") -> None:
+            progress(index * total + done, passes * total, status)
+
+        return report
+
+    bases: dict[str, FloatArray | None] = {}
+    if options.reading_prior == "readings":
+        bases = _base_rates(paths, model, options, phase(0, "base rates"))
+    with atomic_output(output, force=force) as tmp, tmp.open("wb") as stream:
+        writer = LogWriter(stream)
+        writer.metadata("sonarcal", grids_metadata(paths, model, options))
+        run = _start(model, options, writer, bases)
+
+        def convert(log: LogFile, report: ProgressFn) -> None:
+            _LogConversion(log, run).convert(report)
+
+        read_logs(
+            paths,
+            convert,
+            strict=options.strict,
+            totals=run.totals,
+            progress=phase(int(passes) - 1, "converting"),
+        )
+        if run.converted == 0:
+            inputs = ", ".join(map(str, paths))
+            raise LogError(
+                f"no reading of {options.range_topic} could be converted in {inputs} "
+                "(no valid readings, or none with odometry)"
+            )
+        _finish(run)
+        writer.finish()
+    summary, warnings = run_summary(run, output)
+    if npz is not None:
+        write_npz(npz, map_arrays(run), maps_meta(run, summary), force=force)
+    adapted = adapted_model(run, paths) if run.adaptation is not None else None
+    return ConvertResult(summary, warnings, adapted)
+
+
+def _finish(run: ConvertRun) -> None:
+    """The odom map once more at the end; identity mounts for sensors /tf_static lacked."""
+    grids, res = run.grids, run.model.grid.resolution
+    last = np.array([run.last_time_ns], dtype=np.int64)
+    values, origin = run.fusion.map_values()
+    grids.grids(MAP_TOPIC, run.frames[0], last, values[None], resolution=res, origin=origin)
+    for frame in sorted(run.totals.unmounted):
+        time_ns = np.array([run.first_reading.get(frame, run.last_time_ns)], dtype=np.int64)
+        grids.transforms(TF_STATIC, time_ns, np.zeros((1, 3)), run.frames[1], frame)
+    grids.flush()

@@ -1,0 +1,72 @@
+"""The evidence one reading gives each cell: its model's log-odds against the model's base rate.
+
+Independent-opinion Bayes with a map prior of 0.5 adds, per reading, ``logit P(c | s) −
+logit P(c)``, where ``P(c)`` is the prior the sensor model itself was made with. For an
+Elfes-style model built with prior 0.5 that term is 0; a model learned from sense-and-drive
+samples has its own base rate: a cell a reading says nothing about gets the frequency of hits
+among labelled cells (≈ 0.05–0.1), not 0.5, and adding ``logit`` of that for every reading marks
+every cell around the robot free. By the law of total probability the prior at each place of the
+sensor grid is ``P(c) = E_s[P(c | s)]`` over the readings the robot takes: :class:`BaseRate`
+accumulates the model's mean output over the readings being converted, and :class:`Evidence`
+subtracts its log-odds (``reading_prior = "readings"``, the default of ``convert``); ``"0.5"``
+adds plain ``logit P(c | s)``. docs/convert.md gives the measured difference.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..models.modelfile import Predictor
+from .fusion import logodds
+
+FloatArray = NDArray[np.float64]
+ReadingPrior = Literal["readings", "0.5"]
+READING_PRIORS: tuple[ReadingPrior, ...] = ("readings", "0.5")
+
+
+class BaseRate:
+    """The running mean (cells, cells) of a predictor's output over the readings added."""
+
+    def __init__(self, predictor: Predictor) -> None:
+        self.predictor = predictor
+        self.count = 0
+        self._sum: FloatArray | None = None
+
+    def add(self, ranges: FloatArray) -> None:
+        """Add readings (n,) metres."""
+        if ranges.shape[0] == 0:
+            return
+        total = self.predictor.predict(ranges).sum(axis=0)
+        self._sum = total if self._sum is None else self._sum + total
+        self.count += ranges.shape[0]
+
+    def mean(self) -> FloatArray | None:
+        """The mean output, or None before any reading."""
+        return None if self._sum is None else self._sum / self.count
+
+
+class Evidence:
+    """Per-reading evidence ``logodds(P(c | s)) − logodds(base)`` of one predictor.
+
+    Args:
+        predictor: the sensor model.
+        base: (cells, cells) the base rate to subtract, or None for 0.5 (nothing subtracted).
+    """
+
+    def __init__(self, predictor: Predictor, base: FloatArray | None) -> None:
+        self.predictor = predictor
+        self.base_logodds = None if base is None else logodds(base)
+
+    def __call__(self, ranges: FloatArray) -> FloatArray:
+        """(n, cells, cells) log-odds evidence of readings (n,) metres."""
+        return self.of_probabilities(self.predictor.predict(ranges))
+
+    def of_probabilities(self, probabilities: FloatArray) -> FloatArray:
+        """Evidence of sensor grids (..., cells, cells) of this model."""
+        lo = logodds(probabilities)
+        if self.base_logodds is not None:
+            lo -= self.base_logodds
+        return lo

@@ -1,0 +1,165 @@
+"""What ``sonarcal convert`` reports and keeps besides the grids: summary, truth, npz, model.
+
+Helpers of :mod:`sonarcal.maps.convert` (split off to keep each module to one concern): the summary
+and its warnings, the ground-truth report (:func:`sonarcal.maps.truth.map_scores` per model), the
+grids file's metadata record, the ``--npz`` arrays and meta, and the adapted model with its history.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .._version import __version__
+from ..core.samples import file_sha256
+from ..models.modelfile import TrainedModel
+from .gridswriter import MAP_TOPIC
+from .truth import map_scores
+
+if TYPE_CHECKING:
+    from .convert import ConvertOptions, ConvertRun
+
+MAPS_KIND = "maps"
+MAPS_FORMAT_VERSION = 1
+
+
+def _sources(paths: list[Path]) -> list[dict[str, str]]:
+    out = []
+    for path in paths:
+        files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+        out += [{"path": str(p), "sha256": file_sha256(p)} for p in files]
+    return out
+
+
+def ground_truth_report(run: ConvertRun, warnings: list[str]) -> dict[str, Any] | None:
+    truth = run.truth
+    if not truth.maps:
+        return None
+    if len(truth.maps) > 1:
+        warnings.append(
+            f"the input holds {len(truth.maps)} different ground-truth maps (several worlds); "
+            "the maps are not compared with the truth"
+        )
+        return None
+    if truth.map_from_odom is None:
+        warnings.append("no ground-truth pose at any converted reading; no truth comparison")
+        return None
+    maps = {"network": run.fusion.odom} | {name: odom for name, (_, odom) in run.compare.items()}
+    scores = {
+        name: map_scores(
+            odom.probabilities(),
+            odom.known,
+            odom.origin,
+            odom.resolution,
+            truth=truth.maps[0],
+            map_from_odom=truth.map_from_odom,
+        )
+        for name, odom in maps.items()
+    }
+    return {
+        "map_from_odom": truth.map_from_odom.tolist(),
+        "odometry_drift": truth.drift(),
+        "models": scores,
+    }
+
+
+def run_summary(run: ConvertRun, output: Path) -> tuple[dict[str, Any], list[str]]:
+    totals, odom = run.totals, run.fusion.odom
+    warnings = totals.warnings("every complete reading was converted")
+    warnings += totals.frame_warnings()
+    limits = {v[:2] for v in totals.limits.values()}
+    model_limits = (run.model.sensor.min_range, run.model.sensor.max_range)
+    if any(not np.allclose(lim, model_limits, rtol=1e-6) for lim in limits):  # float32 fields
+        warnings.append(
+            f"the log's sensor limits {sorted(limits)} differ from the model's {model_limits} m; "
+            "readings are clipped onto the model's"
+        )
+    counts = totals.reading_counts()
+    summary: dict[str, Any] = {
+        "output": str(output),
+        "readings": totals.readings,
+        "converted": run.converted,
+        "no_echo": counts["no_echo"],
+        "too_close": counts["too_close"],
+        "max_as_no_echo": counts["max_as_no_echo"],
+        "dropped": {
+            "nan": counts["nan"],
+            "out_of_limits": counts["out_of_limits"],
+            "no_odometry": run.no_odometry,
+            "out_of_order": totals.dropped_late,
+        },
+        "messages": dict(sorted(run.grids.counts.items())),
+        "maps_written": run.grids.counts.get(MAP_TOPIC, 0),
+        "reading_prior": run.options.reading_prior,
+        "odom_map": {
+            "frame": run.frames[0],
+            "width": int(odom.logodds.shape[1]),
+            "height": int(odom.logodds.shape[0]),
+            "resolution": odom.resolution,
+            "origin": odom.origin.tolist(),
+            "known_cells": int(np.count_nonzero(odom.known)),
+            "cells_not_mapped": odom.cells_not_mapped,
+        },
+        "adaptation": None if run.adaptation is None else run.adaptation.to_json(),
+        "ground_truth": ground_truth_report(run, warnings),
+        "damage": totals.damage_summary(),
+    }
+    return summary, warnings
+
+
+def grids_metadata(
+    paths: list[Path], model: TrainedModel, options: ConvertOptions
+) -> dict[str, str]:
+    return {
+        "sonarcal_version": __version__,
+        "command": "convert",
+        "options": json.dumps(options.to_json(), sort_keys=True),
+        "sources": json.dumps(_sources(paths)),
+        "model": json.dumps(
+            {
+                "grid": model.grid.to_json(),
+                "sensor": model.sensor.to_json(),
+                "samples_sha256": model.meta.get("samples_sha256"),
+            },
+            sort_keys=True,
+        ),
+    }
+
+
+def map_arrays(run: ConvertRun) -> dict[str, np.ndarray]:
+    odom, local = run.fusion.odom, run.fusion.local
+    return {
+        "odom_logodds": odom.logodds.copy(),
+        "odom_probability": odom.probabilities(),
+        "odom_known": odom.known.copy(),
+        "odom_origin": odom.origin.copy(),
+        "local_logodds": local.logodds.copy(),
+        "local_known": local.known.copy(),
+    }
+
+
+def maps_meta(run: ConvertRun, summary: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "kind": MAPS_KIND,
+        "format_version": MAPS_FORMAT_VERSION,
+        "sonarcal_version": __version__,
+        "resolution": run.model.grid.resolution,
+        "odom_frame": run.frames[0],
+        "body_frame": run.frames[1],
+        "local_cells": run.fusion.local.grid.cells,
+        "options": run.options.to_json(),
+        "converted": summary["converted"],
+        "ground_truth": summary["ground_truth"],
+    }
+
+
+def adapted_model(run: ConvertRun, paths: list[Path]) -> TrainedModel:
+    assert run.adaptation is not None
+    model = run.model
+    record = {**run.adaptation.to_json(), "sources": [str(p) for p in paths]}
+    history = [*model.meta.get("adaptation", []), record]
+    meta = {**model.meta, "adaptation": history}
+    return TrainedModel(model.grid, model.sensor, run.adaptation.network, model.baselines, meta)

@@ -1,0 +1,190 @@
+"""Training and evaluation as ``sonarcal train`` and ``sonarcal evaluate`` run them.
+
+:func:`train_model` fits the network and every baseline on the same training part of a samples
+set (the first ``1 − validation_fraction`` in time order) and scores them on both parts;
+:func:`evaluate_model` scores a trained model on any samples set, overall and per range bin.
+Range bins: ``RANGE_BINS`` equal-width bins over the model's ``[min_range, max_range]``, then
+``-inf`` (too close) and ``+inf`` (no echo).
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..core.progress import ProgressFn, no_progress
+from ..core.samples import Samples, SensorLimits
+from ..errors import InputError
+from .baselines import GaussianModel, HistogramModel, PriorModel
+from .metrics import ScoreAccumulator
+from .modelfile import Predictor, TrainedModel
+from .network import Optimizer, RBFNetwork, time_split
+from .rangestats import stats_from_labels
+from .rbf import DEFAULT_LEARNING_RATE
+
+RANGE_BINS = 5
+_CHUNK = 4096
+
+
+def range_bins(sensor: SensorLimits) -> list[dict[str, Any]]:
+    """The per-range-bin report's bins: name and limits in metres."""
+    edges = np.linspace(sensor.min_range, sensor.max_range, RANGE_BINS + 1)
+    bins: list[dict[str, Any]] = [
+        {"range": f"{lo:.2f}–{hi:.2f} m", "low": float(lo), "high": float(hi)}
+        for lo, hi in itertools.pairwise(edges)
+    ]
+    bins.append({"range": "too close", "low": float("-inf"), "high": float("-inf")})
+    bins.append({"range": "no echo", "low": float("inf"), "high": float("inf")})
+    return bins
+
+
+def range_bin_index(ranges: NDArray[np.floating], sensor: SensorLimits) -> NDArray[np.int64]:
+    """(n,) bin of each reading in :func:`range_bins` order (finite readings clipped to limits)."""
+    s = np.asarray(ranges, dtype=np.float64)
+    span = sensor.max_range - sensor.min_range
+    finite = np.floor((np.where(np.isfinite(s), s, 0.0) - sensor.min_range) / span * RANGE_BINS)
+    finite = np.clip(finite, 0, RANGE_BINS - 1).astype(np.int64)
+    return np.where(np.isfinite(s), finite, np.where(s > 0, RANGE_BINS + 1, RANGE_BINS))
+
+
+def _check_labels(samples: Samples, what: str) -> None:
+    if samples.n_labels == 0:
+        raise InputError(
+            f"{what} hold no labelled cells (every label is -1 unknown); "
+            "nothing to train or score — check the contact topic when extracting"
+        )
+
+
+def train_model(
+    samples: Samples,
+    *,
+    hidden: int = 20,
+    optimizer: Optimizer = "fast",
+    seed: int = 0,
+    learn_centres: bool = False,
+    epochs: int | None = None,
+    learning_rate: float | None = None,
+    validation_fraction: float = 0.2,
+    samples_sha256: str | None = None,
+    progress: ProgressFn = no_progress,
+) -> TrainedModel:
+    """Fit the network and the baselines on the training part and score them on both parts.
+
+    Args:
+        samples: labelled readings (any order; split by stamps).
+        hidden, optimizer, seed, learn_centres, epochs, learning_rate, validation_fraction:
+            the network's hyper-parameters (see :class:`~sonarcal.models.network.RBFNetwork`).
+        samples_sha256: the samples file's digest, recorded in the model's meta.
+        progress: called as training proceeds, with the current validation loss.
+
+    Raises:
+        InputError: no labelled cells, or invalid hyper-parameters.
+    """
+    _check_labels(samples, "the samples")
+    network = RBFNetwork(
+        hidden,
+        optimizer=optimizer,
+        learn_centres=learn_centres,
+        learning_rate=DEFAULT_LEARNING_RATE if learning_rate is None else learning_rate,
+        epochs=epochs,
+        validation_fraction=validation_fraction,
+        seed=seed,
+    ).fit(samples, progress=progress)
+    train, val = time_split(samples, validation_fraction)
+    stats = stats_from_labels(network.axis_, train.ranges, train.labels)
+    gaussian = GaussianModel().fit_stats(stats, samples.grid, samples.sensor)
+    histogram = HistogramModel().fit_stats(stats, samples.grid, samples.sensor)
+    baselines: dict[str, Predictor] = {
+        "gaussian": gaussian,
+        "histogram": histogram,
+        "prior": PriorModel().fit_stats(stats, samples.grid, samples.sensor),
+    }
+    model = TrainedModel(samples.grid, samples.sensor, network, baselines)
+    history = network.history_
+    finite_losses = [v for v in history["validation_loss"] if np.isfinite(v)]
+    validation = evaluate_model(model, val)["models"] if val.n_labels else None
+    meta = {
+        "seed": seed,
+        "samples_sha256": samples_sha256,
+        "n_samples": len(samples),
+        "n_labels": samples.n_labels,
+        "network": {
+            "hyper_parameters": network.hyper_parameters(),
+            "ridge": network.ridge_,
+            "n_train": network.n_train_,
+            "n_validation": network.n_validation_,
+            "steps": int(history["step"][-1]),
+            "best_validation_loss": min(finite_losses, default=None),
+        },
+        "training_curve": {key: history[key] for key in ("step", "train_loss", "validation_loss")},
+        "scores": {
+            "training": evaluate_model(model, train)["models"],
+            "validation": validation,
+        },
+        "baselines": {
+            "gaussian": {**gaussian.params_.to_json(), "train_loss": gaussian.train_loss_},
+            "histogram": {
+                "rule": "equal-count bins of finite readings, >= min_count each; -inf, +inf "
+                "own bins; (hits + 0.5) / (labelled + 1)",
+                "min_count": histogram.min_count,
+                "max_bins": histogram.max_bins,
+                "n_bins": int(histogram.edges_.shape[0] - 1),
+            },
+            "prior": {"probability": 0.5},
+        },
+    }
+    return TrainedModel(samples.grid, samples.sensor, network, baselines, meta)
+
+
+def evaluate_model(model: TrainedModel, samples: Samples) -> dict[str, Any]:
+    """Brier, log-loss and ECE of the network and each baseline on ``samples``.
+
+    Returns:
+        ``{"n_samples", "n_labels", "models": {name: {"brier", "log_loss", "ece"}},
+        "per_range_bin": [{"range", "low", "high", "n_samples", "n_labels",
+        "models": {name: {…} or None}}]}``.
+
+    Raises:
+        InputError: the samples' grid differs from the model's, or they hold no labels.
+    """
+    if samples.grid != model.grid:
+        raise InputError(
+            f"the samples use a {samples.grid.cells}×{samples.grid.cells} grid at "
+            f"{samples.grid.resolution} m but the model a {model.grid.cells}×{model.grid.cells} "
+            f"grid at {model.grid.resolution} m; extract with the model's --cells and --resolution"
+        )
+    _check_labels(samples, "the samples")
+    models = model.models()
+    bins = range_bins(model.sensor)
+    scores = {name: ScoreAccumulator(len(bins)) for name in models}
+    sample_count = np.zeros(len(bins), dtype=np.int64)
+    for start in range(0, len(samples), _CHUNK):
+        part = slice(start, start + _CHUNK)
+        ranges, labels = samples.ranges[part], samples.labels[part]
+        groups = range_bin_index(ranges, model.sensor)
+        sample_count += np.bincount(groups, minlength=len(bins))
+        for name, predictor in models.items():
+            scores[name].add(predictor.predict(ranges), labels, groups)
+    per_bin = []
+    for k, info in enumerate(bins):
+        n_labels = scores["network"].score(k).n_labels
+        per_bin.append(
+            {
+                **info,
+                "n_samples": int(sample_count[k]),
+                "n_labels": n_labels,
+                "models": {
+                    name: (acc.score(k).to_json() if n_labels else None)
+                    for name, acc in scores.items()
+                },
+            }
+        )
+    return {
+        "n_samples": len(samples),
+        "n_labels": samples.n_labels,
+        "models": {name: acc.score().to_json() for name, acc in scores.items()},
+        "per_range_bin": per_bin,
+    }

@@ -1,0 +1,221 @@
+"""What ``sonarcal plot`` draws, from files: one :class:`PlotRequest` in, a Figure out.
+
+The adapter between the files (model, samples, log, grids) and the pure figures of
+:mod:`sonarcal.report.figures`. The kind of figure follows from the request: ``model`` (the paper's
+figure 4), ``reliability`` (needs samples), ``curve`` (the model's training curve), ``world`` (a
+simulated log) or ``map`` (a grids file).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+
+from ..core.samples import load_samples
+from ..errors import InputError
+from ..models.modelfile import TrainedModel, load_model
+from .views import read_grids, read_world
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+Kind = Literal["model", "reliability", "curve", "world", "map"]
+KINDS: tuple[Kind, ...] = ("model", "reliability", "curve", "world", "map")
+DEFAULT_RANGES = (0.5, 1.0, 1.5, 2.0, 2.5)
+DEFAULT_DPI = 100
+
+
+@dataclass(frozen=True)
+class FigureSize:
+    """Width and height in inches and dots per inch; ``None`` takes the figure's default."""
+
+    width: float | None = None
+    height: float | None = None
+    dpi: int = DEFAULT_DPI
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if value is not None and not (0.5 <= value <= 100):
+                raise InputError(f"figure {name} must be in [0.5, 100] inches, got {value}")
+        if not 10 <= self.dpi <= 1200:
+            raise InputError(f"dpi must be in [10, 1200], got {self.dpi}")
+
+    def resolve(self, width: float, height: float) -> tuple[float, float]:
+        """(width, height) inches: the given ones, else the defaults."""
+        return (self.width or width, self.height or height)
+
+
+DEFAULT_SIZE = FigureSize()
+
+
+@dataclass(frozen=True)
+class PlotRequest:
+    """What to draw (the flags of ``sonarcal plot``).
+
+    ``ranges`` None: :data:`DEFAULT_RANGES` within the model's limits. ``no_echo``: add the
+    no-echo panel to the model figure.
+    """
+
+    kind: Kind | None = None
+    model: Path | None = None
+    ranges: tuple[float, ...] | None = None
+    compare: tuple[str, ...] = ()
+    no_echo: bool = True
+    samples: Path | None = None
+    log: Path | None = None
+    grids: Path | None = None
+    world: int = 0
+    robot_radius: float = 0.25
+    size: FigureSize = DEFAULT_SIZE
+
+    def resolved_kind(self) -> Kind:
+        """The kind asked for, else the one the inputs imply (grids, log, samples, model)."""
+        if self.kind is not None:
+            return self.kind
+        if self.grids is not None:
+            return "map"
+        if self.log is not None:
+            return "world"
+        if self.samples is not None:
+            return "reliability"
+        return "model"
+
+
+def parse_ranges(text: str) -> tuple[float, ...]:
+    """``"0.5,1,inf"`` → (0.5, 1.0, inf); anything else is an :class:`InputError`."""
+    out = []
+    for part in filter(None, (item.strip() for item in text.split(","))):
+        try:
+            value = float(part)
+        except ValueError as err:
+            raise InputError(f"--ranges: {part!r} is not a number (metres, or inf)") from err
+        if math.isnan(value):
+            raise InputError("--ranges: NaN is not a reading")
+        out.append(value)
+    if not out:
+        raise InputError("--ranges: give at least one range, e.g. 0.5,1.0,1.5")
+    return tuple(out)
+
+
+def panel_ranges(model: TrainedModel, request: PlotRequest) -> tuple[float, ...]:
+    """The readings of the model figure's columns, checked against the model's limits."""
+    lo, hi = model.sensor.min_range, model.sensor.max_range
+    if request.ranges is None:
+        chosen = [s for s in DEFAULT_RANGES if lo <= s <= hi]
+        if not chosen:
+            chosen = np.linspace(lo, hi, 7)[1:-1].round(2).tolist()
+    else:
+        chosen = list(request.ranges)
+        outside = [s for s in chosen if math.isfinite(s) and not lo <= s <= hi]
+        if outside:
+            raise InputError(
+                f"--ranges {', '.join(f'{s:g}' for s in outside)} m lie outside the model's "
+                f"sensor limits [{lo:g}, {hi:g}] m; the model has not seen such readings"
+            )
+    if request.no_echo and math.inf not in chosen:
+        chosen.append(math.inf)
+    return tuple(chosen)
+
+
+def _need_model(request: PlotRequest, kind: Kind) -> TrainedModel:
+    if request.model is None:
+        raise InputError(f"a {kind} figure needs a MODEL.npz")
+    return load_model(request.model)
+
+
+def build_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
+    """The figure a request asks for and a summary of what it shows.
+
+    Raises:
+        InputError, LogError: a missing or unreadable input, or inputs that do not fit the kind.
+    """
+    from .figures import (  # noqa: PLC0415 (matplotlib only when drawing: the CLI imports this)
+        calibration,
+        curve_figure,
+        map_figure,
+        model_figure,
+        reliability_figure,
+        world_figure,
+    )
+
+    kind = request.resolved_kind()
+    summary: dict[str, Any] = {"kind": kind}
+    if kind == "model":
+        model = _need_model(request, kind)
+        ranges = panel_ranges(model, request)
+        summary |= {"ranges": list(ranges), "rows": ["network", *request.compare]}
+        fig = model_figure(
+            model,
+            ranges=ranges,
+            compare=request.compare,
+            robot_radius=request.robot_radius,
+            size=request.size,
+        )
+    elif kind == "reliability":
+        model = _need_model(request, kind)
+        if request.samples is None:
+            raise InputError("a reliability figure needs --samples SAMPLES.npz to score on")
+        cal = calibration(model, load_samples(request.samples))
+        summary |= {
+            "samples": str(request.samples),
+            "brier": {name: _finite(values) for name, values in cal.brier.items()},
+        }
+        fig = reliability_figure(
+            cal,
+            title=f"{request.model.name if request.model else 'model'} on "
+            f"{request.samples.name}: {cal.n_samples:,} samples, {cal.n_labels:,} labelled cells",
+            size=request.size,
+        )
+    elif kind == "curve":
+        model = _need_model(request, kind)
+        steps = model.meta.get("training_curve", {}).get("step", [])
+        summary |= {"steps": len(steps)}
+        fig = curve_figure(model.meta, size=request.size)
+    elif kind == "world":
+        if request.log is None:
+            raise InputError("a world figure needs --log LOG.mcap (a log written by simulate)")
+        view = read_world(request.log, index=request.world)
+        summary |= {
+            "log": str(request.log),
+            "world": view.index,
+            "readings": view.readings,
+            "collisions": len(view.collisions),
+        }
+        fig = world_figure(view, robot_radius=request.robot_radius, size=request.size)
+    else:
+        if request.grids is None:
+            raise InputError("a map figure needs --grids GRIDS.mcap (written by convert)")
+        grids = read_grids(request.grids)
+        summary |= {
+            "grids": str(request.grids),
+            "maps": grids.maps,
+            "fused": grids.fused.stats(),
+            "ground_truth": grids.truth is not None,
+            "aligned": grids.truth_pose is not None,
+        }
+        fig = map_figure(grids.fused, grids.truth, truth_pose=grids.truth_pose, size=request.size)
+    width, height = fig.get_size_inches()
+    summary |= {
+        "width_px": round(width * fig.dpi),
+        "height_px": round(height * fig.dpi),
+        "dpi": fig.dpi,
+    }
+    return fig, summary
+
+
+def draw(request: PlotRequest, output: Path, *, force: bool) -> dict[str, Any]:
+    """Build the figure and write it to ``output`` (see :func:`build_figure`); its summary."""
+    from .figures import save_figure  # noqa: PLC0415 (matplotlib only when drawing)
+
+    figure, summary = build_figure(request)
+    save_figure(figure, output, force=force)
+    return {"output": str(output), **summary}
+
+
+def _finite(values: np.ndarray) -> list[float | None]:
+    return [v if math.isfinite(v) else None for v in values.tolist()]
