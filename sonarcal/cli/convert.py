@@ -9,6 +9,7 @@ from typing import Annotated, Any
 import typer
 
 from ..core.outputs import check_output
+from ..logs.topics import LOCAL_MAP_TOPIC, ODOM_TOPIC, RANGE_TOPIC, SENSOR_GRID_TOPIC
 from ..maps.convert import ConvertOptions, convert_logs
 from ..maps.mapfusion import AdaptSettings
 from ..models.modelfile import load_model, save_model
@@ -41,12 +42,12 @@ def convert_command(
     output: Annotated[
         Path, typer.Option("-o", "--output", metavar="GRIDS.mcap", help="Grids file to write.")
     ],
-    range_topic: Annotated[str, typer.Option("--range-topic", help="sensor_msgs/Range topic.")] = (
-        "/sonar/range"
-    ),
-    odom_topic: Annotated[str, typer.Option("--odom-topic", help="nav_msgs/Odometry topic.")] = (
-        "/odom"
-    ),
+    range_topic: Annotated[
+        str, typer.Option("--range-topic", help="sensor_msgs/Range topic.")
+    ] = RANGE_TOPIC,
+    odom_topic: Annotated[
+        str, typer.Option("--odom-topic", help="nav_msgs/Odometry topic.")
+    ] = ODOM_TOPIC,
     map_cells: Annotated[
         int, typer.Option("--map-cells", min=2, max=1024, help="Cells per side of the local map.")
     ] = 64,
@@ -155,8 +156,8 @@ def _rows(summary: dict[str, Any]) -> list[tuple[str, Any]]:
         ("dropped: outside limits", dropped["out_of_limits"]),
         ("dropped: no odometry", dropped["no_odometry"]),
         ("dropped: out of order", dropped["out_of_order"]),
-        ("sensor grids written", messages.get("/sonarcal/sensor_grid", 0)),
-        ("local maps written", messages.get("/sonarcal/local_map", 0)),
+        ("sensor grids written", messages.get(SENSOR_GRID_TOPIC, 0)),
+        ("local maps written", messages.get(LOCAL_MAP_TOPIC, 0)),
         ("odom maps written", summary["maps_written"]),
         (
             "odom map",

@@ -13,7 +13,8 @@ from typing import Annotated
 import typer
 
 from ..core.outputs import check_output
-from ..report.drawing import DEFAULT_DPI, FigureSize, PlotRequest, draw, parse_ranges
+from ..report.drawing import PlotRequest, draw, parse_ranges
+from ..report.size import DEFAULT_DPI, FigureSize
 from ._app import app, friendly, print_json, stdout
 
 

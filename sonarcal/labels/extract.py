@@ -23,6 +23,7 @@ from ..logs.contacts import ContactInterpreter, check_contact_type
 from ..logs.rosio import LogFile
 from ..logs.stream import LogStream, StreamTotals, Window, read_logs
 from ..logs.tf import StaticTree
+from ..logs.topics import CONTACT_TOPIC, ODOM_TOPIC, RANGE_TOPIC
 from .labelling import Footprint
 from .segmentation import BuiltSamples, SampleBuilder
 
@@ -31,9 +32,9 @@ from .segmentation import BuiltSamples, SampleBuilder
 class ExtractOptions:
     """What ``sonarcal extract`` was asked to do (its flags)."""
 
-    range_topic: str = "/sonar/range"
-    odom_topic: str = "/odom"
-    contact_topic: str = "/bumper/contact"
+    range_topic: str = RANGE_TOPIC
+    odom_topic: str = ODOM_TOPIC
+    contact_topic: str = CONTACT_TOPIC
     grid: Grid = field(default_factory=Grid)
     footprint: Footprint = "center"
     robot_radius: float = 0.25

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from ..core.records import Contacts
 from ..errors import LogError
+from .topics import POINT_TYPE
 
 FrameResolver = Callable[[str], NDArray[np.float64] | None]  # frame → its pose in the body frame
 
@@ -40,7 +41,7 @@ CREATE3_BEARINGS = {  # iRobot Create 3 bump zones when /tf_static lacks their f
 }
 
 SUPPORTED = (
-    "geometry_msgs/msg/PointStamped",
+    POINT_TYPE,
     "std_msgs/msg/Bool",
     "irobot_create_msgs/msg/HazardDetectionVector",
     "kobuki_ros_interfaces/msg/BumperEvent",
@@ -113,7 +114,7 @@ class ContactInterpreter:
     def _event(self, msg: Any) -> tuple[NDArray[np.float64], float] | None:
         nowhere = np.array([np.nan, np.nan])
         kind = self.msgtype
-        if kind == "geometry_msgs/msg/PointStamped":
+        if kind == POINT_TYPE:
             point = _point_in_body(msg.header.frame_id, msg.point.x, msg.point.y, self.resolve)
             if not np.isfinite(point).all():
                 self.unknown_frames.add(msg.header.frame_id)

@@ -22,17 +22,25 @@ from ..sim.simulator import Episode, SimulationStats, run_simulation
 from ..sim.world import World, rasterise
 from .rosio.encode import BatchEncoder, yaw_quaternion
 from .rosio.writer import LogWriter
+from .topics import (
+    CONTACT_TOPIC,
+    GRID_TYPE,
+    ODOM_TOPIC,
+    ODOM_TYPE,
+    POINT_TYPE,
+    POSE_TYPE,
+    RANGE_TOPIC,
+    RANGE_TYPE,
+    TF_STATIC_TOPIC,
+    TF_TOPIC,
+    TF_TYPE,
+    TRUE_MAP_TOPIC,
+    TRUE_POSE_TOPIC,
+)
 
 START_TIME_NS = 1_767_225_600 * 10**9  # 2026-01-01T00:00:00Z: simulated logs look like recordings
 FLUSH_EVERY_NS = 10 * 10**9  # close a chunk every 10 s of log time: a killed run keeps the rest
 
-RANGE_TOPIC = "/sonar/range"
-ODOM_TOPIC = "/odom"
-CONTACT_TOPIC = "/bumper/contact"
-TF_TOPIC = "/tf"
-TF_STATIC_TOPIC = "/tf_static"
-TRUE_POSE_TOPIC = "/ground_truth/pose"
-TRUE_MAP_TOPIC = "/ground_truth/map"
 SONAR_FRAME = "sonar"
 
 
@@ -51,17 +59,17 @@ class _EpisodeEncoder:
         store = writer.typestore
         self.config = config
         self.writer = writer
-        self.ch_range = writer.channel(RANGE_TOPIC, "sensor_msgs/msg/Range")
-        self.ch_odom = writer.channel(ODOM_TOPIC, "nav_msgs/msg/Odometry")
-        self.ch_contact = writer.channel(CONTACT_TOPIC, "geometry_msgs/msg/PointStamped")
-        self.ch_tf = writer.channel(TF_TOPIC, "tf2_msgs/msg/TFMessage")
-        self.ch_tf_static = writer.channel(TF_STATIC_TOPIC, "tf2_msgs/msg/TFMessage", latched=True)
-        self.ch_pose = writer.channel(TRUE_POSE_TOPIC, "geometry_msgs/msg/PoseStamped")
-        self.ch_map = writer.channel(TRUE_MAP_TOPIC, "nav_msgs/msg/OccupancyGrid", latched=True)
+        self.ch_range = writer.channel(RANGE_TOPIC, RANGE_TYPE)
+        self.ch_odom = writer.channel(ODOM_TOPIC, ODOM_TYPE)
+        self.ch_contact = writer.channel(CONTACT_TOPIC, POINT_TYPE)
+        self.ch_tf = writer.channel(TF_TOPIC, TF_TYPE)
+        self.ch_tf_static = writer.channel(TF_STATIC_TOPIC, TF_TYPE, latched=True)
+        self.ch_pose = writer.channel(TRUE_POSE_TOPIC, POSE_TYPE)
+        self.ch_map = writer.channel(TRUE_MAP_TOPIC, GRID_TYPE, latched=True)
         sonar = config.sonar
         self.range = BatchEncoder(
             store,
-            "sensor_msgs/msg/Range",
+            RANGE_TYPE,
             strings={"header.frame_id": SONAR_FRAME},
             constants={
                 "radiation_type": 0,  # ULTRASOUND
@@ -72,23 +80,19 @@ class _EpisodeEncoder:
         )
         self.odom = BatchEncoder(
             store,
-            "nav_msgs/msg/Odometry",
+            ODOM_TYPE,
             strings={"header.frame_id": "odom", "child_frame_id": "base_link"},
             constants={"pose.pose.orientation.w": 1.0},
         )
         self.tf = self._transform_encoder("odom", "base_link")
         self.tf_static = self._transform_encoder("base_link", SONAR_FRAME)
-        self.pose = BatchEncoder(
-            store, "geometry_msgs/msg/PoseStamped", strings={"header.frame_id": "map"}
-        )
-        self.contact = BatchEncoder(
-            store, "geometry_msgs/msg/PointStamped", strings={"header.frame_id": "base_link"}
-        )
+        self.pose = BatchEncoder(store, POSE_TYPE, strings={"header.frame_id": "map"})
+        self.contact = BatchEncoder(store, POINT_TYPE, strings={"header.frame_id": "base_link"})
 
     def _transform_encoder(self, parent: str, child: str) -> BatchEncoder:
         return BatchEncoder(
             self.writer.typestore,
-            "tf2_msgs/msg/TFMessage",
+            TF_TYPE,
             strings={
                 "transforms.0.header.frame_id": parent,
                 "transforms.0.child_frame_id": child,
@@ -125,7 +129,7 @@ class _EpisodeEncoder:
         height, width = data.shape
         encoder = BatchEncoder(
             self.writer.typestore,
-            "nav_msgs/msg/OccupancyGrid",
+            GRID_TYPE,
             strings={"header.frame_id": "map"},
             sequences={"data": data.size},
         )

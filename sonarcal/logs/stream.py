@@ -23,9 +23,9 @@ from ..errors import LogError
 from .decode import RangeFilter, add_static_transforms, decode_odometry, decode_ranges
 from .rosio import Damage, LogFile, RawBatch, TopicInfo, decode_fields, open_log, require_topics
 from .tf import StaticTree
+from .topics import TF_STATIC_TOPIC
 
 FloatArray = NDArray[np.float64]
-TF_STATIC = "/tf_static"
 MIN_WINDOW_MESSAGES = 20_000  # messages of the wanted topics decoded together ...
 MAX_WINDOW_READINGS = 500  # ... unless that many readings come first (bounds per-reading outputs)
 
@@ -115,7 +115,9 @@ class LogStream:
         )
         have = log.topics()
         self.wanted = [range_topic, odom_topic, *(required or {}).values()]
-        self.wanted += [t for t in (TF_STATIC, *optional) if t in have and t not in self.wanted]
+        self.wanted += [
+            t for t in (TF_STATIC_TOPIC, *optional) if t in have and t not in self.wanted
+        ]
         if readings_only:
             self.wanted = [range_topic]
         self.body = "base_link"
@@ -150,10 +152,12 @@ class LogStream:
         otherwise pay it per chunk; the reading bound keeps what a consumer holds per reading
         (convert's maps) small.
         """
-        tf_decode = self.log.decoder(TF_STATIC) if TF_STATIC in self.wanted else None
+        tf_decode = self.log.decoder(TF_STATIC_TOPIC) if TF_STATIC_TOPIC in self.wanted else None
         for raw in self._merged(self.log.iter_windows(self.wanted, progress=progress)):
-            if tf_decode is not None and TF_STATIC in raw:
-                add_static_transforms(self.tree, [tf_decode(p) for p in raw[TF_STATIC].payloads()])
+            if tf_decode is not None and TF_STATIC_TOPIC in raw:
+                add_static_transforms(
+                    self.tree, [tf_decode(p) for p in raw[TF_STATIC_TOPIC].payloads()]
+                )
             yield Window(self._readings(raw), self._odometry(raw), raw)
 
     def _merged(self, windows: Iterator[dict[str, RawBatch]]) -> Iterator[dict[str, RawBatch]]:

@@ -12,7 +12,7 @@ default ``reading_prior = "readings"`` a first pass over the inputs measures eac
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,84 +23,36 @@ from ..core.npzfile import write_npz
 from ..core.outputs import atomic_output, check_output
 from ..core.progress import ProgressFn, no_progress
 from ..core.records import Odometry, Readings
-from ..errors import InputError, LogError
+from ..errors import LogError
 from ..logs.poses import PoseTrack
 from ..logs.rosio import LogFile
 from ..logs.rosio.writer import LogWriter
-from ..logs.stream import TF_STATIC, LogStream, StreamTotals, read_logs
+from ..logs.stream import LogStream, StreamTotals, read_logs
 from ..logs.tf import StaticTree
-from ..models.modelfile import TrainedModel
-from ..models.network import RBFNetwork
-from .evidence import READING_PRIORS, BaseRate, Evidence, ReadingPrior
-from .fusion import OdomMap
-from .gridswriter import (
+from ..logs.topics import (
     LOCAL_MAP_TOPIC,
     MAP_TOPIC,
     SENSOR_GRID_TOPIC,
+    TF_STATIC_TOPIC,
     TF_TOPIC,
+    TRUE_MAP_TOPIC,
+    TRUE_POSE_TOPIC,
+)
+from ..models.modelfile import TrainedModel
+from ..models.network import RBFNetwork
+from .evidence import BaseRate, Evidence
+from .fusion import OdomMap
+from .gridswriter import (
     Decimator,
     GridsWriter,
 )
-from .mapfusion import Adaptation, AdaptSettings, MapFusion
+from .mapfusion import Adaptation, MapFusion
+from .run import ConvertOptions, ConvertRun
 from .summary import adapted_model, grids_metadata, map_arrays, maps_meta, run_summary
-from .truthstream import TRUE_MAP_TOPIC, TRUE_POSE_TOPIC, TruthStream
+
+__all__ = ["ConvertOptions", "ConvertResult", "convert_logs"]
 
 FloatArray = NDArray[np.float64]
-COMPARABLE = ("gaussian", "histogram", "prior")
-
-
-@dataclass(frozen=True)
-class ConvertOptions:
-    """What ``sonarcal convert`` was asked to do (its flags); validated when built."""
-
-    range_topic: str = "/sonar/range"
-    odom_topic: str = "/odom"
-    map_cells: int = 64
-    adapt: bool = False
-    adapt_learning_rate: float = AdaptSettings.learning_rate
-    adapt_min_confidence: float = AdaptSettings.min_confidence
-    adapt_min_observations: int = AdaptSettings.min_observations
-    adapt_min_disagreement: float = AdaptSettings.min_disagreement
-    adapt_min_travel: float = AdaptSettings.min_travel
-    adapt_min_turn: float = AdaptSettings.min_turn
-    compare: tuple[str, ...] = ()
-    max_is_no_echo: bool = False
-    strict: bool = False
-    reading_prior: ReadingPrior = "readings"
-    max_gap_s: float = 1.0
-    map_period_s: float = 1.0
-    tf_period_s: float = 0.2
-    max_map_cells: int = 4096
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.map_cells, int) and 2 <= self.map_cells <= 1024):
-            raise InputError(f"--map-cells must be an integer in [2, 1024], got {self.map_cells}")
-        for name in self.compare:
-            if name not in COMPARABLE:
-                raise InputError(f"--compare takes {', '.join(COMPARABLE)}; got {name!r}")
-        if self.reading_prior not in READING_PRIORS:
-            raise InputError(f"--reading-prior takes {' or '.join(READING_PRIORS)}")
-        for key in ("max_gap_s", "map_period_s", "tf_period_s"):
-            if not getattr(self, key) > 0:
-                raise InputError(f"{key} must be positive, got {getattr(self, key)}")
-        if self.max_map_cells < 64:
-            raise InputError(f"max_map_cells must be >= 64, got {self.max_map_cells}")
-        self.adapt_settings()  # validates the adaptation's parameters
-
-    def adapt_settings(self) -> AdaptSettings:
-        return AdaptSettings(
-            self.adapt_learning_rate,
-            self.adapt_min_confidence,
-            self.adapt_min_observations,
-            self.adapt_min_disagreement,
-            self.adapt_min_travel,
-            self.adapt_min_turn,
-        )
-
-    def to_json(self) -> dict[str, Any]:
-        out = asdict(self)
-        out["compare"] = list(self.compare)
-        return out
 
 
 @dataclass
@@ -118,27 +70,6 @@ def _copy_network(net: RBFNetwork) -> RBFNetwork:
     )
     copy.ridge_ = getattr(net, "ridge_", 0.0)
     return copy
-
-
-@dataclass
-class ConvertRun:
-    """Everything shared by the inputs of one conversion (internal)."""
-
-    model: TrainedModel
-    options: ConvertOptions
-    grids: GridsWriter
-    fusion: MapFusion
-    network: Evidence
-    compare: dict[str, tuple[Evidence, OdomMap]]
-    adaptation: Adaptation | None
-    truth: TruthStream = field(default_factory=TruthStream)
-    tree: StaticTree = field(default_factory=StaticTree)
-    totals: StreamTotals = field(default_factory=StreamTotals)
-    converted: int = 0
-    no_odometry: int = 0
-    first_reading: dict[str, int] = field(default_factory=dict)  # sensor frame → log time
-    last_time_ns: int | None = None
-    frames: tuple[str, str] = ("odom", "base_link")
 
 
 @dataclass
@@ -221,9 +152,9 @@ class _LogConversion:
         grids = self.run.grids
         for window in self.stream.windows(progress):
             batches = window.batches
-            if TF_STATIC in batches:
-                batch = batches[TF_STATIC]
-                grids.raw(TF_STATIC, batch.log_time, batch.payloads())
+            if TF_STATIC_TOPIC in batches:
+                batch = batches[TF_STATIC_TOPIC]
+                grids.raw(TF_STATIC_TOPIC, batch.log_time, batch.payloads())
             self.run.truth.add(batches, grids, self.truth_decoders)
             tf_time, tf_pose = self.odometry.add(window.odometry)
             grids.transforms(TF_TOPIC, tf_time, tf_pose, *self._frames())
@@ -282,7 +213,9 @@ class _LogConversion:
         run.truth.observe(time_ns, poses)
         if not known and run.truth.map_from_odom is not None:  # Foxglove overlays the truth
             first = np.array([time_ns[0]], dtype=np.int64)
-            run.grids.transforms(TF_STATIC, first, run.truth.map_from_odom[None], "map", odom_frame)
+            run.grids.transforms(
+                TF_STATIC_TOPIC, first, run.truth.map_from_odom[None], "map", odom_frame
+            )
         grids, res = run.grids, grid.resolution
         for index in np.unique(sensor).tolist():
             frame = self.stream.sensors.frames[index]
@@ -456,5 +389,5 @@ def _finish(run: ConvertRun) -> None:
     grids.grids(MAP_TOPIC, run.frames[0], last, values[None], resolution=res, origin=origin)
     for frame in sorted(run.totals.unmounted):
         time_ns = np.array([run.first_reading.get(frame, run.last_time_ns)], dtype=np.int64)
-        grids.transforms(TF_STATIC, time_ns, np.zeros((1, 3)), run.frames[1], frame)
+        grids.transforms(TF_STATIC_TOPIC, time_ns, np.zeros((1, 3)), run.frames[1], frame)
     grids.flush()

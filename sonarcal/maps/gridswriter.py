@@ -25,16 +25,17 @@ from numpy.typing import NDArray
 
 from ..logs.rosio.encode import BatchEncoder, yaw_quaternion
 from ..logs.rosio.writer import LogWriter
+from ..logs.topics import (
+    GRID_TYPE,
+    LOCAL_MAP_TOPIC,
+    MAP_TOPIC,
+    SENSOR_GRID_TOPIC,
+    TF_STATIC_TOPIC,
+    TF_TOPIC,
+    TF_TYPE,
+)
 
 FloatArray = NDArray[np.float64]
-
-SENSOR_GRID_TOPIC = "/sonarcal/sensor_grid"
-LOCAL_MAP_TOPIC = "/sonarcal/local_map"
-MAP_TOPIC = "/sonarcal/map"
-TF_TOPIC = "/tf"
-TF_STATIC_TOPIC = "/tf_static"
-GRID_TYPE = "nav_msgs/msg/OccupancyGrid"
-TF_TYPE = "tf2_msgs/msg/TFMessage"
 
 
 def _stamp(time_ns: NDArray[np.int64]) -> dict[str, NDArray[np.int64]]:

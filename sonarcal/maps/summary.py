@@ -15,12 +15,12 @@ import numpy as np
 
 from .._version import __version__
 from ..core.samples import file_sha256
+from ..logs.topics import MAP_TOPIC
 from ..models.modelfile import TrainedModel
-from .gridswriter import MAP_TOPIC
 from .truth import map_scores
 
 if TYPE_CHECKING:
-    from .convert import ConvertOptions, ConvertRun
+    from .run import ConvertOptions, ConvertRun
 
 MAPS_KIND = "maps"
 MAPS_FORMAT_VERSION = 1

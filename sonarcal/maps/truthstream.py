@@ -21,12 +21,11 @@ from ..core import se2
 from ..logs.decode import decode_planar_poses
 from ..logs.poses import PoseTrack
 from ..logs.rosio import LogFile, RawBatch
+from ..logs.topics import TRUE_MAP_TOPIC, TRUE_POSE_TOPIC
 from .gridswriter import Decimator, GridsWriter
 from .truth import TruthMap
 
 FloatArray = NDArray[np.float64]
-TRUE_MAP_TOPIC = "/ground_truth/map"
-TRUE_POSE_TOPIC = "/ground_truth/pose"
 
 
 @dataclass

@@ -18,6 +18,7 @@ import numpy as np
 from ..core.samples import load_samples
 from ..errors import InputError
 from ..models.modelfile import TrainedModel, load_model
+from .size import DEFAULT_SIZE, FigureSize
 from .views import read_grids, read_world
 
 if TYPE_CHECKING:
@@ -26,31 +27,6 @@ if TYPE_CHECKING:
 Kind = Literal["model", "reliability", "curve", "world", "map"]
 KINDS: tuple[Kind, ...] = ("model", "reliability", "curve", "world", "map")
 DEFAULT_RANGES = (0.5, 1.0, 1.5, 2.0, 2.5)
-DEFAULT_DPI = 100
-
-
-@dataclass(frozen=True)
-class FigureSize:
-    """Width and height in inches and dots per inch; ``None`` takes the figure's default."""
-
-    width: float | None = None
-    height: float | None = None
-    dpi: int = DEFAULT_DPI
-
-    def __post_init__(self) -> None:
-        for name in ("width", "height"):
-            value = getattr(self, name)
-            if value is not None and not (0.5 <= value <= 100):
-                raise InputError(f"figure {name} must be in [0.5, 100] inches, got {value}")
-        if not 10 <= self.dpi <= 1200:
-            raise InputError(f"dpi must be in [10, 1200], got {self.dpi}")
-
-    def resolve(self, width: float, height: float) -> tuple[float, float]:
-        """(width, height) inches: the given ones, else the defaults."""
-        return (self.width or width, self.height or height)
-
-
-DEFAULT_SIZE = FigureSize()
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,7 @@ from ..errors import InputError
 from ..models.metrics import ECE_BINS, ScoreAccumulator
 from ..models.modelfile import TrainedModel
 from ..models.training import range_bin_index, range_bins
-from .drawing import DEFAULT_SIZE, FigureSize
+from .size import DEFAULT_SIZE, FigureSize
 from .views import OccupancyMap, WorldView
 
 FloatArray = NDArray[np.float64]

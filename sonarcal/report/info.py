@@ -25,18 +25,24 @@ from ..errors import InputError
 from ..logs.contacts import SUPPORTED as CONTACT_TYPES
 from ..logs.decode import decode_ranges
 from ..logs.rosio import LogFile, RawBatch, decode_fields, open_log
+from ..logs.topics import (
+    CONTACT_TOPIC,
+    GRID_TYPE,
+    GRIDS_PREFIX,
+    ODOM_TOPIC,
+    ODOM_TYPE,
+    RANGE_TOPIC,
+    RANGE_TYPE,
+    TF_STATIC_TOPIC,
+)
 from ..models.modelfile import load_model
 from ..models.training import range_bin_index, range_bins
-from .views import GRID_TYPE, GridTopicSummary
+from .views import GridTopicSummary
 
 Kind = Literal["log", "grids", "samples", "model"]
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 SQLITE_MAGIC = b"SQLite format 3\x00"
 ZIP_MAGIC = b"PK\x03\x04"
-RANGE_TYPE = "sensor_msgs/msg/Range"
-ODOM_TYPE = "nav_msgs/msg/Odometry"
-TF_STATIC = "/tf_static"
-GRIDS_PREFIX = "/sonarcal/"
 
 
 def detect_kind(path: Path) -> Kind:
@@ -195,7 +201,7 @@ def describe_log(path: Path) -> dict[str, Any]:
                     maps[topic].add(batch, log.typestore_for(topic))
                 elif topics[topic].msgtype == ODOM_TYPE and topic not in odometry:
                     odometry[topic] = _first_frames(batch, log.typestore_for(topic))
-                elif topic == TF_STATIC:
+                elif topic == TF_STATIC_TOPIC:
                     decode = log.decoder(topic)
                     _add_static(statics, [decode(p) for p in batch.payloads()])
         span = log.time_range()
@@ -291,14 +297,14 @@ def _extract_command(path: Path, info: Mapping[str, Any]) -> str | None:
     args = ["sonarcal", "extract", str(path), "-o", "samples.npz"]
     range_topic = info["sensors"][0]["topic"]
     odom_topic = info["odometry"][0]["topic"]
-    if range_topic != "/sonar/range":
+    if range_topic != RANGE_TOPIC:
         args += ["--range-topic", range_topic]
-    if odom_topic != "/odom":
+    if odom_topic != ODOM_TOPIC:
         args += ["--odom-topic", odom_topic]
     contacts = info["contacts"]
     if not contacts:
         return None
-    if contacts[0]["topic"] != "/bumper/contact":
+    if contacts[0]["topic"] != CONTACT_TOPIC:
         args += ["--contact-topic", contacts[0]["topic"]]
     return shlex.join(args)
 

@@ -20,16 +20,17 @@ from ..core import se2
 from ..errors import LogError
 from ..logs.decode import decode_planar_poses
 from ..logs.rosio import LogFile, RawBatch, decode_fields, open_log, require_topics
+from ..logs.topics import (
+    CONTACT_TOPIC,
+    MAP_TOPIC,
+    RANGE_TOPIC,
+    TF_STATIC_TOPIC,
+    TRUE_MAP_TOPIC,
+    TRUE_POSE_TOPIC,
+)
 
 FloatArray = NDArray[np.float64]
 
-GRID_TYPE = "nav_msgs/msg/OccupancyGrid"
-TRUE_MAP_TOPIC = "/ground_truth/map"
-TRUE_POSE_TOPIC = "/ground_truth/pose"
-FUSED_MAP_TOPIC = "/sonarcal/map"
-RANGE_TOPIC = "/sonar/range"
-CONTACT_TOPIC = "/bumper/contact"
-TF_STATIC_TOPIC = "/tf_static"
 _GRID_FIELDS = (
     "header.frame_id",
     "info.resolution",
@@ -316,7 +317,7 @@ def _static_pose(log: LogFile, parent: str, child: str) -> FloatArray | None:
     return found
 
 
-def read_grids(path: Path, *, topic: str = FUSED_MAP_TOPIC) -> GridsView:
+def read_grids(path: Path, *, topic: str = MAP_TOPIC) -> GridsView:
     """The last map on ``topic`` of a grids file, and its ground truth placed in its frame.
 
     Raises:

@@ -1,0 +1,30 @@
+"""Every topic name and message type the product reads or writes by default: their one home.
+
+The inputs are what ``simulate`` writes and ``extract`` and ``convert`` read unless told otherwise
+(SPEC §3, docs/formats.md); the outputs are the topics of a grids file written by ``convert``.
+"""
+
+from __future__ import annotations
+
+# a robot's log, and what simulate writes
+RANGE_TOPIC = "/sonar/range"
+ODOM_TOPIC = "/odom"
+CONTACT_TOPIC = "/bumper/contact"
+TF_TOPIC = "/tf"
+TF_STATIC_TOPIC = "/tf_static"
+TRUE_POSE_TOPIC = "/ground_truth/pose"
+TRUE_MAP_TOPIC = "/ground_truth/map"
+
+# a grids file: what convert writes besides /tf, /tf_static and the copied ground truth
+GRIDS_PREFIX = "/sonarcal/"
+SENSOR_GRID_TOPIC = GRIDS_PREFIX + "sensor_grid"
+LOCAL_MAP_TOPIC = GRIDS_PREFIX + "local_map"
+MAP_TOPIC = GRIDS_PREFIX + "map"
+
+# message types
+RANGE_TYPE = "sensor_msgs/msg/Range"
+ODOM_TYPE = "nav_msgs/msg/Odometry"
+GRID_TYPE = "nav_msgs/msg/OccupancyGrid"
+TF_TYPE = "tf2_msgs/msg/TFMessage"
+POSE_TYPE = "geometry_msgs/msg/PoseStamped"
+POINT_TYPE = "geometry_msgs/msg/PointStamped"

@@ -1,0 +1,98 @@
+"""What one conversion is asked to do (:class:`ConvertOptions`) and holds (:class:`ConvertRun`).
+
+Its own module so that :mod:`sonarcal.maps.convert`, which fills a run, and
+:mod:`sonarcal.maps.summary`, which reports on it, both import it and not each other.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from ..errors import InputError
+from ..logs.stream import StreamTotals
+from ..logs.tf import StaticTree
+from ..logs.topics import ODOM_TOPIC, RANGE_TOPIC
+from ..models.modelfile import TrainedModel
+from .evidence import READING_PRIORS, Evidence, ReadingPrior
+from .fusion import OdomMap
+from .gridswriter import GridsWriter
+from .mapfusion import Adaptation, AdaptSettings, MapFusion
+from .truthstream import TruthStream
+
+COMPARABLE = ("gaussian", "histogram", "prior")
+
+
+@dataclass(frozen=True)
+class ConvertOptions:
+    """What ``sonarcal convert`` was asked to do (its flags); validated when built."""
+
+    range_topic: str = RANGE_TOPIC
+    odom_topic: str = ODOM_TOPIC
+    map_cells: int = 64
+    adapt: bool = False
+    adapt_learning_rate: float = AdaptSettings.learning_rate
+    adapt_min_confidence: float = AdaptSettings.min_confidence
+    adapt_min_observations: int = AdaptSettings.min_observations
+    adapt_min_disagreement: float = AdaptSettings.min_disagreement
+    adapt_min_travel: float = AdaptSettings.min_travel
+    adapt_min_turn: float = AdaptSettings.min_turn
+    compare: tuple[str, ...] = ()
+    max_is_no_echo: bool = False
+    strict: bool = False
+    reading_prior: ReadingPrior = "readings"
+    max_gap_s: float = 1.0
+    map_period_s: float = 1.0
+    tf_period_s: float = 0.2
+    max_map_cells: int = 4096
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.map_cells, int) and 2 <= self.map_cells <= 1024):
+            raise InputError(f"--map-cells must be an integer in [2, 1024], got {self.map_cells}")
+        for name in self.compare:
+            if name not in COMPARABLE:
+                raise InputError(f"--compare takes {', '.join(COMPARABLE)}; got {name!r}")
+        if self.reading_prior not in READING_PRIORS:
+            raise InputError(f"--reading-prior takes {' or '.join(READING_PRIORS)}")
+        for key in ("max_gap_s", "map_period_s", "tf_period_s"):
+            if not getattr(self, key) > 0:
+                raise InputError(f"{key} must be positive, got {getattr(self, key)}")
+        if self.max_map_cells < 64:
+            raise InputError(f"max_map_cells must be >= 64, got {self.max_map_cells}")
+        self.adapt_settings()  # validates the adaptation's parameters
+
+    def adapt_settings(self) -> AdaptSettings:
+        return AdaptSettings(
+            self.adapt_learning_rate,
+            self.adapt_min_confidence,
+            self.adapt_min_observations,
+            self.adapt_min_disagreement,
+            self.adapt_min_travel,
+            self.adapt_min_turn,
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["compare"] = list(self.compare)
+        return out
+
+
+@dataclass
+class ConvertRun:
+    """Everything shared by the inputs of one conversion (internal)."""
+
+    model: TrainedModel
+    options: ConvertOptions
+    grids: GridsWriter
+    fusion: MapFusion
+    network: Evidence
+    compare: dict[str, tuple[Evidence, OdomMap]]
+    adaptation: Adaptation | None
+    truth: TruthStream = field(default_factory=TruthStream)
+    tree: StaticTree = field(default_factory=StaticTree)
+    totals: StreamTotals = field(default_factory=StreamTotals)
+    converted: int = 0
+    no_odometry: int = 0
+    first_reading: dict[str, int] = field(default_factory=dict)  # sensor frame → log time
+    last_time_ns: int | None = None
+    frames: tuple[str, str] = ("odom", "base_link")
