@@ -5,6 +5,13 @@ every cell it passes through — computed exactly as the supercover of each segm
 cells of the odometry samples only; with the ``body`` footprint every cell the robot's disc sweeps
 is freed. The cell of the contact point is the hit, and overrides free. Cells outside the grid are
 ignored.
+
+A label never depends on the last bits of a pose or a range: the path and the contact point are
+first snapped to a lattice of ``SNAP_M`` (2⁻²⁰ m, about 1 µm), and every decision after that uses
+only IEEE-exact arithmetic (+, −, ×, ÷, comparisons; squared distances, no ``hypot``), which gives
+the same result on every CPU. A point on a cell boundary belongs to the cell above it (``floor``).
+Two inputs that differ by a few ulps snap to the same lattice point unless they straddle a
+half-lattice point, a chance of about 10⁻¹⁰ per coordinate.
 """
 
 from __future__ import annotations
@@ -19,6 +26,14 @@ from .samples import FREE, HIT, UNKNOWN
 
 FloatArray = NDArray[np.float64]
 Footprint = Literal["center", "body"]
+
+SNAP_M = 2.0**-20
+"""The lattice (metres) label geometry is snapped to; a power of two, so snapping is exact."""
+
+
+def snap(points: FloatArray) -> FloatArray:
+    """``points`` (..., 2) metres rounded to the nearest multiple of ``SNAP_M``, ties to even."""
+    return np.round(np.asarray(points, dtype=np.float64) / SNAP_M) * SNAP_M
 
 
 def _liang_barsky(
@@ -99,21 +114,21 @@ def path_cells(path: FloatArray, grid: Grid) -> tuple[NDArray[np.int64], NDArray
     return flat // grid.cells, flat % grid.cells
 
 
-def _point_box_distance(points: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatArray:
-    """Distance of points (..., 2) to axis-aligned boxes [lo, hi] (..., 2), broadcast."""
+def _point_box_distance2(points: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatArray:
+    """Squared distance of points (..., 2) to axis-aligned boxes [lo, hi] (..., 2), broadcast."""
     d = np.maximum(np.maximum(lo - points, 0.0), points - hi)
-    return np.hypot(d[..., 0], d[..., 1])
+    return np.asarray(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1], dtype=np.float64)
 
 
-def _point_segment_distance(points: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
-    """Distance of points (..., 2) to segments a→b (..., 2), broadcast."""
+def _point_segment_distance2(points: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    """Squared distance of points (..., 2) to segments a→b (..., 2), broadcast."""
     d = b - a
     length2 = np.sum(d * d, axis=-1)
     t = np.where(
         length2 > 0, np.sum((points - a) * d, axis=-1) / np.where(length2 > 0, length2, 1), 0
     )
     offset = points - (a + np.clip(t, 0.0, 1.0)[..., None] * d)
-    return np.asarray(np.hypot(offset[..., 0], offset[..., 1]), dtype=np.float64)
+    return np.asarray(offset[..., 0] * offset[..., 0] + offset[..., 1] * offset[..., 1])
 
 
 def swept_cells(path: FloatArray, radius: float, grid: Grid) -> NDArray[np.bool_]:
@@ -139,16 +154,16 @@ def swept_cells(path: FloatArray, radius: float, grid: Grid) -> NDArray[np.bool_
     a = path[:-1]
     b = path[1:]
     # disjoint convex sets: the closest pair has a segment end point or a box corner in it
-    distance = np.minimum(_point_box_distance(a, lo, hi), _point_box_distance(b, lo, hi))
+    distance2 = np.minimum(_point_box_distance2(a, lo, hi), _point_box_distance2(b, lo, hi))
     for corner in (
         lo,
         hi,
         np.concatenate([lo[..., :1], hi[..., 1:]], -1),
         np.concatenate([hi[..., :1], lo[..., 1:]], -1),
     ):
-        distance = np.minimum(distance, _point_segment_distance(corner, a, b))
+        distance2 = np.minimum(distance2, _point_segment_distance2(corner, a, b))
     crossing = _liang_barsky(a, b, lo, hi)[2]
-    touched = ((distance < radius) | crossing).any(axis=-1)
+    touched = ((distance2 < radius * radius) | crossing).any(axis=-1)
     mask[rr, cc] = touched
     return mask
 
@@ -174,13 +189,14 @@ def label_path(
         (cells, cells) int8: -1 unknown, 0 free, 1 hit.
     """
     labels = np.full((grid.cells, grid.cells), UNKNOWN, dtype=np.int8)
+    path = snap(path)
     if footprint == "body":
         labels[swept_cells(path, robot_radius, grid)] = FREE
     else:
         rows, cols = path_cells(path, grid)
         labels[rows, cols] = FREE
     if hit is not None:
-        row, col, inside = grid.cell_index(np.asarray(hit, dtype=np.float64))
+        row, col, inside = grid.cell_index(snap(hit))
         if inside:
             labels[row, col] = HIT
     return labels

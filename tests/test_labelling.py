@@ -103,3 +103,67 @@ def test_body_footprint_frees_more_than_the_centre_line() -> None:
     # the disc of 0.25 m covers y in (-0.25, 0.25): rows 7 and 8; rows 6 and 9 only touch it
     assert set(np.argwhere(body == 0)[:, 0].tolist()) == {7, 8}
     assert set(np.argwhere(body == 0)[:, 1].tolist()) == set(range(7, 15))
+
+
+def _nudge(values: np.ndarray, ulps: np.ndarray) -> np.ndarray:
+    """``values`` moved by ``ulps`` (same shape, integers) units in the last place each."""
+    out = np.array(values, dtype=np.float64)
+    for _ in range(int(np.abs(ulps).max(initial=0))):
+        step = ulps != 0
+        out[step] = np.nextafter(out[step], np.where(ulps[step] > 0, np.inf, -np.inf))
+        ulps = ulps - np.sign(ulps)
+    return out
+
+
+# poses on half cells and headings on multiples of 45°: the path's points land exactly on cell
+# boundaries, where a last-bit difference of a sine (another CPU's SIMD path) used to flip a label
+half_cell = st.integers(-8, 8).map(lambda k: k * 0.125)
+heading = st.integers(-4, 4).map(lambda k: k * np.pi / 4)
+aligned_pose = st.tuples(half_cell, half_cell, heading)
+mount = st.sampled_from([(0.0, 0.0, 0.0), (0.25, 0.0, 0.0), (0.125, 0.125, np.pi / 4)])
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(aligned_pose, min_size=2, max_size=6),
+    mount,
+    st.sampled_from(["center", "body"]),
+    st.floats(0.1, 3.0),
+    st.data(),
+)
+def test_labels_do_not_change_when_every_pose_and_range_moves_a_few_ulps(
+    poses: list[tuple[float, float, float]],
+    sensor_mount: tuple[float, float, float],
+    footprint: str,
+    range_m: float,
+    data: st.DataObject,
+) -> None:
+    from sonarcal.paths import Contacts, Odometry, Readings, SampleBuilder
+
+    odom = np.array(poses, dtype=np.float64)
+    times = np.arange(len(poses), dtype=np.int64) * 10**8
+    ulps = st.integers(-4, 4)
+
+    def labels(pose: np.ndarray, mount_pose: np.ndarray, s: float) -> np.ndarray:
+        builder = SampleBuilder(GRID, mount_pose[None, :], footprint=footprint)  # type: ignore[arg-type]
+        out = builder.feed(
+            Readings(np.array([0], np.int64), np.array([s]), np.array([0], np.int64)),
+            Odometry(times, pose),
+            Contacts(times[-1:], np.array([[0.25, 0.0]]), np.array([np.nan])),
+            final=True,
+        )
+        return out.labels
+
+    exact = labels(odom, np.array(sensor_mount), range_m)
+    nudged_pose = _nudge(
+        odom,
+        np.array(data.draw(st.lists(ulps, min_size=odom.size, max_size=odom.size))).reshape(
+            odom.shape
+        ),
+    )
+    nudged_mount = _nudge(
+        np.array(sensor_mount), np.array(data.draw(st.lists(ulps, min_size=3, max_size=3)))
+    )
+    nudged_range = float(_nudge(np.array([range_m]), np.array([data.draw(ulps)]))[0])
+    assert exact.shape == (1, 16, 16)
+    np.testing.assert_array_equal(labels(nudged_pose, nudged_mount, nudged_range), exact)
