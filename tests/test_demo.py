@@ -23,7 +23,6 @@ from sonarcal.rosio import open_log
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory: pytest.TempPathFactory) -> DemoResult:
-    pytest.importorskip("sonarcal.convert")
     outdir = tmp_path_factory.mktemp("demo") / "out"
     return run_demo(outdir, DemoOptions(calibration_episodes=3000, test_episodes=300))
 
