@@ -23,3 +23,7 @@ class LogError(InputError):
 
 class OutputError(SonarcalError):
     """An output that cannot be written: exists without ``--force``, unwritable, disk full."""
+
+
+class OutOfMemoryError(SonarcalError):
+    """The machine ran out of memory (decompressing a log's chunk, say): not damage in the input."""

@@ -281,6 +281,16 @@ def _simulated(metadata: Mapping[str, Mapping[str, str]]) -> dict[str, Any] | No
     for key in ("episodes", "seed"):
         if key in out and out[key].isdigit():
             out[key] = int(out[key])
+    if "config" in record:
+        try:
+            config = json.loads(record["config"])
+        except json.JSONDecodeError as err:
+            config = err
+        if not isinstance(config, dict):
+            out["config_error"] = (
+                "the simulator config stored in the log's 'sonarcal' metadata is not a JSON "
+                f"object ({config}); plot --log uses the default speed and odometry rate instead"
+            )
     return out
 
 

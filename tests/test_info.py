@@ -137,3 +137,37 @@ def test_what_is_not_a_sonarcal_file_is_refused(tmp_path: Path, invoke: Callable
         result = invoke("info", path)
         assert result.exit_code == 1
         assert result.stderr.startswith("error: ")
+
+
+def test_a_malformed_simulator_config_is_reported(files: dict[str, Any], tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    copy = tmp_path / "broken-config.mcap"
+    with files["log"].open("rb") as source, copy.open("wb") as out:
+        reader = make_reader(source)
+        writer = Writer(out)
+        writer.start("ros2", "tests")
+        ids: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages():
+            assert schema is not None
+            if channel.id not in ids:
+                sid = writer.register_schema(schema.name, schema.encoding, schema.data)
+                ids[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, sid
+                )
+            writer.add_message(ids[channel.id], message.log_time, message.data, message.log_time)
+        source.seek(0)
+        for record in make_reader(source).iter_metadata():
+            metadata = dict(record.metadata)
+            if record.name == "sonarcal":
+                metadata["config"] = '{"robot": {"speed": 0.3'  # cut short
+            writer.add_metadata(record.name, metadata)
+        writer.finish()
+    assert describe(files["log"])["simulated"].get("config_error") is None
+    result = run_sonarcal("info", copy)
+    assert result.returncode == 0, result.stderr
+    assert (
+        "warning: the simulator config stored in the log's 'sonarcal' metadata is not a JSON"
+        in (result.stderr.replace("\n", " "))
+    )

@@ -422,3 +422,49 @@ def test_damaged_file_describes_what_it_still_holds(intact: Facts, tmp_path: Pat
         assert counts == dict(Counter(topic for topic, _, _ in kept))
         with pytest.raises(LogError, match=r"has no topic /scan .*\(the log is damaged: cut\.mcap"):
             require_topics(log, {"range": "/scan"})
+
+
+def _top_level_records(data: bytes) -> list[tuple[int, int]]:
+    """(opcode, offset) of each record after the magic, up to the data end."""
+    out, pos = [], 8
+    while pos + 9 <= len(data):
+        opcode, length = data[pos], struct.unpack_from("<Q", data, pos + 1)[0]
+        out.append((opcode, pos))
+        if opcode == 0x0F:  # data end
+            break
+        pos += 9 + length
+    return out
+
+
+@pytest.mark.parametrize(("opcode", "kind"), [(0x03, "schema"), (0x04, "channel")])
+def test_malformed_schema_or_channel_record_in_a_scan_is_damage(
+    tmp_path: Path, opcode: int, kind: str
+) -> None:
+    path = write_mcap(
+        tmp_path / "plain.mcap", robot_messages(JAZZY, readings=10), JAZZY, chunked=False
+    )
+    data = bytearray(path.read_bytes()[:-20])  # no footer: read by scanning
+    first = next(pos for op, pos in _top_level_records(bytes(data)) if op == opcode)
+    # the record's first string length (after the u16 id) now runs past the record
+    struct.pack_into("<I", data, first + 9 + 2, 0xFFFFFF)
+    broken = write(tmp_path, bytes(data), "broken.mcap")
+    with open_log(broken) as log:
+        list(log.iter_windows(list(log.topics())))
+        notes = log.damage.notes
+    assert any(f"the {kind} record at byte {first:,} is malformed" in n for n in notes), notes
+
+
+def test_running_out_of_memory_while_decompressing_is_not_damage(
+    intact: Facts, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from sonarcal.errors import OutOfMemoryError
+    from sonarcal.rosio import _chunks
+
+    class Exhausted:
+        def decompress(self, raw: bytes, max_output_size: int = 0) -> bytes:
+            raise MemoryError
+
+    monkeypatch.setattr(_chunks, "_ZSTD", Exhausted())
+    path = write(tmp_path, intact[0], "log.mcap")
+    with open_log(path) as log, pytest.raises(OutOfMemoryError, match="out of memory"):
+        list(log.iter_windows(list(log.topics())))

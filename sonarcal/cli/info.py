@@ -159,6 +159,8 @@ def _print_log(info: Mapping[str, Any]) -> None:
     else:
         stdout.print("damage: none found (every chunk was read and checked)", markup=False)
     warn(info["notices"])
+    if sim and "config_error" in sim:
+        warn([sim["config_error"]])
     if info.get("extract_command"):
         stdout.print(f"to extract samples: {info['extract_command']}", markup=False)
 

@@ -18,6 +18,7 @@ import lz4.frame
 import numpy as np
 import zstandard
 
+from ..errors import OutOfMemoryError
 from ._records import (
     MESSAGE_HEADER,
     OP_CHANNEL,
@@ -96,7 +97,12 @@ def inflate(raw: bytes, ref: ChunkRef) -> bytes:
             data = lz4.frame.decompress(raw)
         else:
             raise ChunkError(f"uses compression {ref.compression!r}, which sonarcal cannot read")
-    except (zstandard.ZstdError, RuntimeError, ValueError, OverflowError, MemoryError) as err:
+    except MemoryError as err:  # the machine's limit, not the file's damage: nothing is salvaged
+        raise OutOfMemoryError(
+            f"out of memory decompressing a {ref.compression} chunk of "
+            f"{ref.uncompressed_size:,} bytes; free memory or read the log on a larger machine"
+        ) from err
+    except (zstandard.ZstdError, RuntimeError, ValueError, OverflowError) as err:
         raise ChunkError(f"could not be decompressed ({ref.compression}: {err})") from err
     if len(data) != ref.uncompressed_size:
         raise ChunkError(

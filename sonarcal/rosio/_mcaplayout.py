@@ -269,8 +269,13 @@ class McapLayout:
                         record = (read_schema if opcode == OP_SCHEMA else read_channel)(
                             mm, body, end
                         )
-                    except MalformedError:
-                        pass
+                    except MalformedError as err:
+                        kind = "schema" if opcode == OP_SCHEMA else "channel"
+                        self.damage.lose(
+                            f"the {kind} record at byte {pos:,} is malformed ({err}) and was "
+                            f"skipped: the messages of its {kind} cannot be decoded",
+                            key=pos, chunks=0, nbytes=end - pos, messages=None,
+                        )  # fmt: skip
                     else:
                         self._register(record)
                 elif opcode == OP_METADATA:
