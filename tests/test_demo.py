@@ -24,7 +24,6 @@ from sonarcal.report.views import read_grids
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory: pytest.TempPathFactory) -> DemoResult:
-    pytest.importorskip("sonarcal.maps.convert")
     outdir = tmp_path_factory.mktemp("demo") / "out"
     return run_demo(outdir, DemoOptions(calibration_episodes=3000, test_episodes=300))
 
