@@ -33,6 +33,10 @@ app = typer.Typer(
     rich_markup_mode=None,
 )
 
+# flags that several commands take, declared once
+RangeTopicOption = Annotated[str, typer.Option("--range-topic", help="sensor_msgs/Range topic.")]
+OdomTopicOption = Annotated[str, typer.Option("--odom-topic", help="nav_msgs/Odometry topic.")]
+
 stdout = Console(highlight=False, soft_wrap=True)
 stderr = Console(stderr=True, highlight=False, soft_wrap=True)
 _debug = {"on": False}

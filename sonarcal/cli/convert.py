@@ -13,7 +13,16 @@ from ..logs.topics import LOCAL_MAP_TOPIC, ODOM_TOPIC, RANGE_TOPIC, SENSOR_GRID_
 from ..maps.convert import ConvertOptions, convert_logs
 from ..maps.mapfusion import AdaptSettings
 from ..models.modelfile import load_model, save_model
-from ._app import app, friendly, print_json, print_table, progress_bar, warn
+from ._app import (
+    OdomTopicOption,
+    RangeTopicOption,
+    app,
+    friendly,
+    print_json,
+    print_table,
+    progress_bar,
+    warn,
+)
 
 
 class CompareChoice(StrEnum):
@@ -42,12 +51,8 @@ def convert_command(
     output: Annotated[
         Path, typer.Option("-o", "--output", metavar="GRIDS.mcap", help="Grids file to write.")
     ],
-    range_topic: Annotated[
-        str, typer.Option("--range-topic", help="sensor_msgs/Range topic.")
-    ] = RANGE_TOPIC,
-    odom_topic: Annotated[
-        str, typer.Option("--odom-topic", help="nav_msgs/Odometry topic.")
-    ] = ODOM_TOPIC,
+    range_topic: RangeTopicOption = RANGE_TOPIC,
+    odom_topic: OdomTopicOption = ODOM_TOPIC,
     map_cells: Annotated[
         int, typer.Option("--map-cells", min=2, max=1024, help="Cells per side of the local map.")
     ] = 64,

@@ -13,7 +13,16 @@ from ..core.samples import save_samples
 from ..labels.extract import ExtractOptions, extract_samples, samples_meta
 from ..labels.labelling import Footprint
 from ..logs.topics import CONTACT_TOPIC, ODOM_TOPIC, RANGE_TOPIC
-from ._app import app, friendly, print_json, print_table, progress_bar, warn
+from ._app import (
+    OdomTopicOption,
+    RangeTopicOption,
+    app,
+    friendly,
+    print_json,
+    print_table,
+    progress_bar,
+    warn,
+)
 
 
 @app.command("extract")
@@ -23,12 +32,8 @@ def extract_command(
         list[Path], typer.Argument(help="MCAP files or rosbag2 folders, appended in order.")
     ],
     output: Annotated[Path, typer.Option("-o", "--output", help="The samples file to write.")],
-    range_topic: Annotated[
-        str, typer.Option("--range-topic", help="sensor_msgs/Range topic.")
-    ] = RANGE_TOPIC,
-    odom_topic: Annotated[
-        str, typer.Option("--odom-topic", help="nav_msgs/Odometry topic.")
-    ] = ODOM_TOPIC,
+    range_topic: RangeTopicOption = RANGE_TOPIC,
+    odom_topic: OdomTopicOption = ODOM_TOPIC,
     contact_topic: Annotated[
         str, typer.Option("--contact-topic", help="Bumper topic (see docs/extract.md for types).")
     ] = CONTACT_TOPIC,

@@ -19,9 +19,9 @@ from numpy.typing import NDArray
 from ..core.outputs import atomic_output
 from ..sim import SimConfig, World, read_ranges, run_simulation
 from ..sim.motion import compose
-from .rosio.encode import yaw_quaternion
+from .rosio.encode import ros_stamp, transform_values, yaw_quaternion
 from .rosio.writer import LogWriter
-from .simlog import _EpisodeEncoder, _ns, _stamp, simulation_metadata
+from .simlog import _EpisodeEncoder, _ns, simulation_metadata
 
 FloatArray = NDArray[np.float64]
 _BATCH = 2048  # samples encoded and written at a time
@@ -38,7 +38,7 @@ def _write_samples(
 ) -> None:
     k = time_s.shape[0]
     time_ns = _ns(time_s)
-    stamp = _stamp(time_ns)
+    stamp = ros_stamp(time_ns)
     header = {"header.stamp.sec": stamp["sec"], "header.stamp.nanosec": stamp["nanosec"]}
     odom_qz, odom_qw = yaw_quaternion(pose_odom[:, 2])
     true_qz, true_qw = yaw_quaternion(pose_true[:, 2])
@@ -53,7 +53,7 @@ def _write_samples(
             "pose.pose.orientation.w": odom_qw,
         },
     )
-    payloads += encoder.tf.encode(k, encoder._transform_values(time_ns, pose_odom))
+    payloads += encoder.tf.encode(k, transform_values(time_ns, pose_odom))
     payloads += encoder.pose.encode(
         k,
         {

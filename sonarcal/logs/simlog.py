@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,7 +19,13 @@ from ..core.progress import ProgressFn, no_progress
 from ..sim.config import SimConfig, config_to_dict
 from ..sim.simulator import Episode, SimulationStats, run_simulation
 from ..sim.world import World, rasterise
-from .rosio.encode import BatchEncoder, yaw_quaternion
+from .rosio.encode import (
+    BatchEncoder,
+    ros_stamp,
+    transform_encoder,
+    transform_values,
+    yaw_quaternion,
+)
 from .rosio.writer import LogWriter
 from .topics import (
     CONTACT_TOPIC,
@@ -42,10 +47,6 @@ START_TIME_NS = 1_767_225_600 * 10**9  # 2026-01-01T00:00:00Z: simulated logs lo
 FLUSH_EVERY_NS = 10 * 10**9  # close a chunk every 10 s of log time: a killed run keeps the rest
 
 SONAR_FRAME = "sonar"
-
-
-def _stamp(time_ns: NDArray[np.int64]) -> dict[str, NDArray[np.int64]]:
-    return {"sec": time_ns // 10**9, "nanosec": time_ns % 10**9}
 
 
 def _ns(seconds: NDArray[np.float64] | float) -> NDArray[np.int64]:
@@ -84,34 +85,10 @@ class _EpisodeEncoder:
             strings={"header.frame_id": "odom", "child_frame_id": "base_link"},
             constants={"pose.pose.orientation.w": 1.0},
         )
-        self.tf = self._transform_encoder("odom", "base_link")
-        self.tf_static = self._transform_encoder("base_link", SONAR_FRAME)
+        self.tf = transform_encoder(store, "odom", "base_link")
+        self.tf_static = transform_encoder(store, "base_link", SONAR_FRAME)
         self.pose = BatchEncoder(store, POSE_TYPE, strings={"header.frame_id": "map"})
         self.contact = BatchEncoder(store, POINT_TYPE, strings={"header.frame_id": "base_link"})
-
-    def _transform_encoder(self, parent: str, child: str) -> BatchEncoder:
-        return BatchEncoder(
-            self.writer.typestore,
-            TF_TYPE,
-            strings={
-                "transforms.0.header.frame_id": parent,
-                "transforms.0.child_frame_id": child,
-            },
-            sequences={"transforms": 1},
-        )
-
-    @staticmethod
-    def _transform_values(time_ns: NDArray[np.int64], pose: NDArray[np.float64]) -> dict[str, Any]:
-        qz, qw = yaw_quaternion(pose[:, 2])
-        stamp = _stamp(time_ns)
-        return {
-            "transforms.0.header.stamp.sec": stamp["sec"],
-            "transforms.0.header.stamp.nanosec": stamp["nanosec"],
-            "transforms.0.transform.translation.x": pose[:, 0],
-            "transforms.0.transform.translation.y": pose[:, 1],
-            "transforms.0.transform.rotation.z": qz,
-            "transforms.0.transform.rotation.w": qw,
-        }
 
     def static_transform(self) -> tuple[int, NDArray[np.int64], list[bytes]]:
         """The ``base_link`` → ``sonar`` mount, once at the start of the log."""
@@ -120,7 +97,7 @@ class _EpisodeEncoder:
         return (
             self.ch_tf_static,
             time_ns,
-            self.tf_static.encode(1, self._transform_values(time_ns, mount)),
+            self.tf_static.encode(1, transform_values(time_ns, mount)),
         )
 
     def ground_truth_map(self, world: World, time_s: float) -> bytes:
@@ -133,7 +110,7 @@ class _EpisodeEncoder:
             strings={"header.frame_id": "map"},
             sequences={"data": data.size},
         )
-        stamp = _stamp(_ns(np.array([time_s])))
+        stamp = ros_stamp(_ns(np.array([time_s])))
         values = {
             "header.stamp.sec": stamp["sec"],
             "header.stamp.nanosec": stamp["nanosec"],
@@ -153,11 +130,11 @@ class _EpisodeEncoder:
         """All messages of one episode: (channel ids, log times ns, payloads)."""
         k = ep.motion_time.shape[0]
         motion_ns = _ns(ep.motion_time)
-        stamp = _stamp(motion_ns)
+        stamp = ros_stamp(motion_ns)
         odom_qz, odom_qw = yaw_quaternion(ep.pose_odom[:, 2])
         true_qz, true_qw = yaw_quaternion(ep.pose_true[:, 2])
         reading_ns = _ns(np.array([ep.reading_time]))
-        reading_stamp = _stamp(reading_ns)
+        reading_stamp = ros_stamp(reading_ns)
         payloads = self.range.encode(
             1,
             {
@@ -182,7 +159,7 @@ class _EpisodeEncoder:
                 "twist.twist.angular.z": ep.twist_base[:, 2],
             },
         )
-        payloads += self.tf.encode(k, self._transform_values(motion_ns, ep.pose_odom))
+        payloads += self.tf.encode(k, transform_values(motion_ns, ep.pose_odom))
         payloads += self.pose.encode(
             k,
             {
@@ -198,7 +175,7 @@ class _EpisodeEncoder:
         times += [motion_ns, motion_ns, motion_ns]
         if ep.contact_time is not None and ep.contact_base is not None:
             contact_ns = _ns(np.array([ep.contact_time]))
-            contact_stamp = _stamp(contact_ns)
+            contact_stamp = ros_stamp(contact_ns)
             payloads += self.contact.encode(
                 1,
                 {

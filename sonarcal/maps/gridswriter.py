@@ -18,12 +18,16 @@ Topics (all OccupancyGrids axis-aligned in their frame, ``info.origin`` the corn
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..logs.rosio.encode import BatchEncoder, yaw_quaternion
+from ..logs.rosio.encode import (
+    BatchEncoder,
+    ros_stamp,
+    transform_encoder,
+    transform_values,
+)
 from ..logs.rosio.writer import LogWriter
 from ..logs.topics import (
     GRID_TYPE,
@@ -36,10 +40,6 @@ from ..logs.topics import (
 )
 
 FloatArray = NDArray[np.float64]
-
-
-def _stamp(time_ns: NDArray[np.int64]) -> dict[str, NDArray[np.int64]]:
-    return {"sec": time_ns // 10**9, "nanosec": time_ns % 10**9}
 
 
 class Decimator:
@@ -116,7 +116,7 @@ class GridsWriter:
                 sequences={"data": height * width},
                 constants={"info.origin.orientation.w": 1.0},
             )
-        stamp = _stamp(time_ns)
+        stamp = ros_stamp(time_ns)
         origin = np.broadcast_to(np.asarray(origin, dtype=np.float64), (k, 2))
         payloads = self._grid_encoders[key].encode(
             k,
@@ -144,25 +144,8 @@ class GridsWriter:
             return
         key = (parent, child)
         if key not in self._tf_encoders:
-            self._tf_encoders[key] = BatchEncoder(
-                self.writer.typestore,
-                TF_TYPE,
-                strings={
-                    "transforms.0.header.frame_id": parent,
-                    "transforms.0.child_frame_id": child,
-                },
-                sequences={"transforms": 1},
-            )
-        qz, qw = yaw_quaternion(poses[:, 2])
-        stamp = _stamp(time_ns)
-        values: dict[str, Any] = {
-            "transforms.0.header.stamp.sec": stamp["sec"],
-            "transforms.0.header.stamp.nanosec": stamp["nanosec"],
-            "transforms.0.transform.translation.x": poses[:, 0],
-            "transforms.0.transform.translation.y": poses[:, 1],
-            "transforms.0.transform.rotation.z": qz,
-            "transforms.0.transform.rotation.w": qw,
-        }
+            self._tf_encoders[key] = transform_encoder(self.writer.typestore, parent, child)
+        values = transform_values(time_ns, poses)
         self._queue(topic, time_ns, self._tf_encoders[key].encode(k, values))
 
     def raw(self, topic: str, time_ns: NDArray[np.int64], payloads: Sequence[bytes]) -> None:

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..topics import TF_TYPE
 from .layout import FixedLayout, fixed_layout
 
 _CDR_LE = b"\x00\x01\x00\x00"
@@ -70,3 +71,35 @@ def yaw_quaternion(yaw: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArr
     """(z, w) of the unit quaternion of a rotation by ``yaw`` radians about +z (x = y = 0)."""
     half = 0.5 * np.asarray(yaw, dtype=np.float64)
     return np.sin(half), np.cos(half)
+
+
+def ros_stamp(time_ns: NDArray[np.int64]) -> dict[str, NDArray[np.int64]]:
+    """``builtin_interfaces/Time`` fields of log times (k,) ns: ``sec`` and ``nanosec`` (k,)."""
+    return {"sec": time_ns // 10**9, "nanosec": time_ns % 10**9}
+
+
+def transform_encoder(typestore: Any, parent: str, child: str) -> BatchEncoder:
+    """An encoder of TFMessages holding one transform each, ``child``'s pose in ``parent``."""
+    return BatchEncoder(
+        typestore,
+        TF_TYPE,
+        strings={
+            "transforms.0.header.frame_id": parent,
+            "transforms.0.child_frame_id": child,
+        },
+        sequences={"transforms": 1},
+    )
+
+
+def transform_values(time_ns: NDArray[np.int64], poses: NDArray[np.float64]) -> dict[str, Any]:
+    """What :func:`transform_encoder`'s messages carry: planar poses (k, 3) at times (k,) ns."""
+    qz, qw = yaw_quaternion(poses[:, 2])
+    stamp = ros_stamp(time_ns)
+    return {
+        "transforms.0.header.stamp.sec": stamp["sec"],
+        "transforms.0.header.stamp.nanosec": stamp["nanosec"],
+        "transforms.0.transform.translation.x": poses[:, 0],
+        "transforms.0.transform.translation.y": poses[:, 1],
+        "transforms.0.transform.rotation.z": qz,
+        "transforms.0.transform.rotation.w": qw,
+    }
