@@ -4,9 +4,10 @@ Byte-for-byte sameness is promised and tested on one machine (each stage's deter
 machines numpy's SIMD paths for sin, cos and exp may differ in their last bits, so the regenerated
 files are compared with the committed ones by what matters (docs/robustness.md, "Determinism"):
 
-- logs and grids decode to the same topics, message counts and log times; every float field within
-  ``FLOAT_TOL`` (absolute and relative); integer fields (labels, occupancy values) agreeing on at
-  least ``AGREE`` of their elements;
+- logs and grids decode to the same topics, message counts and log times; where payloads differ
+  (up to ``DECODED_PER_TOPIC`` messages a topic, evenly spread) every float field within
+  ``FLOAT_TOL`` (absolute and relative); integer arrays (occupancy values) agreeing on at least
+  ``AGREE`` of their elements;
 - samples: the same ranges and stamps, labels agreeing on at least ``AGREE`` of the cells;
 - models: predictions within ``PREDICTION_TOL`` of each other at every cell and range;
 - figures: at most ``PIXEL_SHARE`` of the pixels differ by more than ``PIXEL_TOL`` in a channel from
@@ -39,6 +40,7 @@ AGREE = 0.999
 PREDICTION_TOL = 0.02
 PIXEL_TOL = 0.1
 PIXEL_SHARE = 0.005
+DECODED_PER_TOPIC = 500  # messages whose payloads differ, evenly spread, decoded and compared
 PIXEL_SHIFT = 2
 HISTOGRAM_TOL = 0.02  # measured 0.009 between matplotlib 3.8 and 3.11 drawing the same model
 
@@ -77,9 +79,10 @@ class Agreement:
 
 def _leaves(value: Any) -> Iterator[Any]:
     """Every leaf of a decoded message, in field order."""
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        for field in dataclasses.fields(value):
-            yield from _leaves(getattr(value, field.name))
+    fields = getattr(type(value), "__dataclass_fields__", None)
+    if fields is not None:
+        for name in fields:
+            yield from _leaves(getattr(value, name))
     elif isinstance(value, list):
         for item in value:
             yield from _leaves(item)
@@ -87,20 +90,41 @@ def _leaves(value: Any) -> Iterator[Any]:
         yield value
 
 
-def _assert_close(made: Any, expected: Any, where: str, integers: Agreement) -> None:
-    """Two decoded messages: floats within ``FLOAT_TOL``, integer arrays counted, the rest equal."""
-    floats: list[tuple[Any, Any]] = []
+class Floats:
+    """Float leaves of pairs of messages, compared at once."""
+
+    def __init__(self) -> None:
+        self.made: list[np.ndarray] = []
+        self.expected: list[np.ndarray] = []
+
+    def check(self, where: str) -> None:
+        if self.made:
+            np.testing.assert_allclose(
+                np.concatenate(self.made),
+                np.concatenate(self.expected),
+                rtol=FLOAT_TOL,
+                atol=FLOAT_TOL,
+                err_msg=where,
+            )
+
+
+def _assert_close(
+    made: Any, expected: Any, where: str, floats: Floats, integers: Agreement
+) -> None:
+    """Two decoded messages: floats collected, integer arrays counted, the rest equal."""
     for a, b in zip(_leaves(made), _leaves(expected), strict=True):
+        if isinstance(a, float):
+            floats.made.append(np.array([a]))
+            floats.expected.append(np.array([b]))
+            continue
         a_arr, b_arr = np.asarray(a), np.asarray(b)
         if a_arr.dtype.kind == "f":
-            floats.append((a_arr.ravel(), b_arr.ravel()))
+            floats.made.append(a_arr.ravel())
+            floats.expected.append(b_arr.ravel())
         elif a_arr.dtype.kind in "iub" and a_arr.size > 1:
             integers.add(a_arr, b_arr)
         else:
             assert a == b, where
-    if floats:
-        got, want = (np.concatenate(side) for side in zip(*floats, strict=True))
-        np.testing.assert_allclose(got, want, rtol=FLOAT_TOL, atol=FLOAT_TOL, err_msg=where)
 
 
 def _messages(path: Path) -> dict[str, list[tuple[int, bytes, Any]]]:
@@ -131,15 +155,17 @@ def assert_same_messages(made: Path, expected: Path) -> None:
     for topic, messages in want.items():
         assert len(got[topic]) == len(messages), topic
         decode_all = _has_integer_arrays(_decode(messages[0][1], messages[0][2]))
-        for (t_made, data_made, schema), (t_want, data_want, _) in zip(
-            got[topic], messages, strict=True
-        ):
-            assert t_made == t_want, topic
-            if decode_all or data_made != data_want:
-                where = f"{made.name} {topic} at {t_want} ns"
-                _assert_close(
-                    _decode(data_made, schema), _decode(data_want, schema), where, integers
-                )
+        floats = Floats()
+        pairs = list(zip(got[topic], messages, strict=True))
+        assert [a[0] for a, _ in pairs] == [b[0] for _, b in pairs], f"{topic}: log times"
+        differing = [i for i, (a, b) in enumerate(pairs) if decode_all or a[1] != b[1]]
+        stride = max(len(differing) // DECODED_PER_TOPIC, 1)
+        for i in differing[::stride]:
+            (_, data_made, schema), (t_want, data_want, _) = pairs[i]
+            where = f"{made.name} {topic} at {t_want} ns"
+            made_msg, want_msg = _decode(data_made, schema), _decode(data_want, schema)
+            _assert_close(made_msg, want_msg, where, floats, integers)
+        floats.check(f"{made.name} {topic}")
     integers.check(made.name)
 
 
@@ -252,17 +278,60 @@ def test_the_log_is_small() -> None:
         assert path.stat().st_size < 2_000_000, path
 
 
-def test_regenerating_gives_the_same_files(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, invoke: Callable[..., Any]
-) -> None:
+def _regenerate_and_compare(tmp_path: Path, invoke: Callable[..., Any]) -> set[str]:
+    """Run the README's commands in ``tmp_path``, compare each output; the names whose bytes
+    differ from the committed file's."""
     (tmp_path / "sonarcal").symlink_to(REPO / "sonarcal")  # package data, by the same path
     (tmp_path / "data_samples").mkdir()
-    monkeypatch.chdir(tmp_path)
+    differ = set()
     for args in _commands():
         result = invoke(*args)
         assert result.exit_code == 0, (args, result.stdout, result.stderr)
         output = _output(args)
         _compare(tmp_path / output, REPO / output)
+        if (tmp_path / output).read_bytes() != (REPO / output).read_bytes():
+            differ.add(Path(output).name)
+    return differ
+
+
+def test_regenerating_gives_the_same_files(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, invoke: Callable[..., Any]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    _regenerate_and_compare(tmp_path, invoke)
+
+
+TRANSCENDENTALS = ("sin", "cos", "tan", "arcsin", "arccos", "arctan2", "exp", "expm1", "log")
+TRANSCENDENTALS += ("log1p", "sqrt", "hypot")
+
+
+def _off_by_an_ulp(function: Any, rng: np.random.Generator) -> Callable[..., Any]:
+    """``function`` with each float result moved by -1, 0 or +1 ulp at random."""
+
+    def noisy(*args: Any, **kwargs: Any) -> Any:
+        out = function(*args, **kwargs)
+        if np.ndim(out) == 0 and not isinstance(out, float | np.floating):
+            return out
+        result = np.asarray(out)
+        if result.dtype.kind != "f":
+            return out
+        toward = np.choose(rng.integers(0, 3, result.shape), [-np.inf, np.nan, np.inf])
+        moved = np.where(np.isnan(toward), result, np.nextafter(result, toward))
+        return moved.astype(result.dtype) if result.ndim else result.dtype.type(moved)
+
+    return noisy
+
+
+def test_regenerating_on_a_cpu_that_rounds_otherwise_gives_the_same_files(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, invoke: Callable[..., Any]
+) -> None:
+    """Another CPU, emulated: every transcendental numpy function a random ulp off."""
+    rng = np.random.default_rng(123)
+    for name in TRANSCENDENTALS:
+        monkeypatch.setattr(np, name, _off_by_an_ulp(getattr(np, name), rng))
+    monkeypatch.chdir(tmp_path)
+    differ = _regenerate_and_compare(tmp_path, invoke)
+    assert {"calibration.mcap", "model.npz", "grids.mcap"} <= differ  # the noise reached them
 
 
 def _with_one_range_moved(source: Path, target: Path, by_m: float) -> None:

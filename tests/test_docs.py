@@ -15,10 +15,27 @@ PAGES = [REPO / "README.md", REPO / "data_samples" / "README.md", *sorted(DOCS.g
 DEMO_COMMAND = "python3 -m venv .venv && . .venv/bin/activate && pip install -e . && sonarcal demo"
 
 
-def test_cli_reference_is_current() -> None:
-    assert (DOCS / "cli.md").read_text() == cli_reference(), (
-        "docs/cli.md is stale: run `python -m sonarcal.cli.reference docs/cli.md`"
+def _modulo_typer_rendering(text: str) -> str:
+    """The reference without what typer versions render differently: the value part of an option
+    (``<int range>`` / ``INTEGER RANGE``) and the case and braces of the usage line's arguments."""
+    text = re.sub(r"^\| `((?:-{1,2}[\w-]+(?:, )?)+) [^`]*`", r"| `\1`", text, flags=re.M)
+    return re.sub(
+        r"^sonarcal \w+ \[OPTIONS\].*$",
+        lambda m: re.sub(r"[{}]", "", m[0]).upper(),
+        text,
+        flags=re.M,
     )
+
+
+def test_cli_reference_is_current() -> None:
+    """docs/cli.md is what the current typer renders (made with typer >= 0.29, which writes
+    ``<path>``); an older typer renders values and usage otherwise: there, the rest is compared."""
+    committed, generated = (DOCS / "cli.md").read_text(), cli_reference()
+    stale = "docs/cli.md is stale: run `python -m sonarcal.cli.reference docs/cli.md`"
+    if "<path>" in generated:
+        assert committed == generated, stale
+    else:
+        assert _modulo_typer_rendering(committed) == _modulo_typer_rendering(generated), stale
 
 
 def _slug(heading: str) -> str:

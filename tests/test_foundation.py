@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import re
+import shutil
+import subprocess
 import zipfile
 from pathlib import Path
 
@@ -32,12 +34,33 @@ def test_readme_test_command_is_what_ci_runs() -> None:
     blocks = re.findall(r"```(?:bash|sh)?\n(.*?)```", readme, flags=re.S)
     commands = [line.strip() for block in blocks[:2] for line in block.splitlines() if line.strip()]
     assert len(commands) == 2, commands
-    ci = [
-        line.strip()
-        for line in (REPO / ".ci" / "run").read_text().splitlines()
-        if line.strip() and not line.startswith("#") and not line.startswith(("set ", "cd "))
-    ]
-    assert ci == [commands[1]]
+    ci = [line.strip() for line in (REPO / ".ci" / "run").read_text().splitlines()]
+    assert commands[1] in ci
+    # from a fresh venv every time: any earlier one is removed before the command
+    assert ci.index("rm -rf .venv .venv-lowest") < ci.index(commands[1])
+
+
+def test_ci_names_the_python_it_found_when_none_is_new_enough(tmp_path: Path) -> None:
+    fake = tmp_path / "python3"
+    fake.write_text(
+        '#!/bin/sh\nif [ "$1" = --version ]; then echo "Python 3.10.12"; exit 0; fi\nexit 1\n'
+    )
+    fake.chmod(0o755)
+    dirname = shutil.which("dirname")
+    assert dirname is not None
+    (tmp_path / "dirname").symlink_to(dirname)  # the one other command the check needs
+    result = subprocess.run(
+        ["/bin/bash", str(REPO / ".ci" / "run")],
+        env={"PATH": str(tmp_path)},
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert result.returncode == 1
+    assert result.stderr.strip() == (
+        "error: sonarcal needs Python >= 3.11; python3 is Python 3.10.12"
+    )
 
 
 def test_atomic_output_refuses_existing_and_keeps_it(tmp_path: Path) -> None:
