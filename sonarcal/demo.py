@@ -176,6 +176,98 @@ def _write_json(path: Path, data: dict[str, Any], *, force: bool) -> None:
         tmp.write_text(json.dumps(safe(data), indent=1) + "\n", encoding="utf-8")
 
 
+class _Workflow:
+    """The demo's stages over its files: each method one stage, given its share of the progress."""
+
+    def __init__(self, outdir: Path, options: DemoOptions, *, force: bool) -> None:
+        self.path = {name: outdir / name for name in FILES}
+        self.options = options
+        self.force = force
+        self.warnings: list[str] = []
+
+    def simulate_calibration(self, p: ProgressFn) -> None:
+        write_simulation_log(
+            self.path["calibration.mcap"],
+            calibration_config(),
+            episodes=self.options.calibration_episodes,
+            seed=CALIBRATION_SEED,
+            force=self.force,
+            progress=p,
+        )
+
+    def simulate_test_drive(self, p: ProgressFn) -> None:
+        write_simulation_log(
+            self.path["test_drive.mcap"],
+            test_drive_config(),
+            episodes=self.options.test_episodes,
+            seed=TEST_SEED,
+            force=self.force,
+            progress=p,
+        )
+
+    def extract(self, p: ProgressFn) -> tuple[Samples, Samples]:
+        options = self.options
+        share = options.calibration_episodes / (
+            options.calibration_episodes + options.test_episodes
+        )
+        path = self.path
+        out = []
+        for log, npz, lo, hi in (
+            ("calibration.mcap", "calibration.npz", 0.0, share),
+            ("test_drive.mcap", "test_drive.npz", share, 1.0),
+        ):
+            ext = ExtractOptions()
+            result = extract_samples([path[log]], ext, progress=_part(p, lo, hi))
+            save_samples(
+                path[npz],
+                result.samples,
+                meta=samples_meta([path[log]], ext, result),
+                force=self.force,
+            )
+            self.warnings.extend(result.warnings)
+            out.append(result.samples)
+        return out[0], out[1]
+
+    def train(self, calibration: Samples, p: ProgressFn) -> TrainedModel:
+        model = train_model(
+            calibration,
+            hidden=self.options.hidden,
+            seed=CALIBRATION_SEED,
+            samples_sha256=file_sha256(self.path["calibration.npz"]),
+            progress=p,
+        )
+        save_model(self.path["model.npz"], model, force=self.force)
+        return model
+
+    def evaluate(self, model: TrainedModel, test: Samples) -> dict[str, Any]:
+        report = evaluate_model(model, test)
+        _write_json(self.path["evaluation.json"], report, force=self.force)
+        return report
+
+    def convert(self, model: TrainedModel, p: ProgressFn) -> dict[str, Any]:
+        result = convert_logs(
+            [self.path["test_drive.mcap"]],
+            model,
+            self.path["grids.mcap"],
+            ConvertOptions(compare=("gaussian",)),
+            force=self.force,
+            progress=p,
+        )
+        self.warnings.extend(result.warnings)
+        return dict(result.summary)
+
+    def plot(self, p: ProgressFn) -> None:
+        path = self.path
+        requests = {
+            "fig4.png": PlotRequest(model=path["model.npz"], compare=("gaussian",)),
+            "reliability.png": PlotRequest(model=path["model.npz"], samples=path["test_drive.npz"]),
+            "map.png": PlotRequest(grids=path["grids.mcap"]),
+        }
+        for k, (name, request) in enumerate(requests.items()):
+            draw(request, path[name], force=self.force)
+            p(k + 1, len(requests), name)
+
+
 def run_demo(
     outdir: Path,
     options: DemoOptions = DemoOptions(),
@@ -195,107 +287,28 @@ def run_demo(
         outdir.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise OutputError(f"cannot make the folder {outdir}: {err.strerror or err}") from err
-    path = {name: outdir / name for name in FILES}
+    run = _Workflow(outdir, options, force=force)
     stages = _Stages(_weights(options), progress)
-    warnings: list[str] = []
-
-    stages.run(
-        "simulate calibration",
-        "simulating the calibration log",
-        lambda p: write_simulation_log(
-            path["calibration.mcap"],
-            calibration_config(),
-            episodes=options.calibration_episodes,
-            seed=CALIBRATION_SEED,
-            force=force,
-            progress=p,
-        ),
+    stages.run("simulate calibration", "simulating the calibration log", run.simulate_calibration)
+    stages.run("simulate test drive", "simulating the test drive", run.simulate_test_drive)
+    calibration, test = stages.run("extract", "extracting samples", run.extract)
+    model: TrainedModel = stages.run(
+        "train", "training the network", lambda p: run.train(calibration, p)
     )
-    stages.run(
-        "simulate test drive",
-        "simulating the test drive",
-        lambda p: write_simulation_log(
-            path["test_drive.mcap"],
-            test_drive_config(),
-            episodes=options.test_episodes,
-            seed=TEST_SEED,
-            force=force,
-            progress=p,
-        ),
+    evaluation: dict[str, Any] = stages.run(
+        "evaluate", "evaluating on the test drive", lambda p: run.evaluate(model, test)
     )
-
-    def extract(p: ProgressFn) -> tuple[Samples, Samples]:
-        share = options.calibration_episodes / (
-            options.calibration_episodes + options.test_episodes
-        )
-        out = []
-        for log, npz, lo, hi in (
-            ("calibration.mcap", "calibration.npz", 0.0, share),
-            ("test_drive.mcap", "test_drive.npz", share, 1.0),
-        ):
-            ext = ExtractOptions()
-            result = extract_samples([path[log]], ext, progress=_part(p, lo, hi))
-            save_samples(
-                path[npz], result.samples, meta=samples_meta([path[log]], ext, result), force=force
-            )
-            warnings.extend(result.warnings)
-            out.append(result.samples)
-        return out[0], out[1]
-
-    calibration, test = stages.run("extract", "extracting samples", extract)
-
-    def train(p: ProgressFn) -> TrainedModel:
-        model = train_model(
-            calibration,
-            hidden=options.hidden,
-            seed=CALIBRATION_SEED,
-            samples_sha256=file_sha256(path["calibration.npz"]),
-            progress=p,
-        )
-        save_model(path["model.npz"], model, force=force)
-        return model
-
-    model: TrainedModel = stages.run("train", "training the network", train)
-
-    def evaluate(p: ProgressFn) -> dict[str, Any]:
-        report = evaluate_model(model, test)
-        _write_json(path["evaluation.json"], report, force=force)
-        return report
-
-    evaluation: dict[str, Any] = stages.run("evaluate", "evaluating on the test drive", evaluate)
-
-    def convert(p: ProgressFn) -> dict[str, Any]:
-        result = convert_logs(
-            [path["test_drive.mcap"]],
-            model,
-            path["grids.mcap"],
-            ConvertOptions(compare=("gaussian",)),
-            force=force,
-            progress=p,
-        )
-        warnings.extend(result.warnings)
-        return dict(result.summary)
-
-    converted: dict[str, Any] = stages.run("convert", "converting the test drive", convert)
-
-    def plot(p: ProgressFn) -> None:
-        requests = {
-            "fig4.png": PlotRequest(model=path["model.npz"], compare=("gaussian",)),
-            "reliability.png": PlotRequest(model=path["model.npz"], samples=path["test_drive.npz"]),
-            "map.png": PlotRequest(grids=path["grids.mcap"]),
-        }
-        for k, (name, request) in enumerate(requests.items()):
-            draw(request, path[name], force=force)
-            p(k + 1, len(requests), name)
-
-    stages.run("plot", "drawing the figures", plot)
+    converted: dict[str, Any] = stages.run(
+        "convert", "converting the test drive", lambda p: run.convert(model, p)
+    )
+    stages.run("plot", "drawing the figures", run.plot)
     return DemoResult(
         outdir,
         dict(FILES),
         evaluation,
         bundle_profile(model),
         stages.seconds,
-        warnings,
+        run.warnings,
         converted,
     )
 

@@ -67,6 +67,24 @@ def _cell(value: Any) -> str:
 
 def _print_log(info: Mapping[str, Any]) -> None:
     what = "grids file" if info["kind"] == "grids" else "log"
+    print_table(f"{info['path']}: a {what}", _log_rows(info))
+    _table(
+        "topics",
+        ("topic", "type", "messages", "rate [Hz]"),
+        [(t["topic"], t["type"], t["count"], t["rate_hz"]) for t in info["topics"]],
+    )
+    _print_streams(info)
+    _print_maps(info)
+    _print_damage(info["damage"])
+    sim = info["simulated"]
+    warn(info["notices"])
+    if sim and "config_error" in sim:
+        warn([sim["config_error"]])
+    if info.get("extract_command"):
+        stdout.print(f"to extract samples: {info['extract_command']}", markup=False)
+
+
+def _log_rows(info: Mapping[str, Any]) -> list[tuple[str, Any]]:
     rows: list[tuple[str, Any]] = [
         ("files", ", ".join(info["files"])),
         ("size [bytes]", info["size_bytes"]),
@@ -82,12 +100,10 @@ def _print_log(info: Mapping[str, Any]) -> None:
                 + " ".join(f"{k}={sim[k]}" for k in ("episodes", "seed") if k in sim),
             )
         )
-    print_table(f"{info['path']}: a {what}", rows)
-    _table(
-        "topics",
-        ("topic", "type", "messages", "rate [Hz]"),
-        [(t["topic"], t["type"], t["count"], t["rate_hz"]) for t in info["topics"]],
-    )
+    return rows
+
+
+def _print_streams(info: Mapping[str, Any]) -> None:
     if info["sensors"]:
         _table(
             "range sensors",
@@ -131,6 +147,9 @@ def _print_log(info: Mapping[str, Any]) -> None:
             ("child", "parent", "x [m]", "y [m]", "yaw [rad]"),
             [(t["child"], t["parent"], t["x"], t["y"], t["yaw"]) for t in info["tf_static"]],
         )
+
+
+def _print_maps(info: Mapping[str, Any]) -> None:
     if info["maps"]:
         _table(
             "occupancy grids",
@@ -147,7 +166,9 @@ def _print_log(info: Mapping[str, Any]) -> None:
                 for m in info["maps"]
             ],
         )
-    damage = info["damage"]
+
+
+def _print_damage(damage: Mapping[str, Any]) -> None:
     if damage["found"]:
         lost = damage["messages_lost"]
         stdout.print(
@@ -158,11 +179,6 @@ def _print_log(info: Mapping[str, Any]) -> None:
         warn(damage["notes"])
     else:
         stdout.print("damage: none found (every chunk was read and checked)", markup=False)
-    warn(info["notices"])
-    if sim and "config_error" in sim:
-        warn([sim["config_error"]])
-    if info.get("extract_command"):
-        stdout.print(f"to extract samples: {info['extract_command']}", markup=False)
 
 
 def _print_samples(info: Mapping[str, Any]) -> None:

@@ -25,6 +25,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
+from matplotlib.image import AxesImage
 from matplotlib.patches import Arc, Circle
 from matplotlib.transforms import Affine2D
 from numpy.typing import NDArray
@@ -127,44 +128,24 @@ def model_figure(
     models = model.models()
     grids = {name: models[name].predict(s) for name in rows}
     half = model.grid.half_extent
-    extent = (-half, half, -half, half)
     fig = _figure(size, 2.0 * len(s) + 1.0, 2.15 * len(rows) + 0.5)
     axes = fig.subplots(len(rows), len(s), squeeze=False, sharex=True, sharey=True)
-    norm = Normalize(0.0, 1.0)
+    norm = Normalize(0.0, 1.0)  # one scale shared by every panel and the colour bar
     image = None
     fov = model.sensor.field_of_view
     for r, name in enumerate(rows):
         for c, reading in enumerate(s.tolist()):
             ax: Axes = axes[r, c]
             ax.set_label(f"{name} s={'inf' if reading == math.inf else f'{reading:.2f}'}")
-            image = ax.imshow(
+            image = _model_panel(
+                ax,
                 grids[name][c],
-                origin="lower",
-                extent=extent,
-                cmap=mpl.colormaps[PROBABILITY_CMAP],
+                reading,
                 norm=norm,
-                interpolation="nearest",
+                half=half,
+                fov=fov,
+                robot_radius=robot_radius,
             )
-            if robot_radius > 0:
-                ax.add_patch(Circle((0.0, 0.0), robot_radius, fill=False, lw=1.0, ec=OUTLINE))
-            ax.plot([0.0], [0.0], marker=">", ms=5, color=OUTLINE, ls="none")
-            if math.isfinite(reading) and math.isfinite(fov) and reading < half * math.sqrt(2):
-                deg = math.degrees(fov) / 2
-                ax.add_patch(
-                    Arc(
-                        (0, 0),
-                        2 * reading,
-                        2 * reading,
-                        theta1=-deg,
-                        theta2=deg,
-                        lw=0.8,
-                        ls="--",
-                        color=OUTLINE,
-                    )
-                )
-            ax.set_xlim(-half, half)
-            ax.set_ylim(-half, half)
-            ax.set_aspect("equal")
             if r == 0:
                 ax.set_title(_panel_title(reading), fontsize=10)
             if c == 0:
@@ -176,17 +157,61 @@ def model_figure(
     bar.set_label("P(cell occupied | s)")
     bar.ax.axhline(PRIOR, color="0.2", lw=0.8)
     bar.set_ticks([0.0, 0.25, PRIOR, 0.75, 1.0], labels=["0", "0.25", "0.5 prior", "0.75", "1"])
-    if title is None:
-        n = model.meta.get("n_samples")
-        grid = model.grid
-        title = (
-            f"Learned inverse sensor model ({grid.cells}×{grid.cells} cells of "
-            f"{grid.resolution:g} m"
-            + (f", {n:,} training samples" if isinstance(n, int) else "")
-            + "); sensor at the centre, aimed right"
-        )
-    fig.suptitle(title, fontsize=11)
+    fig.suptitle(_model_title(model) if title is None else title, fontsize=11)
     return fig
+
+
+def _model_panel(
+    ax: Axes,
+    grid: FloatArray,
+    reading: float,
+    *,
+    norm: Normalize,
+    half: float,
+    fov: float,
+    robot_radius: float,
+) -> AxesImage:
+    """One panel of :func:`model_figure`: a grid of probabilities, the robot, the echo's arc."""
+    image = ax.imshow(
+        grid,
+        origin="lower",
+        extent=(-half, half, -half, half),
+        cmap=mpl.colormaps[PROBABILITY_CMAP],
+        norm=norm,
+        interpolation="nearest",
+    )
+    if robot_radius > 0:
+        ax.add_patch(Circle((0.0, 0.0), robot_radius, fill=False, lw=1.0, ec=OUTLINE))
+    ax.plot([0.0], [0.0], marker=">", ms=5, color=OUTLINE, ls="none")
+    if math.isfinite(reading) and math.isfinite(fov) and reading < half * math.sqrt(2):
+        deg = math.degrees(fov) / 2
+        ax.add_patch(
+            Arc(
+                (0, 0),
+                2 * reading,
+                2 * reading,
+                theta1=-deg,
+                theta2=deg,
+                lw=0.8,
+                ls="--",
+                color=OUTLINE,
+            )
+        )
+    ax.set_xlim(-half, half)
+    ax.set_ylim(-half, half)
+    ax.set_aspect("equal")
+    return image
+
+
+def _model_title(model: TrainedModel) -> str:
+    n = model.meta.get("n_samples")
+    grid = model.grid
+    return (
+        f"Learned inverse sensor model ({grid.cells}×{grid.cells} cells of "
+        f"{grid.resolution:g} m"
+        + (f", {n:,} training samples" if isinstance(n, int) else "")
+        + "); sensor at the centre, aimed right"
+    )
 
 
 @dataclass(frozen=True)
