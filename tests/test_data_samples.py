@@ -4,11 +4,11 @@ Byte-for-byte sameness is promised and tested on one machine (each stage's deter
 machines numpy's SIMD paths for sin, cos and exp may differ in their last bits, so the regenerated
 files are compared with the committed ones by what matters (docs/robustness.md, "Determinism"):
 
-- logs and grids decode to the same topics, message counts and log times; where payloads differ
-  (up to ``DECODED_PER_TOPIC`` messages a topic, evenly spread) every float field within
-  ``FLOAT_TOL`` (absolute and relative); integer arrays (occupancy values) agreeing on at least
-  ``AGREE`` of their elements;
-- samples: the same ranges and stamps, labels agreeing on at least ``AGREE`` of the cells;
+- logs and grids decode to the same topics and message counts, log times within ``TIME_TOL_NS``;
+  where payloads differ (up to ``DECODED_PER_TOPIC`` messages a topic, evenly spread) every float
+  field within ``FLOAT_TOL`` (absolute and relative); integer arrays (occupancy values) agreeing on
+  at least ``AGREE`` of their elements;
+- samples: the same ranges, stamps within ``TIME_TOL_NS``, labels agreeing on ``AGREE`` of cells;
 - models: predictions within ``PREDICTION_TOL`` of each other at every cell and range;
 - figures: at most ``PIXEL_SHARE`` of the pixels differ by more than ``PIXEL_TOL`` in a channel from
   every pixel within ``PIXEL_SHIFT`` of them (an edge may move by two pixels); drawn by another
@@ -36,6 +36,7 @@ from tests.conftest import REPO
 
 SAMPLES = REPO / "data_samples"
 FLOAT_TOL = 1e-6
+TIME_TOL_NS = 1000  # log times come from float seconds: a last bit can move one by a nanosecond
 AGREE = 0.999
 PREDICTION_TOL = 0.02
 PIXEL_TOL = 0.1
@@ -157,7 +158,10 @@ def assert_same_messages(made: Path, expected: Path) -> None:
         decode_all = _has_integer_arrays(_decode(messages[0][1], messages[0][2]))
         floats = Floats()
         pairs = list(zip(got[topic], messages, strict=True))
-        assert [a[0] for a, _ in pairs] == [b[0] for _, b in pairs], f"{topic}: log times"
+        times_made, times_want = (
+            np.array([m[0] for m in side]) for side in zip(*pairs, strict=True)
+        )
+        assert np.abs(times_made - times_want).max() <= TIME_TOL_NS, f"{topic}: log times"
         differing = [i for i, (a, b) in enumerate(pairs) if decode_all or a[1] != b[1]]
         stride = max(len(differing) // DECODED_PER_TOPIC, 1)
         for i in differing[::stride]:
@@ -190,7 +194,7 @@ def assert_same_samples(made: Path, expected: Path) -> None:
     with np.load(made) as got, np.load(expected) as want:
         assert sorted(got.files) == sorted(want.files)
         np.testing.assert_allclose(got["ranges"], want["ranges"], rtol=FLOAT_TOL)
-        np.testing.assert_array_equal(got["stamps"], want["stamps"])
+        np.testing.assert_allclose(got["stamps"], want["stamps"], rtol=0, atol=TIME_TOL_NS * 1e-9)
         labels = Agreement()
         labels.add(got["labels"], want["labels"])
         labels.check(f"{made.name} labels")
