@@ -81,8 +81,11 @@ def write_ranging_log(
     rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(6)[5])  # the sonar's own
     mount = np.asarray(config.sonar.mount, dtype=np.float64)
     readings = 0
-    with atomic_output(Path(path), force=force) as tmp, tmp.open("wb") as stream:
-        writer = LogWriter(stream)
+    with (
+        atomic_output(Path(path), force=force) as tmp,
+        tmp.open("wb") as stream,
+        LogWriter(stream) as writer,
+    ):
         meta = simulation_metadata(config, seed=seed, episodes=episodes)
         writer.metadata("sonarcal", {**meta, "command": "ranging-log"})
         encoder = _EpisodeEncoder(writer, config)
@@ -109,5 +112,4 @@ def write_ranging_log(
                     pose_true=episode.pose_true[part],
                 )
                 readings += ranges.shape[0]
-        writer.finish()
     return readings

@@ -222,8 +222,11 @@ def write_simulation_log(
         ``(stats, messages)``: the simulation's counters and the number of messages written.
     """
     stats = SimulationStats()
-    with atomic_output(Path(path), force=force) as tmp, tmp.open("wb") as stream:
-        writer = LogWriter(stream)
+    with (
+        atomic_output(Path(path), force=force) as tmp,
+        tmp.open("wb") as stream,
+        LogWriter(stream) as writer,
+    ):
         writer.metadata("sonarcal", simulation_metadata(config, seed=seed, episodes=episodes))
         encoder = _EpisodeEncoder(writer, config)
         writer.write(*encoder.static_transform())
@@ -236,5 +239,4 @@ def write_simulation_log(
                 writer.flush()
                 next_flush = int(times.max()) + FLUSH_EVERY_NS
             progress(episode.index + 1, episodes, "")
-        writer.finish()
     return stats, writer.messages_written

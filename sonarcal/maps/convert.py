@@ -351,8 +351,11 @@ def convert_logs(
     bases: dict[str, FloatArray | None] = {}
     if options.reading_prior == "readings":
         bases = _base_rates(paths, model, options, phase(0, "base rates"))
-    with atomic_output(output, force=force) as tmp, tmp.open("wb") as stream:
-        writer = LogWriter(stream)
+    with (
+        atomic_output(output, force=force) as tmp,
+        tmp.open("wb") as stream,
+        LogWriter(stream) as writer,
+    ):
         writer.metadata("sonarcal", grids_metadata(paths, model, options))
         run = _start(model, options, writer, bases)
 
@@ -373,7 +376,6 @@ def convert_logs(
                 "(no valid readings, or none with odometry)"
             )
         _finish(run)
-        writer.finish()
     summary, warnings = run_summary(run, output)
     if npz is not None:
         write_npz(npz, map_arrays(run), maps_meta(run, summary), force=force)

@@ -9,6 +9,7 @@ Profile ``ros2``; ``ros2msg`` schemas with their full dependency text (as rosbag
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from types import TracebackType
 from typing import IO, Any
 
 import numpy as np
@@ -39,7 +40,9 @@ class LogWriter:
     """A ROS 2 MCAP log being written to a binary stream; call :meth:`finish` when done.
 
     Usage: ``channel()`` once per topic, then ``write()`` messages, optionally ``flush()`` so that a
-    killed process keeps what was written so far.
+    killed process keeps what was written so far. As a context manager (``with LogWriter(stream)
+    as writer:``) it finishes the log when the block ends without an exception; a failed block
+    leaves the log unfinished, for the caller's atomic output to discard.
     """
 
     def __init__(
@@ -105,3 +108,15 @@ class LogWriter:
     def finish(self) -> None:
         """Write the summary and footer. The stream is not closed."""
         self._writer.finish()
+
+    def __enter__(self) -> LogWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        if exc_type is None:
+            self.finish()
