@@ -204,8 +204,9 @@ class SampleBuilder:
         times = t[lo : hi + 1]
         steps_dt = np.diff(times) / 1e9
         steps_len = np.hypot(*np.diff(poses[lo : hi + 1, :2], axis=0).T)
+        # a step exactly at the speed limit is not a jump, however its length rounds
         broken = (steps_dt > self.max_gap_s) | (
-            steps_len > self.max_speed * np.maximum(steps_dt, 1e-3)
+            steps_len > self.max_speed * np.maximum(steps_dt, 1e-3) * (1 + 1e-9)
         )
         if broken.any():
             path_end = max(int(times[int(np.argmax(broken))]), start)

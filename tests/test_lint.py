@@ -8,6 +8,7 @@ import subprocess
 import sys
 import tomllib
 
+import numpy as np
 import pytest
 from packaging.version import Version
 
@@ -24,6 +25,11 @@ from tests.conftest import REPO
     ids=["ruff-check", "ruff-format", "mypy"],
 )
 def test_the_checker_finds_nothing(command: list[str]) -> None:
+    if command[0] == "mypy" and int(np.__version__.split(".")[0]) < 2:
+        pytest.skip(
+            f"types are checked against numpy >= 2's stubs; numpy {np.__version__}'s lack the "
+            "generic parameters the code states"
+        )
     result = subprocess.run(
         [sys.executable, "-m", *command],
         cwd=REPO,

@@ -19,13 +19,12 @@ from typing import Any
 
 import numpy as np
 from rosbags.interfaces import Nodetype
-from rosbags.serde import SerdeError
 from rosbags.typesys.store import Typestore
 
 from ..errors import LogError
 from ._cdrwalk import DTYPE, SIZE, UnsupportedError, Walk, fields_of, strings
 from .reader import RawBatch
-from .schemas import undefined_types
+from .schemas import DECODE_ERRORS, undefined_types
 
 
 @dataclass(frozen=True)
@@ -256,7 +255,7 @@ def _slow(
     for i in need.tolist():
         try:
             message = store.deserialize_cdr(batch.payload(i), batch.msgtype)
-        except SerdeError as err:
+        except DECODE_ERRORS as err:
             raise LogError(
                 f"message {i} of {batch.topic} (log time {int(batch.log_time[i])} ns) does not "
                 f"decode as {batch.msgtype}: {err}"

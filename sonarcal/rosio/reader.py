@@ -15,7 +15,6 @@ from types import TracebackType
 from typing import Any
 
 import numpy as np
-from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 from rosbags.typesys.store import Typestore
 
@@ -26,7 +25,7 @@ from ._damage import Damage, DamageLog, combine
 from ._db3 import Db3Source
 from ._mcapfile import McapSource
 from ._source import Source, TopicInfo, merge_topic_info
-from .schemas import fallback_typestore, typestore_from_schema
+from .schemas import DECODE_ERRORS, fallback_typestore, typestore_from_schema
 
 
 @dataclass(frozen=True, eq=False)
@@ -246,7 +245,7 @@ class LogFile:
         def decode(payload: bytes | memoryview) -> Any:
             try:
                 return store.deserialize_cdr(payload, msgtype)
-            except SerdeError as err:
+            except DECODE_ERRORS as err:
                 raise LogError(
                     f"{self.path}: a message of {topic} does not decode as {msgtype}: {err}"
                 ) from err

@@ -11,6 +11,7 @@ differ and a sample payload decodes with Humble's but not Jazzy's.
 from __future__ import annotations
 
 import functools
+import struct
 from collections.abc import Callable
 
 from rosbags.interfaces import Nodetype
@@ -27,6 +28,9 @@ from rosbags.typesys.store import Typestore
 from ..errors import LogError
 
 FALLBACK_DISTROS = ("ros2_jazzy", "ros2_humble")
+DECODE_ERRORS = (SerdeError, struct.error, UnicodeDecodeError, KeyError, ValueError, IndexError)
+"""What rosbags' deserialisers raise on a payload that does not fit (0.11.0 lets struct's and
+UTF-8's errors through where later versions raise ``SerdeError``)."""
 _IDL_SEPARATOR = "=" * 80 + "\n"
 
 
@@ -110,7 +114,7 @@ def fits(store: Typestore, msgtype: str, payload: bytes) -> bool:
     """True if ``payload`` decodes as ``msgtype`` of ``store`` using all of its bytes."""
     try:
         store.deserialize_cdr(payload, msgtype)
-    except (SerdeError, KeyError, ValueError, IndexError):
+    except DECODE_ERRORS:
         return False
     return True
 
