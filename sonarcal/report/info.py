@@ -42,6 +42,7 @@ from .views import GridTopicSummary
 Kind = Literal["log", "grids", "samples", "model"]
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 SQLITE_MAGIC = b"SQLite format 3\x00"
+ROS1_MAGIC = b"#ROSBAG V2.0\n"
 ZIP_MAGIC = b"PK\x03\x04"
 
 
@@ -58,7 +59,7 @@ def detect_kind(path: Path) -> Kind:
         raise InputError(f"{path} does not exist")
     with path.open("rb") as stream:
         head = stream.read(16)
-    if head.startswith(MCAP_MAGIC) or head.startswith(SQLITE_MAGIC):
+    if head.startswith((MCAP_MAGIC, SQLITE_MAGIC, ROS1_MAGIC)):
         return _log_or_grids(path)
     if head.startswith(ZIP_MAGIC):
         kind = _npz_kind(path)
@@ -68,8 +69,8 @@ def detect_kind(path: Path) -> Kind:
             f"{path} is an .npz file but not a sonarcal samples or model file (kind={kind!r})"
         )
     raise InputError(
-        f"{path} is not a log, samples, model or grids file (a log is an MCAP, a .db3 or a "
-        "rosbag2 folder)"
+        f"{path} is not a log, samples, model or grids file (a log is an MCAP, a .db3, a "
+        "rosbag2 folder or a ROS 1 .bag)"
     )
 
 

@@ -1,4 +1,4 @@
-"""Reading ROS 2 logs: MCAP files, rosbag2 folders (split ``.mcap`` or ``.db3``), damaged files.
+"""Reading logs: MCAP files, rosbag2 folders (split ``.mcap`` or ``.db3``), ROS 1 bags, damage.
 
 :func:`open_log` gives a :class:`LogFile` that lists topics, builds decoders from the schemas stored
 in the log, and streams the messages of chosen topics as :class:`RawBatch` windows in bounded
@@ -25,6 +25,8 @@ from ._bag import bag_files
 from ._damage import Damage, DamageLog, combine
 from ._db3 import Db3Source
 from ._mcapfile import McapSource
+from ._ros1bag import MAGIC as ROS1_MAGIC
+from ._ros1bag import Ros1BagSource
 from ._source import Source, TopicInfo, merge_topic_info
 from .schemas import fallback_typestore, typestore_from_schema
 
@@ -201,7 +203,7 @@ class LogFile:
         schemas = [(s, t) for s in self._sources if (t := s.schema(topic)) is not None]
         store: Typestore | None = None
         for source, text in schemas:
-            if not text.data.strip() or text.encoding not in ("ros2msg", "ros2idl"):
+            if not text.data.strip() or text.encoding not in ("ros2msg", "ros2idl", "ros1msg"):
                 continue
             try:
                 candidate = typestore_from_schema(text.msgtype, text.encoding, text.data.decode())
@@ -299,7 +301,7 @@ class LogFile:
 
 
 def open_log(path: str | Path) -> LogFile:
-    """Open a ``.mcap`` file, a ``.db3`` file, or a rosbag2 folder.
+    """Open a ``.mcap`` file, a ``.db3`` file, a rosbag2 folder or a ROS 1 ``.bag``.
 
     Raises:
         LogError: the path is missing or not a log (see ``docs/logs.md``).
@@ -351,7 +353,10 @@ def _open_file(path: Path, distro_hint: str | None) -> Source:
     try:
         if path.suffix == ".db3":
             return Db3Source(path, distro_hint=distro_hint)
-        source = McapSource(path)
+        with path.open("rb") as stream:
+            if stream.read(len(ROS1_MAGIC)) == ROS1_MAGIC:
+                return Ros1BagSource(path)
+        source: Source = McapSource(path)
     except OSError as err:
         raise LogError(f"{path} cannot be read: {err.strerror or err}") from err
     source.distro_hint = distro_hint

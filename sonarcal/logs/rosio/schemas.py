@@ -55,7 +55,7 @@ def typestore_from_schema(msgtype: str, encoding: str, text: str) -> Typestore:
     Raises:
         TypesysError: the text does not parse or does not define ``msgtype``.
     """
-    if encoding == "ros2msg":
+    if encoding in ("ros2msg", "ros1msg"):  # rosbags reads both: ROS 1's Header and time too
         types = get_types_from_msg(text, msgtype)
     elif encoding == "ros2idl":
         types = {}
