@@ -19,13 +19,12 @@ from typing import BinaryIO
 import numpy as np
 from rosbags.rosbag1 import Reader, ReaderError
 from rosbags.rosbag1.reader import Header, RecordType, decompressors, read_uint32
-from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 
 from ...errors import LogError
 from ._damage import DamageLog
 from ._source import Advance, SchemaText, TopicInfo, Window
-from .schemas import typestore_from_schema
+from .schemas import DECODE_ERRORS, typestore_from_schema
 
 MAGIC = b"#ROSBAG V2.0\n"
 BATCH = 20_000  # messages per window, at least (whole chunks)
@@ -239,7 +238,7 @@ class Ros1BagSource:
             store = typestore_from_schema(c.msgtype, "ros1msg", c.msgdef)
             # not store.ros1_to_cdr: it drops a Header's seq that the bag's own definition keeps
             return bytes(store.serialize_cdr(store.deserialize_ros1(payload, c.msgtype), c.msgtype))
-        except (TypesysError, SerdeError, ValueError, IndexError) as err:
+        except (TypesysError, *DECODE_ERRORS) as err:
             raise LogError(
                 f"{self.path.name}: a {c.msgtype} message on {c.topic} does not match the "
                 f"definition stored in the bag ({err})"
