@@ -1,7 +1,7 @@
 """What ``sonarcal convert`` reports and keeps besides the grids: summary, truth, npz, model.
 
 Helpers of :mod:`sonarcal.convert` (split off to keep each module to one concern): the summary and
-its warnings, the ground-truth report (:func:`sonarcal.truth.map_scores` per model), the grids
+its warnings, the ground-truth report (:func:`sonarcal.mapscore.score_map` per model), the grids
 file's metadata record, the ``--npz`` arrays and meta, and the adapted model with its history.
 """
 
@@ -15,9 +15,9 @@ import numpy as np
 
 from ._version import __version__
 from .gridswriter import MAP_TOPIC
+from .mapscore import score_map
 from .modelfile import TrainedModel
 from .samples import file_sha256
-from .truth import map_scores
 
 if TYPE_CHECKING:
     from .convert import ConvertOptions, ConvertRun
@@ -49,7 +49,7 @@ def ground_truth_report(run: ConvertRun, warnings: list[str]) -> dict[str, Any] 
         return None
     maps = {"network": run.fusion.odom} | {name: odom for name, (_, odom) in run.compare.items()}
     scores = {
-        name: map_scores(
+        name: score_map(
             odom.probabilities(),
             odom.known,
             odom.origin,

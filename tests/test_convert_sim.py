@@ -177,11 +177,13 @@ def test_the_network_matches_the_truth_better_than_the_gaussian(
     truth = result.summary["ground_truth"]
     assert truth["odometry_drift"]["max_position_m"] < 1e-6  # exact odometry: the map lines up
     network, gaussian = truth["models"]["network"], truth["models"]["gaussian"]
-    assert network["cells_compared"] == gaussian["cells_compared"] > 500
-    assert network["obstacle_cells"] > 100
+    assert network["cells"] == gaussian["cells"] > 500
+    assert network["occupied_cells"] > 100
+    assert 0.0 < network["observed"] <= 1.0
     assert network["brier"] < gaussian["brier"] - 0.02
-    assert network["free_free"] > gaussian["free_free"]
-    assert network["obstacles_occupied"] > 0.5
+    assert network["free_called_free"] > gaussian["free_called_free"]
+    assert network["occupied_called_occupied"] > 0.5
+    assert network["auc"] > 0.5
 
 
 def test_odometry_drift_is_measured_and_misplaces_the_map(

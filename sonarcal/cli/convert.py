@@ -187,9 +187,10 @@ def _rows(summary: dict[str, Any]) -> list[tuple[str, Any]]:
             rows.append(
                 (
                     f"ground truth: {name}",
-                    f"Brier {s['brier']:.4f}  obstacles occupied "
-                    f"{s['obstacles_occupied']:.3f}  free free {s['free_free']:.3f}  "
-                    f"({s['cells_compared']:,} cells)",
+                    f"AUC {s['auc']:.3f}  Brier {s['brier']:.4f}  occupied called occupied "
+                    f"{s['occupied_called_occupied']:.3f}  free called free "
+                    f"{s['free_called_free']:.3f}  observed {s['observed']:.3f} "
+                    f"({s['cells']:,} cells)",
                 )
             )
     return rows

@@ -92,10 +92,11 @@ def _print(result: DemoResult, seconds: float) -> None:
         net, gauss = truth["network"], truth["gaussian"]
         stdout.print(
             f"Fused into a map of the test drive and compared with the ground truth, the "
-            f"network's map scores Brier {net['brier']:.3f} against the Gaussian's "
-            f"{gauss['brier']:.3f} (obstacle cells occupied {net['obstacles_occupied']:.0%} "
-            f"against {gauss['obstacles_occupied']:.0%}, free cells free "
-            f"{net['free_free']:.0%} against {gauss['free_free']:.0%}).",
+            f"network's map scores AUC {net['auc']:.3f}, Brier {net['brier']:.3f} against the "
+            f"Gaussian's {gauss['auc']:.3f}, {gauss['brier']:.3f} (occupied cells called occupied "
+            f"{net['occupied_called_occupied']:.0%} against "
+            f"{gauss['occupied_called_occupied']:.0%}, free cells called free "
+            f"{net['free_called_free']:.0%} against {gauss['free_called_free']:.0%}).",
             markup=False,
         )
     files = Table(title=f"made in {result.outdir}/ in {seconds:.0f} s", title_justify="left")
