@@ -20,6 +20,7 @@ from .reporting import ProgressFn, no_progress
 from .rosio.encode import BatchEncoder, yaw_quaternion
 from .rosio.writer import LogWriter
 from .sim.config import SimConfig, config_to_dict
+from .sim.mapping import mapping_readings, run_mapping_drive
 from .sim.simulator import Episode, SimulationStats, run_simulation
 from .sim.world import World, rasterise
 
@@ -235,19 +236,29 @@ def write_simulation_log(
     force: bool = False,
     progress: ProgressFn = no_progress,
 ) -> tuple[SimulationStats, int]:
-    """Run sense-and-drive for ``episodes`` and write the log to ``path`` atomically.
+    """Run sense-and-drive for ``episodes`` and write the log to ``path`` atomically; with
+    ``config.mapping.duration > 0`` a mapping drive of that many seconds instead (``episodes``
+    is then ignored: one episode per reading).
 
     Returns:
         ``(stats, messages)``: the simulation's counters and the number of messages written.
     """
     stats = SimulationStats()
+    mapping = config.mapping.duration > 0
+    if mapping:
+        episodes = mapping_readings(config)
     with atomic_output(Path(path), force=force) as tmp, tmp.open("wb") as stream:
         writer = LogWriter(stream)
         writer.metadata("sonarcal", simulation_metadata(config, seed=seed, episodes=episodes))
         encoder = _EpisodeEncoder(writer, config)
         writer.write(*encoder.static_transform())
         next_flush = START_TIME_NS + FLUSH_EVERY_NS
-        for episode in run_simulation(config, episodes=episodes, seed=seed):
+        run = (
+            run_mapping_drive(config, seed=seed)
+            if mapping
+            else run_simulation(config, episodes=episodes, seed=seed)
+        )
+        for episode in run:
             channels, times, payloads = encoder.episode(episode)
             writer.write_interleaved(channels, times, payloads)
             stats.add(episode)

@@ -96,7 +96,10 @@ def test_partial_file_overrides_only_its_keys(tmp_path: Path) -> None:
     ("toml", "pattern"),
     [
         ("[sonar]\nmax_rang = 3", r"unknown key sonar\.max_rang; valid keys: .*max_range"),
-        ("[sonr]\nmax_range = 3", r"unknown section \[sonr\]; valid sections: drive, odometry"),
+        (
+            "[sonr]\nmax_range = 3",
+            r"unknown section \[sonr\]; valid sections: drive, mapping, odometry",
+        ),
         ('[sonar]\nmax_range = "far"', r"sonar\.max_range must be a number"),
         ("[sonar]\nmax_range = -1.0", r"sonar\.max_range must be >= 0\.01"),
         ("[sonar]\nmin_range = 6.0", r"sonar\.min_range \(6\.0\) must be below sonar\.max_range"),

@@ -36,6 +36,15 @@ def simulate_command(
     world_every: Annotated[
         int | None, typer.Option("--world-every", help="Episodes per random world [100].")
     ] = None,
+    mapping: Annotated[
+        float | None,
+        typer.Option(
+            "--mapping",
+            min=0.0,
+            help="A continuous mapping drive of this many seconds instead of sense-and-drive "
+            "(mapping.duration; --episodes is ignored).",
+        ),
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
@@ -47,6 +56,7 @@ def simulate_command(
         "drive.segments": segments,
         "world.world_every": world_every,
         "world.file": None if world is None else str(world),
+        "mapping.duration": mapping,
     }
     cfg = with_overrides(cfg, **{k: v for k, v in overrides.items() if v is not None})
     with progress_bar("simulating", enabled=not as_json) as progress:

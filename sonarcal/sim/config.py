@@ -1,6 +1,7 @@
 """The simulator's one typed configuration: frozen dataclasses, validated when built.
 
-``SimConfig`` has five sections, ``world``, ``robot``, ``sonar``, ``odometry`` and ``drive``; a TOML
+``SimConfig`` has six sections, ``world``, ``robot``, ``sonar``, ``odometry``, ``drive`` and
+``mapping``; a TOML
 file (``--config``) overrides any of their keys. Every value is checked once, when its section is
 constructed (also by :func:`dataclasses.replace`): a wrong type or an out-of-range value raises
 :class:`~sonarcal.errors.ConfigError` naming the dotted key (``sonar.max_range``). Units are SI:
@@ -278,6 +279,32 @@ class DriveConfig(_Section):
         self._order("segment_length_min", "segment_length_max")
 
 
+MappingStyle = Literal["wander", "wall-follow"]
+
+
+@dataclass(frozen=True)
+class MappingConfig(_Section):
+    """A continuous mapping drive (``duration > 0``) instead of sense-and-drive episodes."""
+
+    SECTION: ClassVar[str] = "mapping"
+    duration: float = _p(
+        0.0, "length of a continuous mapping drive, s; 0 = sense-and-drive episodes", lo=0.0
+    )
+    style: MappingStyle = _p(  # noqa: RUF009 (a str default)
+        "wander", "'wander': random curves; 'wall-follow': keep a wall on the right"
+    )
+    speed: float = _p(0.4, "forward speed while cruising, m/s", lo=0.0, lo_open=True, hi=2.0)
+    sonar_rate_hz: float = _p(10.0, "sonar (and odometry) rate of a mapping drive, Hz", lo=0.1)
+    lookahead: float = _p(
+        0.35, "free travel ahead the robot keeps; with less it turns away, m", lo=0.0
+    )
+    turn_rate: float = _p(1.0, "rotation rate when turning away, rad/s", lo=0.0, lo_open=True)
+    wander: float = _p(0.6, "spread of the random turn rate while cruising, rad/s", lo=0.0)
+    wall_distance: float = _p(
+        0.5, "'wall-follow': free distance kept to the wall on the right, m", lo=0.0
+    )
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Everything the simulator does, in one frozen value (recorded in the log's metadata)."""
@@ -287,6 +314,7 @@ class SimConfig:
     sonar: SonarConfig = field(default_factory=SonarConfig)
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
     drive: DriveConfig = field(default_factory=DriveConfig)
+    mapping: MappingConfig = field(default_factory=MappingConfig)
 
 
 SECTIONS: dict[str, type[_Section]] = {
@@ -295,6 +323,7 @@ SECTIONS: dict[str, type[_Section]] = {
     "sonar": SonarConfig,
     "odometry": OdometryConfig,
     "drive": DriveConfig,
+    "mapping": MappingConfig,
 }
 
 
@@ -373,7 +402,8 @@ def with_overrides(cfg: SimConfig, /, **dotted: Any) -> SimConfig:
 
 
 def load_config(path: Path | str, base: SimConfig | None = None) -> SimConfig:
-    """Read a TOML configuration (sections ``[world] [robot] [sonar] [odometry] [drive]``).
+    """Read a TOML configuration (sections ``[world] [robot] [sonar] [odometry] [drive]
+    [mapping]``).
 
     A relative ``world.file`` is taken relative to the configuration file's folder.
 

@@ -1,0 +1,235 @@
+"""Mapping drives: the robot drives on continuously, as when it maps a building (issue 11).
+
+Not sense-and-drive: the sonar fires at ``mapping.sonar_rate_hz`` (10 Hz) while the robot moves,
+and a reactive controller keeps it going for ``mapping.duration`` seconds:
+
+- **probes**: before every step the swept disc is tested straight ahead and 35° to either side
+  for ``lookahead`` plus one step of travel (the simulator's exact collision test: a stand-in for
+  the bumper-saving proximity sensing of a real robot, not the sonar being mapped);
+- **cruise** at ``mapping.speed`` while every probe is free. ``"wander"``: the turn rate is a
+  random process (Ornstein–Uhlenbeck, spread ``mapping.wander`` rad/s, 2 s correlation time);
+  ``"wall-follow"``: the turn rate steers the free distance on the right (a probe at −90°) to
+  ``mapping.wall_distance``, turning right to find a wall when there is none;
+- **turn away** in place at ``mapping.turn_rate`` towards the freer side when the ahead probe is
+  blocked, until all three are free again; a blocked side probe alone makes it veer away while
+  driving on;
+- a step's travel is the chord of its arc (heading at mid-step, the odometry's model), tested for
+  contact: a **bump** stops the robot at the contact (a contact event, as in sense-and-drive) and
+  it turns away. With the defaults a bump is rare (tests/test_sim_mapping.py).
+
+Each reading is one :class:`~sonarcal.sim.simulator.Episode`: the reading at its pose, then the
+odometry samples up to the next reading (a contact adds one at its time). Odometry is sampled at
+every reading and contact; its errors are the simulator's (``odometry``). Randomness: one
+:class:`numpy.random.SeedSequence` spawned into the five streams of sense-and-drive (worlds, start
+poses, paths, sonar noise, odometry noise), so the same seed gives the same drive.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import InputError
+from . import geometry, motion, sonar
+from .config import SimConfig
+from .simulator import Episode
+from .world import World, load_world, random_world, sample_free_pose
+
+FloatArray = NDArray[np.float64]
+PROBE_ANGLE = math.radians(35.0)
+"""rad: the side probes' angle from the heading."""
+WANDER_TIME = 2.0
+"""s: correlation time of the wander turn rate."""
+SONAR_CHUNK = 1024
+"""readings whose ranges are computed together."""
+
+
+def mapping_readings(config: SimConfig) -> int:
+    """How many readings a mapping drive of ``config.mapping.duration`` takes."""
+    return math.floor(config.mapping.duration * config.mapping.sonar_rate_hz + 1e-9)
+
+
+class _Controller:
+    """The reactive wander / wall-follow controller (true geometry only)."""
+
+    def __init__(self, config: SimConfig, world: World, rng: np.random.Generator) -> None:
+        self.cfg = config.mapping
+        self.radius = config.robot.radius
+        self.world = world
+        self.rng = rng
+        self.dt = 1.0 / self.cfg.sonar_rate_hz
+        self.turning = 0.0  # +1 left, -1 right, 0 cruising
+        self.wander = 0.0
+
+    def _probe(self, pose: FloatArray, angles: FloatArray, length: float) -> FloatArray:
+        yaw = pose[2] + angles
+        dirs = np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
+        starts = np.repeat(pose[None, :2], angles.shape[0], axis=0)
+        dist, _ = geometry.swept_disc_contact(
+            starts, dirs, np.full(angles.shape[0], length), self.radius, self.world.table
+        )
+        return dist
+
+    def command(self, pose: FloatArray) -> tuple[float, float]:
+        """``(v, ω)`` m/s, rad/s for the next step from the true ``pose`` (3,)."""
+        c = self.cfg
+        step = c.speed * self.dt
+        reach = c.lookahead + step
+        wall = c.style == "wall-follow"
+        angles = [0.0, PROBE_ANGLE, -PROBE_ANGLE] + ([-math.pi / 2] if wall else [])
+        lengths = self._probe(pose, np.array(angles), max(reach, 2.0 * c.wall_distance))
+        ahead, left, right = (float(v) for v in lengths[:3])
+        blocked = [d < reach for d in (ahead, left, right)]
+        z = float(self.rng.standard_normal())  # one draw a step, whatever the branch
+        if self.turning:
+            if not any(blocked):
+                self.turning = 0.0
+            else:
+                return 0.0, self.turning * c.turn_rate
+        if blocked[0]:
+            if blocked[1] != blocked[2]:
+                self.turning = -1.0 if blocked[1] else 1.0
+            elif left != right:
+                self.turning = 1.0 if left > right else -1.0
+            else:
+                self.turning = 1.0 if z >= 0.0 else -1.0
+            return 0.0, self.turning * c.turn_rate
+        if blocked[1] or blocked[2]:  # veer away from a side obstacle, slowly
+            return 0.5 * c.speed, (-1.0 if blocked[1] else 1.0) * c.turn_rate
+        if wall:
+            side = min(float(lengths[3]), 2.0 * c.wall_distance)
+            error = float(np.clip(side - c.wall_distance, -0.5, 0.5))
+            return c.speed, float(np.clip(-2.0 * error, -c.turn_rate, c.turn_rate))
+        decay = math.exp(-self.dt / WANDER_TIME)
+        self.wander = decay * self.wander + c.wander * math.sqrt(1.0 - decay * decay) * z
+        return c.speed, float(np.clip(self.wander, -c.turn_rate, c.turn_rate))
+
+
+def run_mapping_drive(
+    config: SimConfig,
+    *,
+    seed: int | np.random.SeedSequence | None = 0,
+    world: World | None = None,
+) -> Iterator[Episode]:
+    """Simulate a mapping drive of ``config.mapping.duration`` seconds, one Episode a reading.
+
+    Args:
+        config: the simulator configuration (``mapping`` and the robot, sonar, odometry).
+        seed: an int, a SeedSequence, or None for fresh entropy.
+        world: the world; default ``config.world.file`` if set, else one random world.
+
+    Raises:
+        InputError: a zero duration, an unreadable world file, a world without room for the
+            robot.
+    """
+    n = mapping_readings(config)
+    if n < 1:
+        raise InputError(
+            "a mapping drive needs mapping.duration ≥ 1 / sonar rate, "
+            f"got {config.mapping.duration}"
+        )
+    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    world_rng, pose_rng, path_rng, sonar_rng, odom_rng = (
+        np.random.default_rng(s) for s in ss.spawn(5)
+    )
+    if world is None and config.world.file:
+        world = load_world(config.world.file)
+    if world is None:
+        world = random_world(config.world, rng=world_rng)
+    radius = config.robot.radius
+    pose = sample_free_pose(world, radius, rng=pose_rng, clearance=config.drive.clearance)
+    control = _Controller(config, world, path_rng)
+    dt = control.dt
+
+    # the true motion, step by step: samples (time, pose, ds, dyaw since the previous sample)
+    times, poses, ds, dyaw, reading_of = [], [], [], [], []
+    contacts: dict[int, tuple[float, FloatArray, FloatArray]] = {}
+    t = dt
+    for k in range(n):
+        times.append(t)
+        poses.append(pose.copy())
+        reading_of.append(k)
+        if k == 0:
+            ds.append(0.0)
+            dyaw.append(0.0)
+        if k == n - 1:
+            break
+        v, w = control.command(pose)
+        length, turn = v * dt, w * dt
+        mid = pose[2] + 0.5 * turn
+        heading = np.array([math.cos(mid), math.sin(mid)])
+        frac = 1.0
+        if length > 0.0:
+            dist, point = geometry.swept_disc_contact(
+                pose[None, :2], heading[None], np.array([length]), radius, world.table
+            )
+            if np.isfinite(dist[0]):
+                frac = float(dist[0]) / length
+                stop = np.array([*(pose[:2] + dist[0] * heading), pose[2] + frac * turn])
+                stop[2] = float(motion.wrap_angle(np.asarray(stop[2])))
+                if frac > 0.0:
+                    times.append(t + frac * dt)
+                    poses.append(stop.copy())
+                    reading_of.append(k)
+                    ds.append(frac * length)
+                    dyaw.append(frac * turn)
+                contacts[k] = (t + frac * dt, stop.copy(), point[0].copy())
+                control.turning = 0.0  # decide afresh from the contact
+        if frac < 1.0:
+            pose = contacts[k][1]
+            ds.append(0.0 if frac > 0.0 else frac * length)
+            dyaw.append(0.0 if frac > 0.0 else frac * turn)
+        else:
+            pose = np.array([*(pose[:2] + length * heading), 0.0])
+            pose[2] = float(motion.wrap_angle(np.asarray(poses[-1][2] + turn)))
+            ds.append(length)
+            dyaw.append(turn)
+        t = (k + 2) * dt
+
+    time_s = np.array(times)
+    pose_true = np.array(poses)
+    of = np.array(reading_of)
+    ds_odom, dyaw_odom = motion.odometry_increments(
+        np.array(ds), np.array(dyaw), config.odometry, rng=odom_rng
+    )
+    pose_odom = motion.dead_reckon(ds_odom, dyaw_odom, np.zeros(3))
+    gap = np.diff(time_s, prepend=time_s[0] - dt)
+    twist = np.zeros((time_s.shape[0], 3))
+    twist[1:, 0] = ds_odom[1:] / gap[1:]
+    twist[1:, 2] = dyaw_odom[1:] / gap[1:]
+    first = np.searchsorted(of, np.arange(n))
+    reading_pose = pose_true[first]
+    sensor_true = motion.compose(reading_pose, np.asarray(config.sonar.mount))
+    ranges = np.concatenate(
+        [
+            sonar.read_ranges(world, sensor_true[i : i + SONAR_CHUNK], config.sonar, rng=sonar_rng)
+            for i in range(0, n, SONAR_CHUNK)
+        ]
+    )
+    for arr in (time_s, pose_odom, twist, pose_true, sensor_true):
+        arr.setflags(write=False)
+    bounds = np.append(first, time_s.shape[0])
+    for k in range(n):
+        sl = slice(int(bounds[k]), int(bounds[k + 1]))
+        contact = contacts.get(k)
+        base = None
+        if contact is not None:
+            base = motion.contact_in_base(contact[2], contact[1], radius)
+        yield Episode(
+            index=k,
+            world=world if k == 0 else None,
+            reading_time=float(time_s[sl.start]),
+            reading_range=float(ranges[k]),
+            motion_time=time_s[sl],
+            pose_odom=pose_odom[sl],
+            twist_base=twist[sl],
+            pose_true=pose_true[sl],
+            contact_time=None if contact is None else contact[0],
+            contact_base=base,
+            sensor_pose_true=sensor_true[k],
+            segments=1,
+            contact_map=None if contact is None else contact[2],
+        )
