@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .classical import CLASSICAL, DEFAULT_FIELD_OF_VIEW, classical_model
 from .convertsummary import adapted_model, grids_metadata, map_arrays, maps_meta, run_summary
 from .errors import InputError, LogError
 from .evidence import READING_PRIORS, BaseRate, Evidence, ReadingPrior
@@ -46,7 +47,7 @@ from .tftree import StaticTree
 from .truthstream import TRUE_MAP_TOPIC, TRUE_POSE_TOPIC, TruthStream
 
 FloatArray = NDArray[np.float64]
-COMPARABLE = ("gaussian", "histogram", "prior")
+COMPARABLE = ("gaussian", "histogram", "prior", *CLASSICAL)
 
 
 @dataclass(frozen=True)
@@ -323,7 +324,7 @@ def _base_rates(
     paths: list[Path], model: TrainedModel, options: ConvertOptions, progress: ProgressFn
 ) -> dict[str, FloatArray | None]:
     """Each model's mean sensor grid over the inputs' valid readings (the first pass)."""
-    names = ["network", *options.compare]
+    names = ["network", *(n for n in options.compare if n not in CLASSICAL)]
     rates = {name: BaseRate(model.models()[name]) for name in names}
     tree = StaticTree()
 
@@ -351,6 +352,13 @@ def _start(
     bases: dict[str, FloatArray | None],
 ) -> ConvertRun:
     def evidence(name: str, predictor: Any = None) -> Evidence:
+        if name in CLASSICAL:  # made with prior 0.5: plain log-odds (sonarcal.classical)
+            tuned = model.meta.get("tuned_cone")
+            if name == "tuned-cone" and tuned is None:
+                raise InputError("--compare tuned-cone: the model file holds no tuned cone")
+            fov = model.sensor.field_of_view
+            fov = fov if np.isfinite(fov) else DEFAULT_FIELD_OF_VIEW
+            return Evidence(classical_model(name, model.grid, fov, tuned=tuned), None)
         return Evidence(predictor or model.models()[name], bases.get(name))
 
     adaptation = None

@@ -19,6 +19,9 @@ class CompareChoice(StrEnum):
     gaussian = "gaussian"
     histogram = "histogram"
     prior = "prior"
+    cone = "cone"
+    range_sensor_layer = "range-sensor-layer"
+    tuned_cone = "tuned-cone"
 
 
 class PriorChoice(StrEnum):
@@ -81,7 +84,10 @@ def convert_command(
     ] = None,
     compare: Annotated[
         list[CompareChoice] | None,
-        typer.Option("--compare", help="Also fuse a baseline (ground-truth scores only)."),
+        typer.Option(
+            "--compare",
+            help="Also fuse a baseline or a classical model (ground-truth scores only).",
+        ),
     ] = None,
     reading_prior: Annotated[
         PriorChoice,
