@@ -13,6 +13,7 @@ from sonarcal.demo import data_file
 from sonarcal.errors import InputError
 from sonarcal.sim.config import EXACT_ODOMETRY, default_config, with_overrides
 from sonarcal.sim.mapping import run_mapping_drive
+from sonarcal.sim.simulator import run_simulation
 from sonarcal.sim.world import load_world, random_world
 from tests.conftest import run_sonarcal
 
@@ -93,3 +94,16 @@ def test_simulate_writes_a_mapping_drive(tmp_path: Path) -> None:
     assert counts["/sonar/range"] == 50
     assert counts["/ground_truth/map"] == 1
     assert counts["/ground_truth/pose"] >= 50
+
+
+def test_straight_first_drives_the_first_segment_along_the_boresight() -> None:
+    cfg = with_overrides(default_config(), **{"drive.straight_first": 1.0})
+    episodes = list(run_simulation(cfg, episodes=30, seed=4))
+    for e in episodes:
+        if e.motion_time.shape[0] > 1:  # the first sample after the reading: no turn was made
+            d = e.pose_true[1, :2] - e.pose_true[0, :2]
+            heading = np.arctan2(d[1], d[0])
+            assert abs(np.angle(np.exp(1j * (heading - e.pose_true[0, 2])))) < 1e-6
+    plain = list(run_simulation(default_config(), episodes=30, seed=4))
+    turned = [abs(e.pose_true[1, 2] - e.pose_true[0, 2]) > 1e-9 for e in plain]
+    assert sum(turned) > 20  # the default turns to a random heading first

@@ -274,6 +274,13 @@ class DriveConfig(_Section):
         0.3, "back-off distance after a collision in 'reverse' mode, m", lo=0
     )
     clearance: float = _p(0.05, "free margin around the disc at a random start pose, m", lo=0.0)
+    straight_first: float = _p(
+        0.0,
+        "chance that an episode's first segment drives straight ahead (along a forward sonar's "
+        "boresight: more labels in the beam); 0 = the paper's random direction",
+        lo=0.0,
+        hi=1.0,
+    )
 
     def _check(self) -> None:
         self._order("segment_length_min", "segment_length_max")

@@ -229,6 +229,8 @@ def _plan_chunk(
     u = path_rng.random((count, n_seg, 2))
     turns = (2.0 * u[..., 0] - 1.0) * math.pi
     turns[np.abs(turns) < turn_rate * MIN_DT] = 0.0
+    if drv.straight_first > 0.0:  # drawn only then: the default keeps its random stream
+        turns[path_rng.random(count) < drv.straight_first, 0] = 0.0
     lengths = drv.segment_length_min + (drv.segment_length_max - drv.segment_length_min) * u[..., 1]
     lengths[lengths < speed * MIN_DT] = 0.0
     relocate = drv.after_collision == "relocate"

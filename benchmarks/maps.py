@@ -1,0 +1,327 @@
+"""Map benchmark (issue 11): mapping drives fused with every sensor model, scored on the truth.
+
+``python -m benchmarks --only maps``. Worlds: the demo's office (``sonarcal/data/demo_world.toml``),
+a cluttered room and a specular corridor (``benchmarks/worlds/``); three seeds each; exact and
+the simulator's default odometry; the single front sonar. Every run is one mapping drive
+(``mapping.duration`` s, 10 Hz, wander) fused in memory exactly as ``convert`` fuses it
+(:mod:`sonarcal.drivemaps`) and scored with the one map score (:mod:`sonarcal.mapscore`).
+
+Models:
+
+- ``network``: the learned model, trained only on sense-and-drive calibration logs of random
+  worlds (the demo's calibration: simulator defaults, seed 0), never on a test world; fused as
+  ``convert`` does by default (its evidence against its base rate over the drive's readings);
+- ``network-informed``: the same network fused with the information mask learned from its own
+  samples (:mod:`sonarcal.support`), its bin width, a temper and the no-echo choice picked on the
+  calibration mapping drives (below);
+- ``network-beam`` (the learned model the win fractions are for): a network trained the same way
+  on a calibration whose first segment goes straight ahead half the time
+  (``drive.straight_first = 0.5``, chosen on the calibration drives), fused like
+  ``network-informed`` with its own mask and choices;
+- ``gaussian``: the fitted Gaussian baseline stored with the first network, fused as ``network``;
+- ``cone``, ``range-sensor-layer``: :mod:`sonarcal.classical` at their definitions;
+- ``tuned-cone``: the cone's parameters grid-searched (coordinate-wise, two sweeps) for the best
+  mean ``AUC − Brier`` on calibration mapping drives in random worlds (seeds of their own), never
+  on the test drives.
+
+The suite's JSON key ``maps`` holds: ``runs`` (world, seed, odometry, and per model ``auc`` and
+``brier``), ``learned_wins_auc`` / ``learned_wins_brier`` (the fraction of runs where the
+learned map beats every other model: higher AUC, lower Brier), ``median_auc`` and
+``median_brier`` per model, ``per_world`` medians, the tuned cone's parameters and the sizes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sonarcal.classical import ConeModel, RangeSensorLayerModel
+from sonarcal.demo import CALIBRATION_SEED, calibration_config, data_file
+from sonarcal.drivemaps import Drive, Fusing, drive_from_episodes, map_score
+from sonarcal.extract import ExtractOptions, extract_samples
+from sonarcal.modelfile import Predictor, TrainedModel
+from sonarcal.samples import Samples
+from sonarcal.sim.config import EXACT_ODOMETRY, SimConfig, default_config, with_overrides
+from sonarcal.sim.mapping import run_mapping_drive
+from sonarcal.sim.world import World, load_world, random_world
+from sonarcal.simlog import write_simulation_log
+from sonarcal.support import information_mask
+from sonarcal.training import train_model
+
+HERE = Path(__file__).resolve().parent
+WORLDS = {
+    "office": data_file("demo_world.toml"),
+    "cluttered-room": HERE / "worlds" / "cluttered_room.toml",
+    "specular-corridor": HERE / "worlds" / "specular_corridor.toml",
+}
+ODOMETRY = ("exact", "default")
+LEARNED = "network-beam"
+LEARNED_MODELS = ("network", "network-informed", "network-beam")
+CLASSICAL_FUSING = Fusing(base_rate=False)
+TUNING_SEED = 1000  # calibration mapping drives: their own seeds and random worlds
+TUNE_GRID: dict[str, tuple[Any, ...]] = {
+    "half_angle": tuple(math.radians(a) for a in (5.0, 7.5, 10.0, 15.0, 20.0)),
+    "p_free": (0.3, 0.4, 0.45),
+    "p_occ": (0.6, 0.7, 0.85, 0.95),
+    "arc": (0.5, 1.0, 2.0),
+    "no_echo_free": (0.0, 0.25, 0.5),
+}
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """How big a benchmark (the full one, ``quick``, or a test's tiny one)."""
+
+    calibration_episodes: int = 8000
+    drive_seconds: float = 300.0
+    seeds: tuple[int, ...] = (1, 2, 3)
+    tuning_drives: int = 3
+    tuning_sweeps: int = 2
+    worlds: tuple[str, ...] = tuple(WORLDS)
+    beam_calibration: float = 0.5  # drive.straight_first of network-beam's calibration
+
+
+QUICK = Sizes(calibration_episodes=3000, drive_seconds=120.0, tuning_drives=2)
+
+
+def train_learned(
+    sizes: Sizes, workdir: Path, *, straight_first: float = 0.0
+) -> tuple[TrainedModel, Samples]:
+    """The learned model from a sense-and-drive calibration log of random worlds (the demo's;
+    ``straight_first``: ``drive.straight_first``), and its samples."""
+    log = workdir / f"calibration-{straight_first}.mcap"
+    config = with_overrides(calibration_config(), **{"drive.straight_first": straight_first})
+    write_simulation_log(log, config, episodes=sizes.calibration_episodes, seed=CALIBRATION_SEED)
+    samples = extract_samples([log], ExtractOptions()).samples
+    return train_model(samples, hidden=20, seed=CALIBRATION_SEED), samples
+
+
+def mapping_drive(config: SimConfig, world: World, seed: int) -> Drive:
+    return drive_from_episodes(run_mapping_drive(config, seed=seed, world=world), config, world)
+
+
+def _drive_config(seconds: float, odometry: str) -> SimConfig:
+    cfg = with_overrides(default_config(), **{"mapping.duration": seconds})
+    return with_overrides(cfg, **EXACT_ODOMETRY) if odometry == "exact" else cfg
+
+
+def calibration_drives(sizes: Sizes) -> list[Drive]:
+    """Mapping drives in random worlds of their own seeds: what tuning may look at."""
+    cfg = _drive_config(sizes.drive_seconds, "exact")
+    return [
+        mapping_drive(
+            cfg,
+            random_world(cfg.world, rng=np.random.default_rng(TUNING_SEED + k)),
+            TUNING_SEED + k,
+        )
+        for k in range(sizes.tuning_drives)
+    ]
+
+
+def _objective(scores: list[dict[str, Any]]) -> float:
+    return float(np.mean([s["auc"] - s["brier"] for s in scores]))
+
+
+def tune_cone(
+    model: TrainedModel, sizes: Sizes, drives: list[Drive]
+) -> tuple[ConeModel, list[dict[str, Any]]]:
+    """The cone's parameters, coordinate-wise grid search on calibration mapping drives."""
+    fov = default_config().sonar.field_of_view
+    best = ConeModel(model.grid, fov, half_angle=fov / 2.0)
+    trail: list[dict[str, Any]] = []
+    cache: dict[tuple[Any, ...], float] = {}
+
+    def objective(cone: ConeModel) -> float:
+        key = tuple(sorted(cone.to_json().items()))
+        if key not in cache:
+            scores = [map_score(d, cone, model.grid, CLASSICAL_FUSING) for d in drives]
+            cache[key] = _objective(scores)
+            trail.append({**cone.to_json(), "objective": cache[key]})
+        return cache[key]
+
+    for _ in range(sizes.tuning_sweeps):
+        for name, values in TUNE_GRID.items():
+            candidates = [best.with_parameters(**{name: v}) for v in values]
+            best = max([best, *candidates], key=objective)
+    return best, trail
+
+
+TEMPERS = (1.0, 0.3, 0.1, 0.05, 0.03)
+BIN_WIDTHS = (0.05, 0.1, 0.25, 0.5)  # m: the information mask's range bins
+
+
+def tune_learned_fusion(
+    model: TrainedModel, samples: Samples, drives: list[Drive]
+) -> tuple[Fusing, list[dict[str, Any]]]:
+    """The informed fusion of the learned model: the information mask from its own training
+    samples; the mask's bin width, the temper and the no-echo choice by the best mean
+    ``AUC − Brier`` on the calibration mapping drives (as the tuned cone), never the test drives."""
+    trail: list[dict[str, Any]] = []
+    best, best_value, best_width = Fusing(), -math.inf, BIN_WIDTHS[0]
+    for width in BIN_WIDTHS:
+        mask = information_mask(samples, bin_width=width)
+        for no_echo in (True, False):
+            for temper in TEMPERS:
+                fusing = Fusing(mask=mask, temper=temper, no_echo=no_echo)
+                scores = [map_score(d, model.network, model.grid, fusing) for d in drives]
+                value = _objective(scores)
+                trail.append(
+                    {"bin_width": width, "temper": temper, "no_echo": no_echo, "objective": value}
+                )
+                if value > best_value:
+                    best, best_value = fusing, value
+                    best_width = width
+    return best, [*trail, {"chosen_bin_width": best_width}]
+
+
+def _models(
+    model: TrainedModel,
+    tuned: ConeModel,
+    informed: Fusing,
+    beam: tuple[TrainedModel, Fusing],
+) -> dict[str, tuple[Predictor, Fusing]]:
+    """Every model with how it is fused."""
+    fov = default_config().sonar.field_of_view
+    return {
+        "network": (model.network, Fusing()),
+        "network-informed": (model.network, informed),
+        "network-beam": (beam[0].network, beam[1]),
+        "gaussian": (model.baselines["gaussian"], Fusing()),
+        "cone": (ConeModel(model.grid, fov), CLASSICAL_FUSING),
+        "range-sensor-layer": (RangeSensorLayerModel(model.grid, fov), CLASSICAL_FUSING),
+        "tuned-cone": (tuned, CLASSICAL_FUSING),
+    }
+
+
+def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Win fractions and medians of runs ``{"world", …, "models": {name: {"auc", "brier"}}}``."""
+    names = list(runs[0]["models"]) if runs else []
+    others = [n for n in names if n not in LEARNED_MODELS]
+
+    def wins(key: str, better: Any, learned: str = LEARNED) -> float:
+        won = [
+            all(better(r["models"][learned][key], r["models"][o][key]) for o in others)
+            for r in runs
+        ]
+        return float(np.mean(won)) if won else float("nan")
+
+    def median(key: str, subset: list[dict[str, Any]]) -> dict[str, float]:
+        return {n: float(np.median([r["models"][n][key] for r in subset])) for n in names}
+
+    worlds = sorted({r["world"] for r in runs})
+    per_world = {
+        f"{w}/{o}": {
+            "auc": median("auc", sub),
+            "brier": median("brier", sub),
+        }
+        for w in worlds
+        for o in ODOMETRY
+        if (sub := [r for r in runs if r["world"] == w and r["odometry"] == o])
+    }
+    exact = [r for r in runs if r["odometry"] == "exact"]
+    return {
+        "learned_wins_auc": wins("auc", lambda a, b: a > b),
+        "learned_wins_brier": wins("brier", lambda a, b: a < b),
+        "wins_by_learned_model": {
+            n: {
+                "auc": wins("auc", lambda a, b: a > b, n),
+                "brier": wins("brier", lambda a, b: a < b, n),
+            }
+            for n in LEARNED_MODELS
+            if n in names
+        },
+        "median_auc": median("auc", runs),
+        "median_brier": median("brier", runs),
+        "median_auc_exact_odometry": median("auc", exact) if exact else {},
+        "per_world": per_world,
+    }
+
+
+def run(quick: bool = False, sizes: Sizes | None = None) -> dict[str, Any]:
+    sizes = sizes or (QUICK if quick else Sizes())
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        model, samples = train_learned(sizes, Path(tmp))
+        beam_model, beam_samples = train_learned(
+            sizes, Path(tmp), straight_first=sizes.beam_calibration
+        )
+    trained = time.perf_counter()
+    drives = calibration_drives(sizes)
+    tuned, trail = tune_cone(model, sizes, drives)
+    informed, learned_trail = tune_learned_fusion(model, samples, drives)
+    beam_fusing, beam_trail = tune_learned_fusion(beam_model, beam_samples, drives)
+    tuning = time.perf_counter()
+    models = _models(model, tuned, informed, (beam_model, beam_fusing))
+    runs = []
+    for world_name in sizes.worlds:
+        world = load_world(WORLDS[world_name])
+        for odometry in ODOMETRY:
+            cfg = _drive_config(sizes.drive_seconds, odometry)
+            for seed in sizes.seeds:
+                drive = mapping_drive(cfg, world, seed)
+                scores = {
+                    name: map_score(drive, predictor, model.grid, fusing)
+                    for name, (predictor, fusing) in models.items()
+                }
+                runs.append(
+                    {
+                        "world": world_name,
+                        "seed": seed,
+                        "odometry": odometry,
+                        "readings": int(drive.ranges.shape[0]),
+                        "models": {
+                            n: {k: s[k] for k in ("auc", "brier", "observed")}
+                            for n, s in scores.items()
+                        },
+                    }
+                )
+    summary = summarise(runs)
+    _print_table(summary)
+    return {
+        "runs": runs,
+        **summary,
+        "tuned_cone": tuned.to_json(),
+        "tuning_evaluations": len(trail),
+        "beam_fusion": {
+            "bin_width": beam_trail[-1]["chosen_bin_width"],
+            "temper": beam_fusing.temper,
+            "no_echo": beam_fusing.no_echo,
+            "mask_cells": int(np.count_nonzero(np.asarray(beam_fusing.mask))),
+        },
+        "informed_fusion": {
+            "bin_width": learned_trail[-1]["chosen_bin_width"],
+            "temper": informed.temper,
+            "no_echo": informed.no_echo,
+            "mask_cells": int(np.count_nonzero(np.asarray(informed.mask))),
+            "trail": learned_trail[:-1],
+        },
+        "sizes": asdict(sizes),
+        "seconds": time.perf_counter() - start,
+        "seconds_train": trained - start,
+        "seconds_tune": tuning - trained,
+    }
+
+
+def _print_table(summary: dict[str, Any]) -> None:
+    per_world = summary["per_world"]
+    names = list(summary["median_auc"])
+    print("median AUC / Brier per world and odometry")
+    print("  " + " | ".join(["run", *names]))
+    for key, values in per_world.items():
+        cells = [f"{values['auc'][n]:.3f} / {values['brier'][n]:.3f}" for n in names]
+        print("  " + " | ".join([key, *cells]))
+    print(
+        f"learned wins: AUC {summary['learned_wins_auc']:.0%}, "
+        f"Brier {summary['learned_wins_brier']:.0%}"
+    )
+
+
+if __name__ == "__main__":
+    print(json.dumps(run(quick=False), indent=2))

@@ -1,0 +1,128 @@
+"""A simulated drive fused into an odom map in memory and scored on its truth (benchmark core).
+
+The same fusion as ``convert`` (:class:`~sonarcal.fusion.OdomMap` on the lattice of the model's
+resolution, evidence from :mod:`sonarcal.evidence`: a learned model's log-odds against its base
+rate over the drive's readings, ``convert``'s default; a classical model's plain log-odds) and
+the one map score (:mod:`sonarcal.mapscore`), without writing a log: the drive's readings,
+odometry poses and truth are taken straight from the simulator's episodes, as ``convert`` would
+read them back from the log (the reading's odometry pose is the odometry sample at its time).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import se2
+from .evidence import Evidence
+from .fusion import OdomMap
+from .grid import Grid
+from .mapscore import score_map
+from .modelfile import Predictor
+from .sim.config import SimConfig
+from .sim.simulator import Episode
+from .sim.world import World, rasterise
+from .truth import TruthMap
+
+FloatArray = NDArray[np.float64]
+_PREDICT_CHUNK = 256
+
+
+@dataclass(frozen=True)
+class Drive:
+    """A drive's readings and what scoring its map needs.
+
+    Attributes:
+        ranges: (n,) readings, metres (±inf no echo / too close).
+        sensor_odom: (n, 3) the sonar's pose in odom at each reading.
+        truth: the world's ground truth; map_from_odom: (3,) the odom frame in ``map``.
+    """
+
+    ranges: FloatArray
+    sensor_odom: FloatArray
+    truth: TruthMap
+    map_from_odom: FloatArray
+
+
+def drive_from_episodes(episodes: Iterable[Episode], config: SimConfig, world: World) -> Drive:
+    """The :class:`Drive` of a simulated run in one world."""
+    eps = list(episodes)
+    ranges = np.array([e.reading_range for e in eps])
+    odom = np.array([e.pose_odom[0] for e in eps])
+    true = np.array([e.pose_true[0] for e in eps])
+    mount = np.asarray(config.sonar.mount, dtype=np.float64)
+    data, origin = rasterise(world, config.world.map_resolution)
+    truth = TruthMap(data, np.array([origin[0], origin[1], 0.0]), config.world.map_resolution)
+    map_from_odom = se2.compose(true[0], se2.invert(odom[0]))
+    return Drive(ranges, se2.compose(odom, mount), truth, map_from_odom)
+
+
+def predict(predictor: Predictor, ranges: FloatArray) -> FloatArray:
+    """``predictor.predict`` in chunks (bounded memory)."""
+    parts = [
+        predictor.predict(ranges[i : i + _PREDICT_CHUNK])
+        for i in range(0, ranges.shape[0], _PREDICT_CHUNK)
+    ]
+    return np.concatenate(parts)
+
+
+@dataclass(frozen=True)
+class Fusing:
+    """How a model's sensor grids become evidence.
+
+    Attributes:
+        base_rate: against the model's mean output over the drive's readings (``convert``'s
+            default for learned models), else against 0.5 (models made with prior 0.5).
+        mask: (c, c) cells that may take evidence (:func:`sonarcal.support.information_mask`);
+            None: all.
+        temper: factor on every reading's evidence (readings of one wall are not independent).
+        no_echo: whether a no-echo reading adds evidence.
+    """
+
+    base_rate: bool = True
+    mask: NDArray[np.bool_] | None = None
+    temper: float = 1.0
+    no_echo: bool = True
+
+
+def evidence_of(predictor: Predictor, ranges: FloatArray, fusing: Fusing) -> FloatArray:
+    """(n, c, c) log-odds evidence of readings (n,) as ``fusing`` says."""
+    p = predict(predictor, ranges)
+    base = p.mean(axis=0) if fusing.base_rate and p.shape[0] else None  # BaseRate's mean
+    lo = Evidence(predictor, base).of_probabilities(p)
+    if fusing.mask is not None:
+        lo *= fusing.mask
+    if fusing.temper != 1.0:
+        lo *= fusing.temper
+    if not fusing.no_echo:
+        lo[np.isposinf(ranges)] = 0.0
+    return lo
+
+
+def fuse(drive: Drive, evidence: FloatArray, grid: Grid) -> OdomMap:
+    """The drive's odom map from per-reading evidence (n, c, c)."""
+    odom = OdomMap(grid.resolution)
+    odom.fuse_many(evidence, grid, drive.sensor_odom)
+    return odom
+
+
+def score(drive: Drive, odom: OdomMap) -> dict[str, float | int]:
+    """The map score of ``odom`` on the drive's truth."""
+    return score_map(
+        odom.probabilities(),
+        odom.known,
+        odom.origin,
+        odom.resolution,
+        truth=drive.truth,
+        map_from_odom=drive.map_from_odom,
+    )
+
+
+def map_score(
+    drive: Drive, predictor: Predictor, grid: Grid, fusing: Fusing
+) -> dict[str, float | int]:
+    """Fuse the drive with ``predictor`` and score the map."""
+    return score(drive, fuse(drive, evidence_of(predictor, drive.ranges, fusing), grid))

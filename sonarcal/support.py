@@ -1,0 +1,63 @@
+"""Where a reading carries information about a cell, learned from sense-and-drive labels (issue 11).
+
+Pure numpy. A learned inverse sensor model ``P(c | s)`` also encodes the training worlds'
+correlations ("near a wall, more wall around"): cells far off the beam get ``P(c | s) ≠ P(c)``
+for every finite reading, and fused over thousands of readings of a mapping drive that evidence
+piles up (docs/maps.md measures it). :func:`information_mask` keeps only the cells whose label
+depends on the reading enough to pay for the dependence: the **penalised mutual information**
+between the range bin of ``s`` and the cell's label,
+
+``I(c) = Σ_b n_b(c) [H(π̂(c)) − H(p̂_b(c))] / Σ_b n_b(c)``,
+
+with ``n_b(c)`` the labels of cell ``c`` among readings in range bin ``b``, ``p̂_b`` and ``π̂`` the
+occupied frequencies per bin and overall, each smoothed with the Krichevsky–Trofimov estimator
+``(k + ½) / (n + 1)``. The smoothing charges every bin with few labels, so ``I(c) > 0`` only where
+the data show a dependence beyond what chance gives; the mask is ``I(c) > 0``. Bins: ``bin_width``
+over ``[min_range, max_range]`` plus one for ``+inf`` and one for ``-inf``. No hand-set cone: on
+the simulator's sonar the mask comes out as a narrow beam ahead of the sensor, out to where the
+labels thin out (with 8 000 episodes about 1.75 m at 0.25 m bins, 1 m at 0.1 m bins: finer bins
+charge the dependence more; docs/maps.md measures which maps better).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .samples import Samples
+
+FloatArray = NDArray[np.float64]
+
+
+def _entropy(p: FloatArray) -> FloatArray:
+    return -(p * np.log(p) + (1.0 - p) * np.log(1.0 - p))
+
+
+def range_bins(ranges: FloatArray, edges: FloatArray) -> NDArray[np.int64]:
+    """Bin of each reading (n,): ``0 … B−1`` finite (clipped to the edges), ``B`` for ``+inf``,
+    ``B + 1`` for ``-inf``; ``edges`` (B + 1,) metres."""
+    count = edges.shape[0] - 1
+    finite = np.clip(np.searchsorted(edges, ranges, side="right") - 1, 0, count - 1)
+    return np.where(np.isposinf(ranges), count, np.where(np.isneginf(ranges), count + 1, finite))
+
+
+def penalised_information(samples: Samples, *, bin_width: float = 0.25) -> FloatArray:
+    """``I(c)`` (cells, cells) nats, the penalised mutual information of range bin and label."""
+    sensor = samples.sensor
+    edges = np.arange(sensor.min_range, sensor.max_range + bin_width, bin_width)
+    bins = range_bins(np.asarray(samples.ranges, dtype=np.float64), edges)
+    labels = samples.labels
+    shape = (edges.shape[0] + 1, *labels.shape[1:])
+    n, k = np.zeros(shape), np.zeros(shape)
+    np.add.at(n, bins, labels >= 0)
+    np.add.at(k, bins, labels == 1)
+    total, hits = n.sum(axis=0), k.sum(axis=0)
+    overall = (hits + 0.5) / (total + 1.0)
+    per_bin = (k + 0.5) / (n + 1.0)
+    gain = (n * (_entropy(overall)[None] - _entropy(per_bin))).sum(axis=0)
+    return np.asarray(gain / np.maximum(total, 1.0))
+
+
+def information_mask(samples: Samples, *, bin_width: float = 0.25) -> NDArray[np.bool_]:
+    """(cells, cells) True where the reading carries information about the cell (``I(c) > 0``)."""
+    return np.asarray(penalised_information(samples, bin_width=bin_width) > 0.0)
