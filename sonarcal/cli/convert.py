@@ -29,6 +29,9 @@ class CompareChoice(StrEnum):
     gaussian = "gaussian"
     histogram = "histogram"
     prior = "prior"
+    cone = "cone"
+    range_sensor_layer = "range-sensor-layer"
+    tuned_cone = "tuned-cone"
 
 
 class PriorChoice(StrEnum):
@@ -87,7 +90,10 @@ def convert_command(
     ] = None,
     compare: Annotated[
         list[CompareChoice] | None,
-        typer.Option("--compare", help="Also fuse a baseline (ground-truth scores only)."),
+        typer.Option(
+            "--compare",
+            help="Also fuse a baseline or a classical model (ground-truth scores only).",
+        ),
     ] = None,
     reading_prior: Annotated[
         PriorChoice,
@@ -193,9 +199,10 @@ def _rows(summary: dict[str, Any]) -> list[tuple[str, Any]]:
             rows.append(
                 (
                     f"ground truth: {name}",
-                    f"Brier {s['brier']:.4f}  obstacles occupied "
-                    f"{s['obstacles_occupied']:.3f}  free free {s['free_free']:.3f}  "
-                    f"({s['cells_compared']:,} cells)",
+                    f"AUC {s['auc']:.3f}  Brier {s['brier']:.4f}  occupied called occupied "
+                    f"{s['occupied_called_occupied']:.3f}  free called free "
+                    f"{s['free_called_free']:.3f}  observed {s['observed']:.3f} "
+                    f"({s['cells']:,} cells)",
                 )
             )
     return rows

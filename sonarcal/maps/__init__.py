@@ -1,4 +1,5 @@
-"""The convert stage: evidence, the local, odom and keyframe maps, the grids file, ground truth."""
+"""The convert stage: evidence, classical models, the local, odom and keyframe maps, the grids
+file, ground truth and the map score."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ from .evidence import BaseRate, Evidence
 from .fusion import OdomMap
 from .gridswriter import GridsWriter
 from .mapfusion import AdaptSettings, MapFusion
-from .truth import TruthMap, map_scores
+from .mapscore import score_map
+from .truth import TruthMap
 
 __all__ = [
     "AdaptSettings",
@@ -20,5 +22,5 @@ __all__ = [
     "OdomMap",
     "TruthMap",
     "convert_logs",
-    "map_scores",
+    "score_map",
 ]

@@ -23,7 +23,7 @@ from ..core.npzfile import write_npz
 from ..core.outputs import atomic_output, check_output
 from ..core.progress import ProgressFn, no_progress
 from ..core.records import Odometry, Readings
-from ..errors import LogError
+from ..errors import InputError, LogError
 from ..logs.poses import PoseTrack
 from ..logs.rosio import LogFile
 from ..logs.rosio.writer import LogWriter
@@ -40,6 +40,7 @@ from ..logs.topics import (
 )
 from ..models.modelfile import TrainedModel
 from ..models.network import RBFNetwork
+from .classical import CLASSICAL, DEFAULT_FIELD_OF_VIEW, classical_model
 from .evidence import BaseRate, Evidence
 from .fusion import OdomMap
 from .gridswriter import (
@@ -256,7 +257,7 @@ def _base_rates(
     paths: list[Path], model: TrainedModel, options: ConvertOptions, progress: ProgressFn
 ) -> dict[str, FloatArray | None]:
     """Each model's mean sensor grid over the inputs' valid readings (the first pass)."""
-    names = ["network", *options.compare]
+    names = ["network", *(n for n in options.compare if n not in CLASSICAL)]
     rates = {name: BaseRate(model.models()[name]) for name in names}
     tree = StaticTree()
 
@@ -284,6 +285,13 @@ def _start(
     bases: dict[str, FloatArray | None],
 ) -> ConvertRun:
     def evidence(name: str, predictor: Any = None) -> Evidence:
+        if name in CLASSICAL:  # made with prior 0.5: plain log-odds (sonarcal.classical)
+            tuned = model.meta.get("tuned_cone")
+            if name == "tuned-cone" and tuned is None:
+                raise InputError("--compare tuned-cone: the model file holds no tuned cone")
+            fov = model.sensor.field_of_view
+            fov = fov if np.isfinite(fov) else DEFAULT_FIELD_OF_VIEW
+            return Evidence(classical_model(name, model.grid, fov, tuned=tuned), None)
         return Evidence(predictor or model.models()[name], bases.get(name))
 
     adaptation = None

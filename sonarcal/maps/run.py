@@ -14,13 +14,14 @@ from ..logs.stream import StreamTotals
 from ..logs.tf import StaticTree
 from ..logs.topics import ODOM_TOPIC, RANGE_TOPIC
 from ..models.modelfile import TrainedModel
+from .classical import CLASSICAL
 from .evidence import READING_PRIORS, Evidence, ReadingPrior
 from .fusion import OdomMap
 from .gridswriter import GridsWriter
 from .mapfusion import Adaptation, AdaptSettings, MapFusion
 from .truthstream import TruthStream
 
-COMPARABLE = ("gaussian", "histogram", "prior")
+COMPARABLE = ("gaussian", "histogram", "prior", *CLASSICAL)
 
 
 @dataclass(frozen=True)
