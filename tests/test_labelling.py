@@ -62,10 +62,13 @@ def test_path_cells_equal_the_cells_each_segment_really_enters(path: np.ndarray)
     r, c, inside = GRID.cell_index(dense)
     sampled = _cells(r[inside], c[inside])
     ends = np.vstack([path, path]) if path.shape[0] == 1 else path
-    for row, col in sampled - exact:  # only a corner touched at a single point may be missed
+    # only a cell the path touches on its lower or left boundary (a corner or an edge it runs
+    # along, from outside) may be missed: floor gives it those points alone
+    for row, col in sampled - exact:
         lo = np.array([GRID.origin + col * 0.25, GRID.origin + row * 0.25])
-        t0, t1, meets = _liang_barsky(ends[:-1], ends[1:], lo, lo + 0.25)
-        assert (np.abs(t1 - t0)[meets] < 1e-9).all(), (row, col)
+        points = dense[inside][(r[inside] == row) & (c[inside] == col)]
+        on_boundary = (np.abs(points - lo) < 1e-12).any(axis=1)
+        assert on_boundary.all(), (row, col)
     # every result cell is entered by some segment over a positive length, or holds a point of it
     for row, col in exact - sampled:
         lo = np.array([GRID.origin + col * 0.25, GRID.origin + row * 0.25])
