@@ -13,7 +13,7 @@ import pytest
 from matplotlib.image import imread
 
 from sonarcal import load_model
-from sonarcal.cli.demo import _summary
+from sonarcal.cli.demo import _summary, findings
 from sonarcal.core import se2
 from sonarcal.demo import FILES, DemoOptions, DemoResult, bundle_profile, check_outdir, run_demo
 from sonarcal.errors import OutputError
@@ -160,3 +160,27 @@ def test_the_grids_file_holds_the_maps_and_the_map_figure_aligns_them(demo: Demo
     label = truth.data[row[inside], col[inside]]
     p = fused.data[rows[inside], cols[inside]] / 100
     assert p[label == 0].mean() + 0.15 < p[label == 100].mean()
+
+
+def _measured(network: float, widths: list[float], ahead: list[float]) -> DemoResult:
+    """A demo result with the given network Brier (the Gaussian's is 0.2) and bundle."""
+    models = {"network": {"brier": network}, "gaussian": {"brier": 0.2}}
+    bundle: list[dict[str, float | None]] = [
+        {"range_m": 0.5 * (i + 1), "width_m": w, "ahead_p": a}
+        for i, (w, a) in enumerate(zip(widths, ahead, strict=True))
+    ]
+    return DemoResult(Path("out"), {}, {"models": models}, bundle, {})
+
+
+def test_the_demo_claims_only_what_it_measured() -> None:
+    won = findings(_measured(0.1, [0.3, 0.5, 0.8], [0.2, 0.1, 0.1]))
+    assert won[0] == "The network's Brier score is 50% lower than the Gaussian sensor model's."
+    assert won[1].startswith("As in the paper's figure 4, the bundle widens with range (0.30 m")
+    lost = findings(_measured(0.25, [0.5, 0.4, 0.8], [0.2, 0.6, 0.1]))
+    assert lost[0] == (
+        "The network's Brier score (0.2500) is not lower than the Gaussian sensor model's "
+        "(0.2000) on this test drive."
+    )
+    assert lost[1].startswith("Unlike the paper's figure 4, the bundle does not widen with range")
+    assert "at most 0.60 against the prior 0.5" in lost[1]
+    assert not any("As in the paper" in s or "% lower than" in s for s in lost)

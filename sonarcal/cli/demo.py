@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 from pathlib import Path
 from typing import Annotated, Any
@@ -60,6 +61,54 @@ def _summary(result: DemoResult, seconds: float) -> dict[str, Any]:
     }
 
 
+def findings(result: DemoResult) -> list[str]:
+    """What the demo measured, as sentences; a claim ("lower than", "as in the paper") is made
+    only when the figures just measured support it, and otherwise the figures are stated."""
+    models = result.evaluation["models"]
+    network, gaussian = models["network"]["brier"], models["gaussian"]["brier"]
+    change = 1 - network / gaussian
+    out = [
+        f"The network's Brier score is {change:.0%} lower than the Gaussian sensor model's."
+        if change > 0
+        else f"The network's Brier score ({network:.4f}) is not lower than the Gaussian sensor "
+        f"model's ({gaussian:.4f}) on this test drive."
+    ]
+    widths = [b["width_m"] for b in result.bundle]
+    ahead = [p for b in result.bundle if (p := b["ahead_p"]) is not None]
+    shown = ", ".join(
+        f"{'–' if w is None else f'{w:.2f}'} m at {b['range_m']:g} m"
+        for w, b in zip(widths, result.bundle, strict=True)
+    )
+    widens = len(widths) > 1 and all(
+        a is not None and b is not None and a < b for a, b in itertools.pairwise(widths)
+    )
+    below = bool(ahead) and max(ahead) < 0.5
+    if widens and below:
+        out.append(
+            f"As in the paper's figure 4, the bundle widens with range ({shown}) and the cells in "
+            f"front of the sensor stay below the prior (at most {max(ahead):.2f})."
+        )
+    else:
+        front = f"at most {max(ahead):.2f}" if ahead else "not measured"
+        out.append(
+            f"Unlike the paper's figure 4, the bundle {'widens' if widens else 'does not widen'} "
+            f"with range ({shown}) and the cells in front of the sensor are {front} against the "
+            "prior 0.5."
+        )
+    truth = (result.convert.get("ground_truth") or {}).get("models") or {}
+    if {"network", "gaussian"} <= set(truth):
+        net, gauss = truth["network"], truth["gaussian"]
+        out.append(
+            f"Fused into a map of the test drive and compared with the ground truth, the "
+            f"network's map scores AUC {net['auc']:.3f}, Brier {net['brier']:.3f} against the "
+            f"Gaussian's {gauss['auc']:.3f}, {gauss['brier']:.3f} (occupied cells called occupied "
+            f"{net['occupied_called_occupied']:.0%} against "
+            f"{gauss['occupied_called_occupied']:.0%}, free cells called free "
+            f"{net['free_called_free']:.0%} against {gauss['free_called_free']:.0%})."
+        )
+    return out
+
+
 def _print(result: DemoResult, seconds: float) -> None:
     report = result.evaluation
     table = Table(
@@ -73,32 +122,8 @@ def _print(result: DemoResult, seconds: float) -> None:
     for name, scores in report["models"].items():
         table.add_row(name, *(f"{scores[key]:.4f}" for key, _ in _METRICS))
     stdout.print(table)
-    network = report["models"]["network"]["brier"]
-    gaussian = report["models"]["gaussian"]["brier"]
-    stdout.print(
-        f"The network's Brier score is {1 - network / gaussian:.0%} lower than the Gaussian "
-        "sensor model's.",
-        markup=False,
-    )
-    widths = ", ".join(f"{b['width_m']:.2f} m at {b['range_m']:g} m" for b in result.bundle)
-    ahead = [b["ahead_p"] for b in result.bundle if b["ahead_p"] is not None]
-    stdout.print(
-        f"As in the paper's figure 4, the bundle widens with range ({widths}) and the cells in "
-        f"front of the sensor stay below the prior (at most {max(ahead, default=0.0):.2f}).",
-        markup=False,
-    )
-    truth = (result.convert.get("ground_truth") or {}).get("models") or {}
-    if {"network", "gaussian"} <= set(truth):
-        net, gauss = truth["network"], truth["gaussian"]
-        stdout.print(
-            f"Fused into a map of the test drive and compared with the ground truth, the "
-            f"network's map scores AUC {net['auc']:.3f}, Brier {net['brier']:.3f} against the "
-            f"Gaussian's {gauss['auc']:.3f}, {gauss['brier']:.3f} (occupied cells called occupied "
-            f"{net['occupied_called_occupied']:.0%} against "
-            f"{gauss['occupied_called_occupied']:.0%}, free cells called free "
-            f"{net['free_called_free']:.0%} against {gauss['free_called_free']:.0%}).",
-            markup=False,
-        )
+    for sentence in findings(result):
+        stdout.print(sentence, markup=False)
     files = Table(title=f"made in {result.outdir}/ in {seconds:.0f} s", title_justify="left")
     files.add_column("file", style="bold")
     files.add_column("what")
