@@ -1,9 +1,9 @@
 """A simulated drive fused into an odom map in memory and scored on its truth (benchmark core).
 
-The same fusion as ``convert`` (:class:`~sonarcal.fusion.OdomMap` on the lattice of the model's
-resolution, evidence from :mod:`sonarcal.evidence`: a learned model's log-odds against its base
+The same fusion as ``convert`` (:class:`~sonarcal.maps.fusion.OdomMap` on the lattice of the model's
+resolution, evidence from :mod:`sonarcal.maps.evidence`: a learned model's log-odds against its base
 rate over the drive's readings, ``convert``'s default; a classical model's plain log-odds) and
-the one map score (:mod:`sonarcal.mapscore`), without writing a log: the drive's readings,
+the one map score (:mod:`sonarcal.maps.mapscore`), without writing a log: the drive's readings,
 odometry poses and truth are taken straight from the simulator's episodes, as ``convert`` would
 read them back from the log (the reading's odometry pose is the odometry sample at its time).
 """
@@ -76,7 +76,7 @@ class Fusing:
     Attributes:
         base_rate: against the model's mean output over the drive's readings (``convert``'s
             default for learned models), else against 0.5 (models made with prior 0.5).
-        mask: (c, c) cells that may take evidence (:func:`sonarcal.support.information_mask`);
+        mask: (c, c) cells that may take evidence (:func:`sonarcal.maps.support.information_mask`);
             None: all.
         temper: factor on every reading's evidence (readings of one wall are not independent).
         no_echo: whether a no-echo reading adds evidence.

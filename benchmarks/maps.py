@@ -12,14 +12,14 @@ Models:
   worlds (the demo's calibration: simulator defaults, seed 0), never on a test world; fused as
   ``convert`` does by default (its evidence against its base rate over the drive's readings);
 - ``network-informed``: the same network fused with the information mask learned from its own
-  samples (:mod:`sonarcal.support`), its bin width, a temper and the no-echo choice picked on the
-  calibration mapping drives (below);
+  samples (:mod:`sonarcal.maps.support`), its bin width, a temper and the no-echo choice picked on
+  the calibration mapping drives (below);
 - ``network-beam`` (the learned model the win fractions are for): a network trained the same way
   on a calibration whose first segment goes straight ahead half the time
   (``drive.straight_first = 0.5``, chosen on the calibration drives), fused like
   ``network-informed`` with its own mask and choices;
 - ``gaussian``: the fitted Gaussian baseline stored with the first network, fused as ``network``;
-- ``cone``, ``range-sensor-layer``: :mod:`sonarcal.classical` at their definitions;
+- ``cone``, ``range-sensor-layer``: :mod:`sonarcal.maps.classical` at their definitions;
 - ``tuned-cone``: the cone's parameters grid-searched (coordinate-wise, two sweeps) for the best
   mean ``AUC − Brier`` on calibration mapping drives in random worlds (seeds of their own), never
   on the test drives.

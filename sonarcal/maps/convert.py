@@ -285,7 +285,7 @@ def _start(
     bases: dict[str, FloatArray | None],
 ) -> ConvertRun:
     def evidence(name: str, predictor: Any = None) -> Evidence:
-        if name in CLASSICAL:  # made with prior 0.5: plain log-odds (sonarcal.classical)
+        if name in CLASSICAL:  # made with prior 0.5: plain log-odds (sonarcal.maps.classical)
             tuned = model.meta.get("tuned_cone")
             if name == "tuned-cone" and tuned is None:
                 raise InputError("--compare tuned-cone: the model file holds no tuned cone")

@@ -1,8 +1,8 @@
 """A simulated world's ground truth (``/ground_truth/map``) as ``convert`` keeps it.
 
 Pure numpy. The truth is a ``nav_msgs/OccupancyGrid`` in ``map`` (100 occupied, 0 free, -1
-outside the room), usually finer than the fused map. :mod:`sonarcal.mapscore` scores a fused map
-on it (the one map score of the report, the demo and the benchmark).
+outside the room), usually finer than the fused map. :mod:`sonarcal.maps.mapscore` scores a fused
+map on it (the one map score of the report, the demo and the benchmark).
 
 The fused map lives in ``odom``; ``map_from_odom`` (the odom frame's pose in ``map``) places it on
 the truth. ``convert`` takes it from the first reading's true and odometry poses, so odometry

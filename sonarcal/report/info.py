@@ -37,7 +37,7 @@ from ..logs.topics import (
 )
 from ..models.modelfile import load_model
 from ..models.training import range_bin_index, range_bins
-from .views import GridTopicSummary
+from .views import GridTopicSummary, simulator_config
 
 Kind = Literal["log", "grids", "samples", "model"]
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -288,16 +288,12 @@ def _simulated(metadata: Mapping[str, Mapping[str, str]]) -> dict[str, Any] | No
     for key in ("episodes", "seed"):
         if key in out and out[key].isdigit():
             out[key] = int(out[key])
-    if "config" in record:
-        try:
-            config = json.loads(record["config"])
-        except json.JSONDecodeError as err:
-            config = err
-        if not isinstance(config, dict):
-            out["config_error"] = (
-                "the simulator config stored in the log's 'sonarcal' metadata is not a JSON "
-                f"object ({config}); plot --log uses the default speed and odometry rate instead"
-            )
+    _, why = simulator_config(record)
+    if why is not None:
+        out["config_error"] = (
+            "the simulator config stored in the log's 'sonarcal' metadata is not a JSON "
+            f"object ({why}); plot --log uses the default speed and odometry rate instead"
+        )
     return out
 
 

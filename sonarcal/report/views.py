@@ -9,6 +9,7 @@ the pose of cell (0, 0)'s lower-left corner in ``frame``.
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -187,13 +188,20 @@ class WorldView:
     readings: int
 
 
-def _simulator_config(log: LogFile) -> dict[str, Any] | None:
-    record = log.metadata().get("sonarcal", {})
+def simulator_config(record: Mapping[str, str]) -> tuple[dict[str, Any] | None, str | None]:
+    """The simulator config a log's ``sonarcal`` metadata ``record`` stores: ``(config, None)``,
+    ``(None, None)`` when it stores none, ``(None, why)`` when it is not a JSON object."""
+    if "config" not in record:
+        return None, None
     try:
         config = json.loads(record["config"])
-    except (KeyError, json.JSONDecodeError):
-        return None
-    return config if isinstance(config, dict) else None
+    except json.JSONDecodeError as err:
+        return None, str(err)
+    return (config, None) if isinstance(config, dict) else (None, f"a {type(config).__name__}")
+
+
+def _simulator_config(log: LogFile) -> dict[str, Any] | None:
+    return simulator_config(log.metadata().get("sonarcal", {}))[0]
 
 
 def _jump_limit(config: dict[str, Any] | None) -> tuple[float, bool]:

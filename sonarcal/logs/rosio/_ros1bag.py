@@ -128,13 +128,14 @@ class Ros1BagSource:
             elif op == RecordType.CONNECTION:
                 self._add_connection(header, self._file, data_pos)
             pos = data_pos + size
-        times: list[int] = []
+        first, last = None, None
         for chunk in self._chunks:
             for conn, time, _ in self._records(chunk, None):
                 self._counts[conn] = self._counts.get(conn, 0) + 1
-                times.append(time)
-        if times:
-            self._times = (min(times), max(times))
+                first = time if first is None else min(first, time)
+                last = time if last is None else max(last, time)
+        if first is not None and last is not None:
+            self._times = (first, last)
 
     def _lose_tail(self, pos: int, what: str) -> None:
         self.damage.lose(
