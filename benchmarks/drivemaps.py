@@ -21,8 +21,10 @@ from sonarcal.core.grid import Grid
 from sonarcal.maps.evidence import Evidence
 from sonarcal.maps.fusion import OdomMap
 from sonarcal.maps.mapscore import score_map
+from sonarcal.maps.novelty import ReadingNovelty
 from sonarcal.maps.truth import TruthMap
 from sonarcal.models.modelfile import Predictor
+from sonarcal.models.support import FusionPolicy
 from sonarcal.sim.config import SimConfig
 from sonarcal.sim.simulator import Episode
 from sonarcal.sim.world import World, rasterise
@@ -39,12 +41,14 @@ class Drive:
         ranges: (n,) readings, metres (±inf no echo / too close).
         sensor_odom: (n, 3) the sonar's pose in odom at each reading.
         truth: the world's ground truth; map_from_odom: (3,) the odom frame in ``map``.
+        cone_width: rad, the sonar's field of view.
     """
 
     ranges: FloatArray
     sensor_odom: FloatArray
     truth: TruthMap
     map_from_odom: FloatArray
+    cone_width: float
 
 
 def drive_from_episodes(episodes: Iterable[Episode], config: SimConfig, world: World) -> Drive:
@@ -57,7 +61,8 @@ def drive_from_episodes(episodes: Iterable[Episode], config: SimConfig, world: W
     data, origin = rasterise(world, config.world.map_resolution)
     truth = TruthMap(data, np.array([origin[0], origin[1], 0.0]), config.world.map_resolution)
     map_from_odom = se2.compose(true[0], se2.invert(odom[0]))
-    return Drive(ranges, se2.compose(odom, mount), truth, map_from_odom)
+    sensor_odom = se2.compose(odom, mount)
+    return Drive(ranges, sensor_odom, truth, map_from_odom, config.sonar.field_of_view)
 
 
 def predict(predictor: Predictor, ranges: FloatArray) -> FloatArray:
@@ -76,29 +81,24 @@ class Fusing:
     Attributes:
         base_rate: against the model's mean output over the drive's readings (``convert``'s
             default for learned models), else against 0.5 (models made with prior 0.5).
-        mask: (c, c) cells that may take evidence (:func:`sonarcal.maps.support.information_mask`);
-            None: all.
-        temper: factor on every reading's evidence (readings of one wall are not independent).
-        no_echo: whether a no-echo reading adds evidence.
+        policy: the learned models' :class:`~sonarcal.models.support.FusionPolicy` (mask,
+            temper, no-echo rule); None: every cell at full weight (``convert --fusion plain``).
     """
 
     base_rate: bool = True
-    mask: NDArray[np.bool_] | None = None
-    temper: float = 1.0
-    no_echo: bool = True
+    policy: FusionPolicy | None = None
 
 
-def evidence_of(predictor: Predictor, ranges: FloatArray, fusing: Fusing) -> FloatArray:
-    """(n, c, c) log-odds evidence of readings (n,) as ``fusing`` says."""
-    p = predict(predictor, ranges)
+def evidence_of(predictor: Predictor, drive: Drive, grid: Grid, fusing: Fusing) -> FloatArray:
+    """(n, c, c) log-odds evidence of the drive's readings as ``fusing`` says (with the policy's
+    novelty weights on the sensor grid ``grid``, as ``convert`` weighs them)."""
+    p = predict(predictor, drive.ranges)
     base = p.mean(axis=0) if fusing.base_rate and p.shape[0] else None  # BaseRate's mean
-    lo = Evidence(predictor, base).of_probabilities(p)
-    if fusing.mask is not None:
-        lo *= fusing.mask
-    if fusing.temper != 1.0:
-        lo *= fusing.temper
-    if not fusing.no_echo:
-        lo[np.isposinf(ranges)] = 0.0
+    lo = Evidence(predictor, base, fusing.policy).of_probabilities(p, drive.ranges)
+    policy = fusing.policy
+    if policy is not None and policy.novelty_window > 0:
+        novelty = ReadingNovelty.for_sensor(grid, drive.cone_width, policy.novelty_window)
+        lo *= novelty.weights(drive.sensor_odom)[:, None, None]
     return lo
 
 
@@ -125,4 +125,4 @@ def map_score(
     drive: Drive, predictor: Predictor, grid: Grid, fusing: Fusing
 ) -> dict[str, float | int]:
     """Fuse the drive with ``predictor`` and score the map."""
-    return score(drive, fuse(drive, evidence_of(predictor, drive.ranges, fusing), grid))
+    return score(drive, fuse(drive, evidence_of(predictor, drive, grid, fusing), grid))

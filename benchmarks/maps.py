@@ -10,24 +10,30 @@ Models:
 
 - ``network``: the learned model, trained only on sense-and-drive calibration logs of random
   worlds (the demo's calibration: simulator defaults, seed 0), never on a test world; fused as
-  ``convert`` does by default (its evidence against its base rate over the drive's readings);
-- ``network-informed``: the same network fused with the information mask learned from its own
-  samples (:mod:`sonarcal.maps.support`), its bin width, a temper and the no-echo choice picked on
-  the calibration mapping drives (below);
+  ``convert`` fuses it by default: its evidence against its base rate over the drive's readings,
+  with the fusion policy ``train`` stored (:mod:`sonarcal.models.support`: the information mask,
+  the temper, no update on a no-echo reading);
+- ``network-plain``: the same network fused in every cell at full weight (``convert --fusion
+  plain``, the paper's independent-opinion fusion);
 - ``network-beam`` (the learned model the win fractions are for): a network trained the same way
   on a calibration whose first segment goes straight ahead half the time
-  (``drive.straight_first = 0.5``, chosen on the calibration drives), fused like
-  ``network-informed`` with its own mask and choices;
-- ``gaussian``: the fitted Gaussian baseline stored with the first network, fused as ``network``;
+  (``drive.straight_first = 0.5``), fused as ``network`` with its own stored policy;
+- ``tuned-cone``: the cone ``train`` fitted to ``network-beam``'s training labels
+  (:mod:`sonarcal.models.conefit`), what ``convert --compare tuned-cone`` fuses;
+- ``gaussian``: the fitted Gaussian baseline stored with ``network``, fused as ``network``;
 - ``cone``, ``range-sensor-layer``: :mod:`sonarcal.maps.classical` at their definitions;
-- ``tuned-cone``: the cone's parameters grid-searched (coordinate-wise, two sweeps) for the best
+- ``map-tuned-cone``: the cone's parameters grid-searched (coordinate-wise, two sweeps) for the best
   mean ``AUC − Brier`` on calibration mapping drives in random worlds (seeds of their own), never
-  on the test drives.
+  on the test drives: what a careful engineer with ground truth gets by hand.
+
+The calibration drives also check the stored policy: the fusion they would choose for
+``network-beam`` (bin width, temper, no-echo rule) is reported beside the one ``train`` stores.
 
 The suite's JSON key ``maps`` holds: ``runs`` (world, seed, odometry, and per model ``auc`` and
 ``brier``), ``learned_wins_auc`` / ``learned_wins_brier`` (the fraction of runs where the
-learned map beats every other model: higher AUC, lower Brier), ``median_auc`` and
-``median_brier`` per model, ``per_world`` medians, the tuned cone's parameters and the sizes.
+learned map beats every baseline: higher AUC, lower Brier), ``wins_by_learned_model``,
+``median_auc`` and ``median_brier`` per model, ``per_world`` medians, the cones' parameters and
+the sizes.
 """
 
 from __future__ import annotations
@@ -47,8 +53,8 @@ from sonarcal.demo import CALIBRATION_SEED, calibration_config, data_file
 from sonarcal.labels.extract import ExtractOptions, extract_samples
 from sonarcal.logs.simlog import write_simulation_log
 from sonarcal.maps.classical import ConeModel, RangeSensorLayerModel
-from sonarcal.maps.support import information_mask
 from sonarcal.models.modelfile import Predictor, TrainedModel
+from sonarcal.models.support import FusionPolicy, information_mask
 from sonarcal.models.training import train_model
 from sonarcal.sim.config import EXACT_ODOMETRY, SimConfig, default_config, with_overrides
 from sonarcal.sim.mapping import run_mapping_drive
@@ -64,7 +70,7 @@ WORLDS = {
 }
 ODOMETRY = ("exact", "default")
 LEARNED = "network-beam"
-LEARNED_MODELS = ("network", "network-informed", "network-beam")
+LEARNED_MODELS = ("network", "network-plain", "network-beam", "tuned-cone")
 CLASSICAL_FUSING = Fusing(base_rate=False)
 TUNING_SEED = 1000  # calibration mapping drives: their own seeds and random worlds
 TUNE_GRID: dict[str, tuple[Any, ...]] = {
@@ -154,23 +160,25 @@ def tune_cone(
     return best, trail
 
 
-TEMPERS = (1.0, 0.3, 0.1, 0.05, 0.03)
+TEMPERS = (1.0, 0.5, 0.3, 0.1)  # on top of the novelty weights
 BIN_WIDTHS = (0.05, 0.1, 0.25, 0.5)  # m: the information mask's range bins
 
 
 def tune_learned_fusion(
     model: TrainedModel, samples: Samples, drives: list[Drive]
 ) -> tuple[Fusing, list[dict[str, Any]]]:
-    """The informed fusion of the learned model: the information mask from its own training
-    samples; the mask's bin width, the temper and the no-echo choice by the best mean
-    ``AUC − Brier`` on the calibration mapping drives (as the tuned cone), never the test drives."""
+    """The fusion the calibration drives would choose for a learned model: the information mask
+    from its own training samples; the mask's bin width, the temper (on top of the novelty
+    weights) and the no-echo choice by the best mean ``AUC − Brier`` on the calibration mapping
+    drives (as the map-tuned cone), never the test drives."""
     trail: list[dict[str, Any]] = []
     best, best_value, best_width = Fusing(), -math.inf, BIN_WIDTHS[0]
     for width in BIN_WIDTHS:
         mask = information_mask(samples, bin_width=width)
         for no_echo in (True, False):
             for temper in TEMPERS:
-                fusing = Fusing(mask=mask, temper=temper, no_echo=no_echo)
+                policy = FusionPolicy(mask, temper=temper, no_echo=no_echo, bin_width=width)
+                fusing = Fusing(policy=policy)
                 scores = [map_score(d, model.network, model.grid, fusing) for d in drives]
                 value = _objective(scores)
                 trail.append(
@@ -183,21 +191,19 @@ def tune_learned_fusion(
 
 
 def _models(
-    model: TrainedModel,
-    tuned: ConeModel,
-    informed: Fusing,
-    beam: tuple[TrainedModel, Fusing],
+    model: TrainedModel, beam: TrainedModel, map_tuned: ConeModel
 ) -> dict[str, tuple[Predictor, Fusing]]:
     """Every model with how it is fused."""
     fov = default_config().sonar.field_of_view
     return {
-        "network": (model.network, Fusing()),
-        "network-informed": (model.network, informed),
-        "network-beam": (beam[0].network, beam[1]),
-        "gaussian": (model.baselines["gaussian"], Fusing()),
+        "network": (model.network, Fusing(policy=model.fusion)),
+        "network-plain": (model.network, Fusing()),
+        "network-beam": (beam.network, Fusing(policy=beam.fusion)),
+        "tuned-cone": (ConeModel(beam.grid, fov, **beam.meta["tuned_cone"]), CLASSICAL_FUSING),
+        "gaussian": (model.baselines["gaussian"], Fusing(policy=model.fusion)),
         "cone": (ConeModel(model.grid, fov), CLASSICAL_FUSING),
         "range-sensor-layer": (RangeSensorLayerModel(model.grid, fov), CLASSICAL_FUSING),
-        "tuned-cone": (tuned, CLASSICAL_FUSING),
+        "map-tuned-cone": (map_tuned, CLASSICAL_FUSING),
     }
 
 
@@ -249,17 +255,16 @@ def run(quick: bool = False, sizes: Sizes | None = None) -> dict[str, Any]:
     sizes = sizes or (QUICK if quick else Sizes())
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        model, samples = train_learned(sizes, Path(tmp))
+        model, _ = train_learned(sizes, Path(tmp))
         beam_model, beam_samples = train_learned(
             sizes, Path(tmp), straight_first=sizes.beam_calibration
         )
     trained = time.perf_counter()
     drives = calibration_drives(sizes)
-    tuned, trail = tune_cone(model, sizes, drives)
-    informed, learned_trail = tune_learned_fusion(model, samples, drives)
-    beam_fusing, beam_trail = tune_learned_fusion(beam_model, beam_samples, drives)
+    map_tuned, trail = tune_cone(model, sizes, drives)
+    beam_choice, beam_trail = tune_learned_fusion(beam_model, beam_samples, drives)
     tuning = time.perf_counter()
-    models = _models(model, tuned, informed, (beam_model, beam_fusing))
+    models = _models(model, beam_model, map_tuned)
     runs = []
     for world_name in sizes.worlds:
         world = load_world(WORLDS[world_name])
@@ -288,26 +293,26 @@ def run(quick: bool = False, sizes: Sizes | None = None) -> dict[str, Any]:
     return {
         "runs": runs,
         **summary,
-        "tuned_cone": tuned.to_json(),
+        "map_tuned_cone": map_tuned.to_json(),
+        "tuned_cone": beam_model.meta["tuned_cone"],
         "tuning_evaluations": len(trail),
         "beam_fusion": {
-            "bin_width": beam_trail[-1]["chosen_bin_width"],
-            "temper": beam_fusing.temper,
-            "no_echo": beam_fusing.no_echo,
-            "mask_cells": int(np.count_nonzero(np.asarray(beam_fusing.mask))),
-        },
-        "informed_fusion": {
-            "bin_width": learned_trail[-1]["chosen_bin_width"],
-            "temper": informed.temper,
-            "no_echo": informed.no_echo,
-            "mask_cells": int(np.count_nonzero(np.asarray(informed.mask))),
-            "trail": learned_trail[:-1],
+            "stored": _policy_json(Fusing(policy=beam_model.fusion)),
+            "calibration_choice": {
+                "chosen_bin_width": beam_trail[-1]["chosen_bin_width"],
+                **_policy_json(beam_choice),
+            },
+            "trail": beam_trail[:-1],
         },
         "sizes": asdict(sizes),
         "seconds": time.perf_counter() - start,
         "seconds_train": trained - start,
         "seconds_tune": tuning - trained,
     }
+
+
+def _policy_json(fusing: Fusing) -> dict[str, Any]:
+    return {} if fusing.policy is None else fusing.policy.to_json()
 
 
 def _print_table(summary: dict[str, Any]) -> None:

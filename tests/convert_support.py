@@ -17,6 +17,7 @@ from sonarcal.models.baselines import GaussianModel, GaussianParameters, Histogr
 from sonarcal.models.modelfile import Predictor, TrainedModel
 from sonarcal.models.network import RBFNetwork
 from sonarcal.models.rangestats import InputAxis
+from sonarcal.models.support import FusionPolicy
 
 S = 10**9
 T0 = 1_700_000_000 * S
@@ -56,7 +57,8 @@ def known_grid_model(
         "prior": PriorModel.for_grid(grid),
     }
     meta = {"seed": 0, "network": {"hyper_parameters": net.hyper_parameters(), "ridge": 0.0}}
-    return TrainedModel(grid, SENSOR, net, baselines, meta), float(centres[2])
+    everywhere = FusionPolicy(np.ones((cells, cells), bool), no_echo=True, novelty_window=0)
+    return TrainedModel(grid, SENSOR, net, baselines, meta, everywhere), float(centres[2])
 
 
 def write_log(

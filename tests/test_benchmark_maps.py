@@ -8,12 +8,13 @@ from benchmarks.maps import Sizes, run, summarise
 
 MODELS = {
     "network",
-    "network-informed",
+    "network-plain",
     "network-beam",
+    "tuned-cone",
     "gaussian",
     "cone",
     "range-sensor-layer",
-    "tuned-cone",
+    "map-tuned-cone",
 }
 
 
@@ -44,9 +45,17 @@ def test_a_tiny_benchmark_has_the_documented_structure() -> None:
     assert set(result["per_world"]) == {
         f"{w}/{o}" for w in sizes.worlds for o in ("exact", "default")
     }
-    assert result["tuned_cone"]["p_free"] in (0.3, 0.4, 0.45)
-    assert set(result["wins_by_learned_model"]) == {"network", "network-informed", "network-beam"}
-    assert result["informed_fusion"]["temper"] in (1.0, 0.3, 0.1, 0.05, 0.03)
+    assert result["map_tuned_cone"]["p_free"] in (0.3, 0.4, 0.45)
+    assert 0.0 < result["tuned_cone"]["p_free"] < 0.5 < result["tuned_cone"]["p_occ"] < 1.0
+    assert set(result["wins_by_learned_model"]) == {
+        "network",
+        "network-plain",
+        "network-beam",
+        "tuned-cone",
+    }
+    stored = result["beam_fusion"]["stored"]
+    assert (stored["temper"], stored["no_echo"], stored["bin_width"]) == (1.0, False, 0.1)
+    assert result["beam_fusion"]["calibration_choice"]["temper"] in (1.0, 0.5, 0.3, 0.1)
 
 
 def test_wins_need_every_other_model_beaten() -> None:

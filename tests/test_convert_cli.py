@@ -3,15 +3,19 @@
 from __future__ import annotations
 
 import json
+import math
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from sonarcal.core.npzfile import read_npz
 from sonarcal.models.modelfile import load_model, save_model
+from sonarcal.models.support import FusionPolicy
 from tests.conftest import assert_clean_error, run_sonarcal
-from tests.convert_support import known_grid_model, read_messages, write_log
+from tests.convert_support import grid_value, known_grid_model, read_messages, write_log
 
 
 @pytest.fixture(scope="module")
@@ -87,3 +91,61 @@ def test_clean_errors_and_no_partial_output(inputs: tuple[Path, Path], tmp_path:
     bad = run_sonarcal("convert", not_a_log, "--model", model, "-o", tmp_path / "h.mcap")
     assert_clean_error(bad)
     assert not (tmp_path / "h.mcap").exists()
+
+
+def test_the_fusion_policy_masks_tempers_and_can_be_turned_off(tmp_path: Path) -> None:
+    grid = np.full((4, 4), 0.5)
+    grid[1, 3], grid[2, 2] = 0.9, 0.2  # A and B of tests/test_convert_fusion.py
+    plain_model, reading = known_grid_model(grid)
+    mask = np.zeros((4, 4), bool)
+    mask[1, 3] = True  # only A may change the map
+    policy = FusionPolicy(mask, temper=0.5, no_echo=True, novelty_window=0)
+    save_model(tmp_path / "model.npz", replace(plain_model, fusion=policy), force=False)
+    log = write_log(
+        tmp_path / "in.mcap",
+        odometry=[(0.0, 0.0, 0.0, 0.0), (2.0, 0.0, 0.0, 0.0)],
+        readings=[(1.0, reading)],
+    )
+
+    def final_map(*flags: str) -> tuple[dict, Any]:
+        out = tmp_path / f"g{len(list(tmp_path.glob('g*.mcap')))}.mcap"
+        result = run_sonarcal(
+            "convert", log, "--model", tmp_path / "model.npz", "-o", out, "--json",
+            "--reading-prior", "0.5", *flags,
+        )  # fmt: skip
+        assert result.returncode == 0, result.stderr
+        return json.loads(result.stdout), read_messages(out)["/sonarcal/map"][-1][1]
+
+    def pct(lo: float) -> int:
+        return round(100.0 / (1.0 + math.exp(-lo)))
+
+    a, b = (0.25 + 0.375, -0.125), (0.25 + 0.125, 0.125)  # the cells in odom (mount 0.25 m)
+    summary, fused = final_map()
+    assert summary["fusion"] == {
+        "policy": "model", "temper": 0.5, "no_echo": True, "bin_width": 0.1,
+        "novelty_window": 0, "mask_cells": 1,
+    }  # fmt: skip
+    assert grid_value(fused, *a) == pct(0.5 * math.log(9.0))  # A, tempered
+    assert grid_value(fused, *b) == 50  # B is outside the mask
+    _, tempered = final_map("--temper", "0.25")
+    assert grid_value(tempered, *a) == pct(0.25 * math.log(9.0))
+    summary, plain = final_map("--fusion", "plain")
+    assert summary["fusion"] == {"policy": "plain"}
+    assert (grid_value(plain, *a), grid_value(plain, *b)) == (90, 20)
+    save_model(tmp_path / "old.npz", replace(plain_model, fusion=None), force=False)
+    result = run_sonarcal(
+        "convert", log, "--model", tmp_path / "old.npz", "-o", tmp_path / "o.mcap"
+    )
+    assert result.returncode == 0, result.stderr
+    assert "records no fusion policy" in result.stderr
+    bad = run_sonarcal(
+        "convert",
+        log,
+        "--model",
+        tmp_path / "model.npz",
+        "-o",
+        tmp_path / "x.mcap",
+        "--temper",
+        "0",
+    )
+    assert "--temper" in assert_clean_error(bad)

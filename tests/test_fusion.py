@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -17,6 +19,7 @@ from sonarcal.maps.fusion import (
 )
 from sonarcal.maps.keyframemap import KeyframeMap
 from sonarcal.maps.localmap import LocalMap
+from sonarcal.maps.novelty import ReadingNovelty
 
 SENSOR = Grid(4, 0.25)
 
@@ -223,3 +226,18 @@ def test_keyframe_map_bilinear_resampling_of_a_half_cell_shift_averages_neighbou
     local.move(np.array([0.125, 0.0, 0.0]))
     np.testing.assert_allclose(local.logodds[:, :7], np.tile(np.arange(7.0) + 0.5, (8, 1)))
     np.testing.assert_allclose(local.logodds[:, 7], 7.0 * 0.5)  # half from outside (unknown, 0)
+
+
+def test_novelty_weighs_a_stationary_sensor_harmonically_and_a_moving_one_fully() -> None:
+    novelty = ReadingNovelty(distance=0.25, angle=math.radians(15.0), window=100)
+    still = np.zeros((4, 3))
+    np.testing.assert_allclose(novelty.weights(still), [1.0, 1 / 2, 1 / 3, 1 / 4])
+    np.testing.assert_allclose(novelty.weights(still[:2]), [1 / 5, 1 / 6])  # streams on
+    moving = np.column_stack([1.0 + 0.3 * np.arange(1, 5), np.zeros(4), np.zeros(4)])
+    np.testing.assert_allclose(novelty.weights(moving), 1.0)  # a cell apart every time
+    turned = np.array([[1.3, 0.0, math.radians(20.0)]])  # the first move's place, another view
+    np.testing.assert_allclose(novelty.weights(turned), 1.0)
+    short = ReadingNovelty(distance=0.25, angle=math.radians(15.0), window=2)
+    np.testing.assert_allclose(short.weights(np.zeros((5, 3))), [1, 1 / 2, 1 / 3, 1 / 3, 1 / 3])
+    with pytest.raises(ValueError, match="window"):
+        ReadingNovelty(0.25, 0.1, 0)

@@ -221,3 +221,26 @@ def test_load_refuses_wrong_kind_newer_version_missing_arrays_and_pickles(
     with pytest.raises(InputError, match="not a readable"):
         sonarcal.load_model(tmp_path / "junk.npz")
     assert zipfile.is_zipfile(good)
+
+
+def test_the_model_file_keeps_the_fusion_policy_and_older_files_have_none(
+    tmp_path: Path, model: TrainedModel
+) -> None:
+    assert model.fusion is not None
+    path = tmp_path / "model.npz"
+    save_model(path, model, force=False)
+    back = sonarcal.load_model(path)
+    assert back.fusion is not None
+    np.testing.assert_array_equal(back.fusion.mask, model.fusion.mask)
+    assert (back.fusion.temper, back.fusion.no_echo, back.fusion.bin_width) == (1.0, False, 0.1)
+    assert back.fusion.novelty_window == 100
+    assert back.meta["fusion"]["mask_cells"] == int(model.fusion.mask.sum()) > 0
+    _rewrite(path, tmp_path / "old.npz", drop="fusion_mask")  # as sonarcal wrote before the mask
+    assert sonarcal.load_model(tmp_path / "old.npz").fusion is None
+    with np.load(path) as archive:
+        arrays = {name: archive[name] for name in archive.files if name != "meta"}
+        meta = json.loads(str(archive["meta"]))
+    arrays["fusion_mask"] = arrays["fusion_mask"][:3]
+    write_npz(tmp_path / "bad.npz", arrays, meta, force=False)
+    with pytest.raises(InputError, match="fusion_mask"):
+        sonarcal.load_model(tmp_path / "bad.npz")

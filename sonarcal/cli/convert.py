@@ -34,6 +34,11 @@ class CompareChoice(StrEnum):
     tuned_cone = "tuned-cone"
 
 
+class FusionChoice(StrEnum):
+    model = "model"
+    plain = "plain"
+
+
 class PriorChoice(StrEnum):
     readings = "readings"
     half = "0.5"
@@ -103,6 +108,25 @@ def convert_command(
             "these readings, or 0.5 (docs/convert.md).",
         ),
     ] = PriorChoice.readings,
+    fusion: Annotated[
+        FusionChoice,
+        typer.Option(
+            "--fusion",
+            help="How the learned models' evidence enters the maps: as the model file says "
+            "(only cells a reading informs, each reading weighed by how new its view is, "
+            "no-echo readings skipped) or plain (every cell, every reading in full) "
+            "(docs/maps.md).",
+        ),
+    ] = FusionChoice.model,
+    temper: Annotated[
+        float | None,
+        typer.Option(
+            "--temper",
+            min=0.0,
+            max=1.0,
+            help="Factor on each reading's evidence, in (0, 1] (default: the model file's).",
+        ),
+    ] = None,
     max_is_no_echo: Annotated[
         bool, typer.Option("--max-is-no-echo", help="Readings equal to max_range mean no echo.")
     ] = False,
@@ -135,6 +159,8 @@ def convert_command(
         max_is_no_echo=max_is_no_echo,
         strict=strict,
         reading_prior="0.5" if reading_prior is PriorChoice.half else "readings",
+        fusion="plain" if fusion is FusionChoice.plain else "model",
+        temper=temper,
         max_gap_s=max_gap,
     )
     model = load_model(model_path)

@@ -9,6 +9,7 @@ split); ``meta`` JSON.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,8 @@ from .npzfile import read_npz, write_npz
 
 FORMAT_VERSION = 1
 UNKNOWN, FREE, HIT = -1, 0, 1
+DEFAULT_FIELD_OF_VIEW = math.radians(30.0)
+"""rad: a sensor's cone width when its Range messages did not record ``field_of_view``."""
 
 
 @dataclass(frozen=True)
@@ -32,6 +35,10 @@ class SensorLimits:
     min_range: float
     max_range: float
     field_of_view: float = float("nan")
+
+    def cone_width(self) -> float:
+        """rad: the recorded ``field_of_view``, else :data:`DEFAULT_FIELD_OF_VIEW`."""
+        return self.field_of_view if np.isfinite(self.field_of_view) else DEFAULT_FIELD_OF_VIEW
 
     def to_json(self) -> dict[str, float | None]:
         fov = None if np.isnan(self.field_of_view) else self.field_of_view

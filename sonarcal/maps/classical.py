@@ -25,8 +25,9 @@ less than a centre lookup.
   reading updates nothing; ``inflate_cone = 1`` updates the whole box around the cone (where
   γ = 0 gives 0.5, i.e. nothing). The layer's extra step of writing cost 233 into the echo's
   cell (outside the probabilistic model) is left out.
-- ``tuned-cone``: a :class:`ConeModel` whose parameters are grid-searched on calibration drives
-  (``benchmarks/maps.py``), never on test drives.
+- ``tuned-cone``: a :class:`ConeModel` with the parameters ``train`` fitted to the sense-and-drive
+  labels (:mod:`sonarcal.models.conefit`, the model file's ``meta.tuned_cone``); the map
+  benchmark also grid-searches them on calibration drives (``map-tuned-cone``).
 """
 
 from __future__ import annotations
@@ -42,8 +43,6 @@ from ..core.grid import Grid
 
 FloatArray = NDArray[np.float64]
 CLASSICAL = ("cone", "range-sensor-layer", "tuned-cone")
-DEFAULT_FIELD_OF_VIEW = math.radians(30.0)
-"""rad: used when the model's sensor limits do not record the Range's ``field_of_view``."""
 _CLIP = 1e-6
 _CHUNK = 128  # readings evaluated at a time (n × cells² × samples² floats)
 
@@ -188,6 +187,6 @@ def classical_model(
         return RangeSensorLayerModel(grid, field_of_view)
     if name == "tuned-cone":
         if tuned is None:
-            raise ValueError("the tuned cone needs its parameters (from a grid search)")
+            raise ValueError("the tuned cone needs its parameters (from train or a grid search)")
         return ConeModel(grid, field_of_view, **tuned)
     raise ValueError(f"unknown classical model {name!r}; known: {', '.join(CLASSICAL)}")

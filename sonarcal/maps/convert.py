@@ -12,13 +12,14 @@ default ``reading_prior = "readings"`` a first pass over the inputs measures eac
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core import se2
 from ..core.npzfile import write_npz
 from ..core.outputs import atomic_output, check_output
 from ..core.progress import ProgressFn, no_progress
@@ -40,7 +41,8 @@ from ..logs.topics import (
 )
 from ..models.modelfile import TrainedModel
 from ..models.network import RBFNetwork
-from .classical import CLASSICAL, DEFAULT_FIELD_OF_VIEW, classical_model
+from ..models.support import FusionPolicy
+from .classical import CLASSICAL, classical_model
 from .evidence import BaseRate, Evidence
 from .fusion import OdomMap
 from .gridswriter import (
@@ -48,6 +50,7 @@ from .gridswriter import (
     GridsWriter,
 )
 from .mapfusion import Adaptation, MapFusion
+from .novelty import ReadingNovelty
 from .run import ConvertOptions, ConvertRun
 from .summary import adapted_model, grids_metadata, map_arrays, maps_meta, run_summary
 
@@ -192,7 +195,10 @@ class _LogConversion:
     ) -> None:
         run, grid = self.run, self.run.model.grid
         mounts = self.stream.mounts()[sensor]
-        compare = [(odom, ev(ranges)) for ev, odom in run.compare.values()]
+        weights = None
+        if run.novelty is not None:
+            weights = run.novelty.weights(se2.compose(poses, mounts))
+        compare = [(odom, _weighted(ev, ranges, weights)) for ev, odom in run.compare.values()]
         if run.adaptation is None:
             probabilities = run.network.predictor.predict(ranges)
             batch = run.fusion.fuse(
@@ -201,12 +207,19 @@ class _LogConversion:
                 poses,
                 mounts,
                 probabilities=probabilities,
-                evidence=run.network.of_probabilities(probabilities),
+                evidence=run.network.of_probabilities(probabilities, ranges),
                 compare=compare,
+                weights=weights,
             )
         else:
             batch = run.fusion.fuse(
-                time_ns, ranges, poses, mounts, adaptation=run.adaptation, compare=compare
+                time_ns,
+                ranges,
+                poses,
+                mounts,
+                adaptation=run.adaptation,
+                compare=compare,
+                weights=weights,
             )
         run.converted += time_ns.size
         odom_frame, body = self._frames()
@@ -253,6 +266,14 @@ class _LogConversion:
         run.last_time_ns = int(time_ns[-1])
 
 
+def _weighted(evidence: Evidence, ranges: FloatArray, weights: FloatArray | None) -> FloatArray:
+    """A compared model's evidence (k, c, c), novelty-weighted when it is fused by the policy."""
+    lo = evidence(ranges)
+    if weights is None or evidence.policy is None:
+        return lo
+    return lo * weights[:, None, None]
+
+
 def _base_rates(
     paths: list[Path], model: TrainedModel, options: ConvertOptions, progress: ProgressFn
 ) -> dict[str, FloatArray | None]:
@@ -278,21 +299,37 @@ def _base_rates(
     return {name: rate.mean() for name, rate in rates.items()}
 
 
+def fusion_policy(model: TrainedModel, options: ConvertOptions) -> FusionPolicy | None:
+    """How the learned models are fused: the model file's policy (``--temper`` overriding its
+    temper) with ``fusion = "model"``, every cell at full weight with ``"plain"`` or a model file
+    that has no policy (made before sonarcal recorded one)."""
+    policy = model.fusion if options.fusion == "model" else None
+    if policy is not None and options.temper is not None:
+        policy = replace(policy, temper=options.temper)
+    return policy
+
+
 def _start(
     model: TrainedModel,
     options: ConvertOptions,
     writer: LogWriter,
     bases: dict[str, FloatArray | None],
 ) -> ConvertRun:
-    def evidence(name: str, predictor: Any = None) -> Evidence:
+    policy = fusion_policy(model, options)
+
+    def evidence(name: str, predictor: Any = None, *, fused: bool = True) -> Evidence:
         if name in CLASSICAL:  # made with prior 0.5: plain log-odds (sonarcal.maps.classical)
             tuned = model.meta.get("tuned_cone")
             if name == "tuned-cone" and tuned is None:
-                raise InputError("--compare tuned-cone: the model file holds no tuned cone")
-            fov = model.sensor.field_of_view
-            fov = fov if np.isfinite(fov) else DEFAULT_FIELD_OF_VIEW
-            return Evidence(classical_model(name, model.grid, fov, tuned=tuned), None)
-        return Evidence(predictor or model.models()[name], bases.get(name))
+                raise InputError(
+                    "--compare tuned-cone: the model file holds no tuned cone "
+                    "(train it again with this sonarcal)"
+                )
+            cone = classical_model(name, model.grid, model.sensor.cone_width(), tuned=tuned)
+            return Evidence(cone, None)
+        return Evidence(
+            predictor or model.models()[name], bases.get(name), policy if fused else None
+        )
 
     adaptation = None
     network = evidence("network")
@@ -300,10 +337,11 @@ def _start(
         copy = _copy_network(model.network)
         adaptation = Adaptation(
             copy,
-            evidence("network", copy),
+            evidence("network", copy, fused=False),
             options.adapt_settings(),
             sensor_grid=model.grid,
             local_cells=options.map_cells,
+            map_evidence=evidence("network", copy),
         )
     res = model.grid.resolution
     compare = {
@@ -316,7 +354,14 @@ def _start(
         max_odom_cells=options.max_map_cells,
         map_period_ns=round(options.map_period_s * 1e9),
     )
-    return ConvertRun(model, options, GridsWriter(writer), fusion, network, compare, adaptation)
+    novelty = None
+    if policy is not None and policy.novelty_window > 0:
+        novelty = ReadingNovelty.for_sensor(
+            model.grid, model.sensor.cone_width(), policy.novelty_window
+        )
+    return ConvertRun(
+        model, options, GridsWriter(writer), fusion, network, compare, adaptation, novelty
+    )
 
 
 def convert_logs(

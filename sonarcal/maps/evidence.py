@@ -10,6 +10,10 @@ sensor grid is ``P(c) = E_s[P(c | s)]`` over the readings the robot takes: :clas
 accumulates the model's mean output over the readings being converted, and :class:`Evidence`
 subtracts its log-odds (``reading_prior = "readings"``, the default of ``convert``); ``"0.5"``
 adds plain ``logit P(c | s)``. docs/convert.md gives the measured difference.
+
+A learned model's :class:`~sonarcal.models.support.FusionPolicy` then keeps that evidence to the
+cells where the reading carries information, tempers it, and drops a no-echo reading's
+(docs/maps.md measures each step).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..models.modelfile import Predictor
+from ..models.support import FusionPolicy
 from .fusion import logodds
 
 FloatArray = NDArray[np.float64]
@@ -54,19 +59,28 @@ class Evidence:
     Args:
         predictor: the sensor model.
         base: (cells, cells) the base rate to subtract, or None for 0.5 (nothing subtracted).
+        policy: the cells, temper and no-echo rule it is fused with; None: every cell, fully.
     """
 
-    def __init__(self, predictor: Predictor, base: FloatArray | None) -> None:
+    def __init__(
+        self, predictor: Predictor, base: FloatArray | None, policy: FusionPolicy | None = None
+    ) -> None:
         self.predictor = predictor
         self.base_logodds = None if base is None else logodds(base)
+        self.policy = policy
+        self.weights = None if policy is None else policy.weights()
 
     def __call__(self, ranges: FloatArray) -> FloatArray:
         """(n, cells, cells) log-odds evidence of readings (n,) metres."""
-        return self.of_probabilities(self.predictor.predict(ranges))
+        return self.of_probabilities(self.predictor.predict(ranges), ranges)
 
-    def of_probabilities(self, probabilities: FloatArray) -> FloatArray:
-        """Evidence of sensor grids (..., cells, cells) of this model."""
+    def of_probabilities(self, probabilities: FloatArray, ranges: FloatArray) -> FloatArray:
+        """Evidence of this model's sensor grids (n, cells, cells) for readings (n,) metres."""
         lo = logodds(probabilities)
         if self.base_logodds is not None:
             lo -= self.base_logodds
+        if self.policy is not None and self.weights is not None:
+            lo *= self.weights
+            if not self.policy.no_echo:
+                lo[np.isposinf(ranges)] = 0.0
         return lo

@@ -105,8 +105,10 @@ def sight_lines(grid: Grid) -> NDArray[np.intp]:
 class Adaptation:
     """A network adapted in place while it converts (give it a copy of the trained one).
 
-    ``evidence`` must wrap ``network`` (its base rate stays the one it was made with). Guards
-    against a reading confirming itself or its near-copies:
+    ``evidence`` (for its own keyframe map, every cell at full weight) and ``map_evidence`` (what
+    the maps get: the same with the model's fusion policy) must wrap ``network`` (their base
+    rate stays the one they were made with). Guards against a reading confirming itself or its
+    near-copies:
 
     - targets come from a local map of its own, fused from *keyframes* only (readings at least
       ``min_travel`` / ``min_turn`` apart), sampled before the keyframe itself is added;
@@ -125,9 +127,11 @@ class Adaptation:
         *,
         sensor_grid: Grid,
         local_cells: int,
+        map_evidence: Evidence | None = None,
     ) -> None:
         self.network = network
         self.evidence = evidence
+        self.map_evidence = evidence if map_evidence is None else map_evidence
         self.settings = settings
         self.sensor_grid = sensor_grid
         self.lines = sight_lines(sensor_grid)
@@ -277,6 +281,7 @@ class MapFusion:
         evidence: FloatArray | None = None,
         adaptation: Adaptation | None = None,
         compare: list[tuple[OdomMap, FloatArray]] | None = None,
+        weights: FloatArray | None = None,
     ) -> FusedBatch:
         """Fuse k readings in order.
 
@@ -287,6 +292,8 @@ class MapFusion:
                 (without adaptation).
             adaptation: converts and adapts reading by reading instead.
             compare: further odom maps, each with its model's evidence (k, c, c).
+            weights: (k,) factors on the network's evidence in the maps (novelty weights;
+                :mod:`sonarcal.maps.novelty`); the adaptation's own keyframe map is unweighted.
         """
         k = time_ns.shape[0]
         c = self.sensor_grid.cells
@@ -300,8 +307,12 @@ class MapFusion:
         if adaptation is not None:  # each reading converted by the network as adapted so far
             for i in range(k):
                 sensor[i] = adaptation.convert(float(ranges[i]))
-                readings[i] = adaptation.evidence.of_probabilities(sensor[i])
-                adaptation.observe(poses[i], mounts[i], float(ranges[i]), sensor[i], readings[i])
+                one, reading = sensor[i][None], ranges[i : i + 1]
+                own = adaptation.evidence.of_probabilities(one, reading)[0]
+                adaptation.observe(poses[i], mounts[i], float(ranges[i]), sensor[i], own)
+                readings[i] = adaptation.map_evidence.of_probabilities(one, reading)[0]
+        if weights is not None:
+            readings = readings * weights[:, None, None]
         local_values, snapshots = [], []
         for start in range(0, k, FUSE_BLOCK):
             part = slice(start, start + FUSE_BLOCK)

@@ -7,7 +7,7 @@ Its own module so that :mod:`sonarcal.maps.convert`, which fills a run, and
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 from ..errors import InputError
 from ..logs.stream import StreamTotals
@@ -19,9 +19,12 @@ from .evidence import READING_PRIORS, Evidence, ReadingPrior
 from .fusion import OdomMap
 from .gridswriter import GridsWriter
 from .mapfusion import Adaptation, AdaptSettings, MapFusion
+from .novelty import ReadingNovelty
 from .truthstream import TruthStream
 
 COMPARABLE = ("gaussian", "histogram", "prior", *CLASSICAL)
+Fusion = Literal["model", "plain"]
+FUSIONS: tuple[Fusion, ...] = ("model", "plain")
 
 
 @dataclass(frozen=True)
@@ -42,6 +45,8 @@ class ConvertOptions:
     max_is_no_echo: bool = False
     strict: bool = False
     reading_prior: ReadingPrior = "readings"
+    fusion: Fusion = "model"
+    temper: float | None = None
     max_gap_s: float = 1.0
     map_period_s: float = 1.0
     tf_period_s: float = 0.2
@@ -55,6 +60,10 @@ class ConvertOptions:
                 raise InputError(f"--compare takes {', '.join(COMPARABLE)}; got {name!r}")
         if self.reading_prior not in READING_PRIORS:
             raise InputError(f"--reading-prior takes {' or '.join(READING_PRIORS)}")
+        if self.fusion not in FUSIONS:
+            raise InputError(f"--fusion takes {' or '.join(FUSIONS)}, got {self.fusion!r}")
+        if self.temper is not None and not 0.0 < self.temper <= 1.0:
+            raise InputError(f"--temper must be in (0, 1], got {self.temper}")
         for key in ("max_gap_s", "map_period_s", "tf_period_s"):
             if not getattr(self, key) > 0:
                 raise InputError(f"{key} must be positive, got {getattr(self, key)}")
@@ -89,6 +98,7 @@ class ConvertRun:
     network: Evidence
     compare: dict[str, tuple[Evidence, OdomMap]]
     adaptation: Adaptation | None
+    novelty: ReadingNovelty | None
     truth: TruthStream = field(default_factory=TruthStream)
     tree: StaticTree = field(default_factory=StaticTree)
     totals: StreamTotals = field(default_factory=StreamTotals)

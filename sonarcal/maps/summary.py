@@ -70,6 +70,11 @@ def run_summary(run: ConvertRun, output: Path) -> tuple[dict[str, Any], list[str
     totals, odom = run.totals, run.fusion.odom
     warnings = totals.warnings("every complete reading was converted")
     warnings += totals.frame_warnings()
+    if run.options.fusion == "model" and run.model.fusion is None:
+        warnings.append(
+            "the model file records no fusion policy (made before sonarcal learned one): "
+            "its evidence was fused in every cell at full weight; retrain it for better maps"
+        )
     limits = {v[:2] for v in totals.limits.values()}
     model_limits = (run.model.sensor.min_range, run.model.sensor.max_range)
     if any(not np.allclose(lim, model_limits, rtol=1e-6) for lim in limits):  # float32 fields
@@ -94,6 +99,7 @@ def run_summary(run: ConvertRun, output: Path) -> tuple[dict[str, Any], list[str
         "messages": dict(sorted(run.grids.counts.items())),
         "maps_written": run.grids.counts.get(MAP_TOPIC, 0),
         "reading_prior": run.options.reading_prior,
+        "fusion": _fusion_summary(run),
         "odom_map": {
             "frame": run.frames[0],
             "width": int(odom.logodds.shape[1]),
@@ -108,6 +114,14 @@ def run_summary(run: ConvertRun, output: Path) -> tuple[dict[str, Any], list[str
         "damage": totals.damage_summary(),
     }
     return summary, warnings
+
+
+def _fusion_summary(run: ConvertRun) -> dict[str, Any]:
+    """How the learned models were fused (:func:`sonarcal.maps.convert.fusion_policy`)."""
+    policy = run.network.policy
+    if policy is None:
+        return {"policy": "plain"}
+    return {"policy": "model", **policy.to_json()}
 
 
 def grids_metadata(

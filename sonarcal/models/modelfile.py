@@ -3,10 +3,13 @@
 Arrays (float64): ``network_centres`` (H,) m, ``network_widths`` (H,) m, ``network_weights``
 (H, cells, cells); ``gaussian_parameters`` (6,) in
 :class:`~sonarcal.models.baselines.GaussianParameters` order; ``histogram_edges`` (B + 1,) m and
-``histogram_probabilities`` (B + 2, cells, cells) (the finite bins, then ``-inf``, then ``+inf``).
+``histogram_probabilities`` (B + 2, cells, cells) (the finite bins, then ``-inf``, then ``+inf``);
+``fusion_mask`` (cells, cells) int8, the :class:`~sonarcal.models.support.FusionPolicy`'s mask
+(its other fields in ``meta.fusion``; a file without them is fused everywhere, as before).
 ``meta`` (JSON): ``kind = "model"``, ``format_version``, ``sonarcal_version``, ``grid``, ``sensor``,
 ``input_axis``, ``network`` (hyper-parameters and what training chose), ``training_curve``,
-``scores``, ``baselines``, ``seed``, ``samples_sha256`` and counts. Loading never unpickles.
+``scores``, ``baselines``, ``fusion``, ``tuned_cone`` (:mod:`sonarcal.models.conefit`), ``seed``,
+``samples_sha256`` and counts. Loading never unpickles.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from ..errors import InputError
 from .baselines import GaussianModel, HistogramModel, PriorModel
 from .network import RBFNetwork
 from .rangestats import InputAxis
+from .support import FusionPolicy
 
 FloatArray = NDArray[np.float64]
 
@@ -59,6 +63,8 @@ class TrainedModel:
         network: the fitted :class:`~sonarcal.models.network.RBFNetwork`.
         baselines: ``{"gaussian": …, "histogram": …, "prior": …}`` fitted baselines.
         meta: what the model file's ``meta`` holds (hyper-parameters, curve, scores, …).
+        fusion: how its sensor grids enter a map; None (files of sonarcal before the mask):
+            every cell, at full weight.
     """
 
     grid: Grid
@@ -66,6 +72,7 @@ class TrainedModel:
     network: RBFNetwork
     baselines: dict[str, Predictor]
     meta: dict[str, Any] = field(default_factory=dict)
+    fusion: FusionPolicy | None = None
 
     def predict(self, ranges: NDArray[np.floating]) -> FloatArray:
         """The network's ``P(cell occupied | s)``: (n, cells, cells) float64 for ranges (n,) m."""
@@ -94,7 +101,9 @@ def model_arrays(model: TrainedModel) -> dict[str, np.ndarray]:
     histogram = model.baselines["histogram"]
     assert isinstance(gaussian, GaussianModel)
     assert isinstance(histogram, HistogramModel)
+    fusion = {} if model.fusion is None else {"fusion_mask": model.fusion.mask.astype(np.int8)}
     return {
+        **fusion,
         "network_centres": net.centres_.astype(np.float64),
         "network_widths": net.widths_.astype(np.float64),
         "network_weights": net.weights_.astype(np.float64),
@@ -115,6 +124,8 @@ def save_model(path: Path, model: TrainedModel, *, force: bool) -> None:
         "sensor": model.sensor.to_json(),
         "input_axis": model.network.axis_.to_json(),
     }
+    if model.fusion is not None:
+        meta["fusion"] = model.fusion.to_json()
     write_npz(Path(path), model_arrays(model), _json_safe(meta), force=force)
 
 
@@ -147,6 +158,7 @@ def load_model(path: Path | str) -> TrainedModel:
         histogram = HistogramModel.from_parameters(
             a["histogram_edges"], a["histogram_probabilities"], grid, sensor
         )
+        fusion = _fusion(arrays, meta, grid)
     except InputError as err:
         raise InputError(f"{path}: {err}") from err
     except (KeyError, TypeError, ValueError, AttributeError) as err:
@@ -156,4 +168,21 @@ def load_model(path: Path | str) -> TrainedModel:
         "histogram": histogram,
         "prior": PriorModel.for_grid(grid),
     }
-    return TrainedModel(grid, sensor, network, baselines, meta)
+    return TrainedModel(grid, sensor, network, baselines, meta, fusion)
+
+
+def _fusion(arrays: dict[str, np.ndarray], meta: dict[str, Any], grid: Grid) -> FusionPolicy | None:
+    """The file's fusion policy, or None when it has none (an older file)."""
+    if "fusion_mask" not in arrays:
+        return None
+    mask = arrays["fusion_mask"]
+    if mask.shape != (grid.cells, grid.cells) or mask.dtype.kind not in "iub":
+        raise ValueError(f"fusion_mask has shape {mask.shape}, dtype {mask.dtype}")
+    settings = meta["fusion"]
+    return FusionPolicy(
+        mask != 0,
+        temper=float(settings["temper"]),
+        no_echo=bool(settings["no_echo"]),
+        bin_width=float(settings["bin_width"]),
+        novelty_window=int(settings.get("novelty_window", 0)),
+    )

@@ -19,11 +19,13 @@ from ..core.progress import ProgressFn, no_progress
 from ..core.samples import Samples, SensorLimits
 from ..errors import InputError
 from .baselines import GaussianModel, HistogramModel, PriorModel
+from .conefit import fit_cone
 from .metrics import ScoreAccumulator
 from .modelfile import Predictor, TrainedModel
 from .network import Optimizer, RBFNetwork, time_split
 from .rangestats import stats_from_labels
 from .rbf import DEFAULT_LEARNING_RATE
+from .support import FusionPolicy
 
 RANGE_BINS = 5
 _CHUNK = 4096
@@ -103,6 +105,9 @@ def train_model(
         "prior": PriorModel().fit_stats(stats, samples.grid, samples.sensor),
     }
     model = TrainedModel(samples.grid, samples.sensor, network, baselines)
+    fusion = FusionPolicy.learned(train)
+    cone = fit_cone(train)
+    cone_fit = cone.pop("fit")
     history = network.history_
     finite_losses = [v for v in history["validation_loss"] if np.isfinite(v)]
     validation = evaluate_model(model, val)["models"] if val.n_labels else None
@@ -134,9 +139,14 @@ def train_model(
                 "n_bins": int(histogram.edges_.shape[0] - 1),
             },
             "prior": {"probability": 0.5},
+            "tuned-cone": {
+                "rule": "fitted to the training labels (sonarcal.models.conefit)",
+                **cone_fit,
+            },
         },
+        "tuned_cone": cone,
     }
-    return TrainedModel(samples.grid, samples.sensor, network, baselines, meta)
+    return TrainedModel(samples.grid, samples.sensor, network, baselines, meta, fusion)
 
 
 def evaluate_model(model: TrainedModel, samples: Samples) -> dict[str, Any]:

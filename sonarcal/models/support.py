@@ -12,14 +12,24 @@ between the range bin of ``s`` and the cell's label,
 with ``n_b(c)`` the labels of cell ``c`` among readings in range bin ``b``, ``p̂_b`` and ``π̂`` the
 occupied frequencies per bin and overall, each smoothed with the Krichevsky–Trofimov estimator
 ``(k + ½) / (n + 1)``. The smoothing charges every bin with few labels, so ``I(c) > 0`` only where
-the data show a dependence beyond what chance gives; the mask is ``I(c) > 0``. Bins: ``bin_width``
+the data show a dependence beyond what chance gives; the mask is ``I(c) > 0`` (above a floor of
+rounding). Bins: ``bin_width``
 over ``[min_range, max_range]`` plus one for ``+inf`` and one for ``-inf``. No hand-set cone: on
 the simulator's sonar the mask comes out as a narrow beam ahead of the sensor, out to where the
 labels thin out (with 8 000 episodes about 1.75 m at 0.25 m bins, 1 m at 0.1 m bins: finer bins
 charge the dependence more; docs/maps.md measures which maps better).
+
+:class:`FusionPolicy` is how ``train`` records, and ``convert`` applies, a learned model's
+evidence in a map: only the mask's cells; each reading weighed by how new its view is (readings of
+one wall from one place are not independent: :mod:`sonarcal.maps.novelty`), times a temper; a
+no-echo reading counting or not. Its defaults are what the map benchmark's calibration mapping
+drives chose (never its test drives; docs/maps.md).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -58,6 +68,62 @@ def penalised_information(samples: Samples, *, bin_width: float = 0.25) -> Float
     return np.asarray(gain / np.maximum(total, 1.0))
 
 
+INFORMATION_FLOOR = 1e-9
+"""nats: ``I(c)`` above this counts as positive. A cell whose labels all fall in one range bin has
+``I(c) = 0`` exactly, which rounding (another CPU's ``log``) could lift to +1e-17."""
+
+
 def information_mask(samples: Samples, *, bin_width: float = 0.25) -> NDArray[np.bool_]:
     """(cells, cells) True where the reading carries information about the cell (``I(c) > 0``)."""
-    return np.asarray(penalised_information(samples, bin_width=bin_width) > 0.0)
+    information = penalised_information(samples, bin_width=bin_width)
+    return np.asarray(information > INFORMATION_FLOOR)
+
+
+MASK_BIN_WIDTH = 0.1
+"""m: the mask's range bins (the calibration drives' choice of 0.05, 0.1, 0.25, 0.5 m)."""
+NOVELTY_WINDOW = 100
+"""Earlier readings a reading's view is compared with (10 s at 10 Hz; 0: no novelty weights)."""
+
+
+@dataclass(frozen=True)
+class FusionPolicy:
+    """How a learned model's sensor grids enter a map.
+
+    Attributes:
+        mask: (cells, cells) True where a reading may change the map (:func:`information_mask`).
+        temper: factor on each reading's evidence, in (0, 1].
+        no_echo: whether a no-echo reading (``+inf``) adds evidence.
+        bin_width: m, the range bins the mask was learned with.
+        novelty_window: readings a reading is compared with for its novelty weight; 0: none.
+    """
+
+    mask: NDArray[np.bool_]
+    temper: float = 1.0
+    no_echo: bool = False
+    bin_width: float = MASK_BIN_WIDTH
+    novelty_window: int = NOVELTY_WINDOW
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.temper <= 1.0:
+            raise ValueError(f"the temper must be in (0, 1], got {self.temper}")
+        if self.novelty_window < 0:
+            raise ValueError(f"the novelty window must be >= 0, got {self.novelty_window}")
+
+    @classmethod
+    def learned(cls, samples: Samples) -> FusionPolicy:
+        """The default policy with its mask learned from ``samples``."""
+        return cls(information_mask(samples, bin_width=MASK_BIN_WIDTH))
+
+    def weights(self) -> FloatArray:
+        """(cells, cells) the factor on each cell's evidence: ``temper`` in the mask, else 0."""
+        return np.where(self.mask, self.temper, 0.0)
+
+    def to_json(self) -> dict[str, Any]:
+        """What the model file's meta records (the mask is an array of its own)."""
+        return {
+            "temper": self.temper,
+            "no_echo": self.no_echo,
+            "bin_width": self.bin_width,
+            "novelty_window": self.novelty_window,
+            "mask_cells": int(np.count_nonzero(self.mask)),
+        }
