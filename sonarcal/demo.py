@@ -1,15 +1,20 @@
 """``sonarcal demo``: the whole workflow on a simulated robot, into one folder, in about a minute.
 
 1. simulate a calibration log: sense-and-drive in random worlds (the simulator's defaults, a new
-   world every 100 episodes, seed 0), so that the model's expectation runs over environments;
-2. simulate a test drive in the embedded world ``sonarcal/data/demo_world.toml``, which the
-   calibration never saw: another seed, driving on after each collision (``test_drive.toml``),
-   with exact odometry, so that the fused map shows the sensor model rather than metres of drift
-   (docs/convert.md measures both);
-3. extract samples from both, train the network (and the baselines) on the calibration samples,
-   evaluate everything on the test drive's samples;
-4. convert the test drive into fused occupancy grids (with the Gaussian baseline's for comparison),
-   and draw the paper's figure 4, the calibration on the test drive and the fused map.
+   world every 100 episodes, seed 0), so that the model's expectation runs over environments,
+   except that half the first segments go straight along the sonar's boresight
+   (``drive.straight_first = 0.5``: more labels in the beam; docs/maps.md measures the maps);
+2. simulate two drives in the embedded world ``sonarcal/data/demo_world.toml``, which the
+   calibration never saw, with exact odometry, so that the fused map shows the sensor model rather
+   than metres of drift (docs/convert.md measures both): a sense-and-drive test drive, driving on
+   after each collision (``test_drive.toml``), whose labels score the models, and a mapping drive
+   (``simulate --mapping``) as a robot maps a room;
+3. extract samples from the calibration and the test drive, train the network (and the
+   baselines, and the fitted cone) on the calibration samples, evaluate everything on the test
+   drive's samples;
+4. convert the mapping drive into fused occupancy grids with the network and, for comparison,
+   every other sensor model (:data:`MAP_MODELS`), scored on the ground truth; draw the paper's
+   figure 4, the calibration on the test drive and the fused map.
 
 Odometry is logged at :data:`ODOM_RATE_HZ` (2 Hz) rather than 10 Hz: the simulator logs a sample at
 every turn, stop and contact anyway, so the labels are the same and the logs five times smaller.
@@ -44,17 +49,21 @@ from .sim.config import EXACT_ODOMETRY, SimConfig, default_config, load_config, 
 ODOM_RATE_HZ = 2.0
 CALIBRATION_SEED = 0
 TEST_SEED = 1
+STRAIGHT_FIRST = 0.5
+MAP_MODELS = ("gaussian", "cone", "range-sensor-layer", "tuned-cone")
+"""What the mapping drive is also fused with: the fitted baseline and the classical models."""
 FILES = {
     "calibration.mcap": "calibration log: sense-and-drive in random worlds",
     "calibration.npz": "samples extracted from the calibration log",
     "model.npz": "the trained network with its gaussian, histogram and prior baselines",
     "test_drive.mcap": "test drive in the demo world (continuous, exact odometry, another seed)",
     "test_drive.npz": "samples extracted from the test drive",
+    "mapping_drive.mcap": "a mapping drive in the demo world (continuous, 10 Hz, exact odometry)",
     "evaluation.json": "scores of every model on the test drive's samples",
-    "grids.mcap": "the test drive converted: sensor grids, local and fused maps",
+    "grids.mcap": "the mapping drive converted: sensor grids, local and fused maps",
     "fig4.png": "the learned model as the paper's figure 4, the Gaussian beneath",
     "reliability.png": "calibration and Brier per range bin on the test drive",
-    "map.png": "the fused map of the test drive beside the ground truth",
+    "map.png": "the fused map of the mapping drive beside the ground truth",
 }
 
 
@@ -64,6 +73,7 @@ class DemoOptions:
 
     calibration_episodes: int = 8000
     test_episodes: int = 1000
+    mapping_seconds: float = 120.0
     hidden: int = 20
 
 
@@ -86,8 +96,12 @@ def data_file(name: str) -> Path:
 
 
 def calibration_config() -> SimConfig:
-    """The calibration run: the simulator's defaults (random worlds), odometry at 2 Hz."""
-    return with_overrides(default_config(), **{"drive.odom_rate_hz": ODOM_RATE_HZ})
+    """The calibration run: the simulator's defaults (random worlds) with half the first segments
+    along the boresight (:data:`STRAIGHT_FIRST`), odometry at 2 Hz."""
+    return with_overrides(
+        default_config(),
+        **{"drive.odom_rate_hz": ODOM_RATE_HZ, "drive.straight_first": STRAIGHT_FIRST},
+    )
 
 
 def test_drive_config() -> SimConfig:
@@ -95,6 +109,15 @@ def test_drive_config() -> SimConfig:
     return with_overrides(
         load_config(data_file("test_drive.toml")),
         **{"drive.odom_rate_hz": ODOM_RATE_HZ, "world.file": str(data_file("demo_world.toml"))},
+        **EXACT_ODOMETRY,
+    )
+
+
+def mapping_drive_config(seconds: float) -> SimConfig:
+    """The mapping drive: ``seconds`` of wandering in the demo world, exact odometry."""
+    return with_overrides(
+        default_config(),
+        **{"mapping.duration": seconds, "world.file": str(data_file("demo_world.toml"))},
         **EXACT_ODOMETRY,
     )
 
@@ -151,13 +174,14 @@ def _part(progress: ProgressFn, low: float, high: float) -> ProgressFn:
 def _weights(options: DemoOptions) -> dict[str, float]:
     """Expected seconds of each stage (measured on the 2-core development machine)."""
     cal, test = options.calibration_episodes, options.test_episodes
+    readings = 10.0 * options.mapping_seconds
     return {
         "simulate calibration": 1.2e-3 * cal,
-        "simulate test drive": 1.9e-3 * test,
+        "simulate test drives": 1.9e-3 * test + 1.0e-3 * readings,
         "extract": 1.9e-3 * (cal + test),
         "train": 1.5,
         "evaluate": 0.5,
-        "convert": 3.5e-3 * test,
+        "convert": 4.0e-3 * readings,
         "plot": 4.0,
     }
 
@@ -195,14 +219,22 @@ class _Workflow:
             progress=p,
         )
 
-    def simulate_test_drive(self, p: ProgressFn) -> None:
+    def simulate_test_drives(self, p: ProgressFn) -> None:
         write_simulation_log(
             self.path["test_drive.mcap"],
             test_drive_config(),
             episodes=self.options.test_episodes,
             seed=TEST_SEED,
             force=self.force,
-            progress=p,
+            progress=_part(p, 0.0, 0.5),
+        )
+        write_simulation_log(
+            self.path["mapping_drive.mcap"],
+            mapping_drive_config(self.options.mapping_seconds),
+            episodes=0,
+            seed=TEST_SEED,
+            force=self.force,
+            progress=_part(p, 0.5, 1.0),
         )
 
     def extract(self, p: ProgressFn) -> tuple[Samples, Samples]:
@@ -246,10 +278,10 @@ class _Workflow:
 
     def convert(self, model: TrainedModel, p: ProgressFn) -> dict[str, Any]:
         result = convert_logs(
-            [self.path["test_drive.mcap"]],
+            [self.path["mapping_drive.mcap"]],
             model,
             self.path["grids.mcap"],
-            ConvertOptions(compare=("gaussian",)),
+            ConvertOptions(compare=MAP_MODELS),
             force=self.force,
             progress=p,
         )
@@ -290,7 +322,7 @@ def run_demo(
     run = _Workflow(outdir, options, force=force)
     stages = _Stages(_weights(options), progress)
     stages.run("simulate calibration", "simulating the calibration log", run.simulate_calibration)
-    stages.run("simulate test drive", "simulating the test drive", run.simulate_test_drive)
+    stages.run("simulate test drives", "simulating the test drives", run.simulate_test_drives)
     calibration, test = stages.run("extract", "extracting samples", run.extract)
     model: TrainedModel = stages.run(
         "train", "training the network", lambda p: run.train(calibration, p)
@@ -299,7 +331,7 @@ def run_demo(
         "evaluate", "evaluating on the test drive", lambda p: run.evaluate(model, test)
     )
     converted: dict[str, Any] = stages.run(
-        "convert", "converting the test drive", lambda p: run.convert(model, p)
+        "convert", "converting the mapping drive", lambda p: run.convert(model, p)
     )
     stages.run("plot", "drawing the figures", run.plot)
     return DemoResult(

@@ -28,6 +28,9 @@ def demo_command(
     test_episodes: Annotated[
         int, typer.Option(min=50, help="Episodes of the test drive (the demo world).")
     ] = DemoOptions.test_episodes,
+    mapping_seconds: Annotated[
+        float, typer.Option(min=10.0, help="Length of the mapping drive (the demo world), s.")
+    ] = DemoOptions.mapping_seconds,
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite the outputs of an earlier demo in OUTDIR.")
     ] = False,
@@ -37,7 +40,9 @@ def demo_command(
 ) -> None:
     """Run the whole workflow on a simulated robot: calibration log, test drive, samples, model,
     evaluation, fused grids and figures (about a minute)."""
-    options = DemoOptions(calibration_episodes=episodes, test_episodes=test_episodes)
+    options = DemoOptions(
+        calibration_episodes=episodes, test_episodes=test_episodes, mapping_seconds=mapping_seconds
+    )
     start = time.perf_counter()
     with progress_bar("sonarcal demo", enabled=not json_output) as progress:
         result = run_demo(outdir, options, force=force, progress=progress)
@@ -95,18 +100,53 @@ def findings(result: DemoResult) -> list[str]:
             f"with range ({shown}) and the cells in front of the sensor are {front} against the "
             "prior 0.5."
         )
-    truth = (result.convert.get("ground_truth") or {}).get("models") or {}
-    if {"network", "gaussian"} <= set(truth):
-        net, gauss = truth["network"], truth["gaussian"]
-        out.append(
-            f"Fused into a map of the test drive and compared with the ground truth, the "
-            f"network's map scores AUC {net['auc']:.3f}, Brier {net['brier']:.3f} against the "
-            f"Gaussian's {gauss['auc']:.3f}, {gauss['brier']:.3f} (occupied cells called occupied "
-            f"{net['occupied_called_occupied']:.0%} against "
-            f"{gauss['occupied_called_occupied']:.0%}, free cells called free "
-            f"{net['free_called_free']:.0%} against {gauss['free_called_free']:.0%})."
-        )
+    out.extend(map_findings((result.convert.get("ground_truth") or {}).get("models") or {}))
     return out
+
+
+def map_findings(maps: dict[str, dict[str, Any]]) -> list[str]:
+    """The mapping drive's maps against the ground truth: "better than every other model" only
+    when the network's map has the highest AUC and the lowest Brier of all of them."""
+    others = {name: s for name, s in maps.items() if name != "network"}
+    if "network" not in maps or not others:
+        return []
+    net = maps["network"]
+    best_auc = max(others, key=lambda n: others[n]["auc"])
+    best_brier = min(others, key=lambda n: others[n]["brier"])
+    figures = (
+        f"AUC {net['auc']:.3f} and Brier {net['brier']:.3f}; the best of the others: "
+        f"{best_auc} AUC {others[best_auc]['auc']:.3f}, {best_brier} Brier "
+        f"{others[best_brier]['brier']:.3f}"
+    )
+    wins_auc = net["auc"] > others[best_auc]["auc"]
+    wins_brier = net["brier"] < others[best_brier]["brier"]
+    if wins_auc and wins_brier:
+        verdict = "is better than every other model's in AUC and in Brier"
+    elif wins_auc or wins_brier:
+        verdict = f"is the best in {'AUC' if wins_auc else 'Brier'} only"
+    else:
+        verdict = "is not better than every other model's"
+    return [f"On the mapping drive's ground truth, the network's map {verdict}: {figures}."]
+
+
+def _map_table(maps: dict[str, dict[str, Any]]) -> Table:
+    """The mapping drive's fused map per model, scored on the ground truth."""
+    table = Table(
+        title="maps of the mapping drive against the ground truth (AUC: higher is better)",
+        title_justify="left",
+    )
+    table.add_column("model", style="bold")
+    for heading in ("AUC", "Brier", "occupied called occupied", "free called free"):
+        table.add_column(heading, justify="right")
+    for name, s in maps.items():
+        table.add_row(
+            name,
+            f"{s['auc']:.3f}",
+            f"{s['brier']:.4f}",
+            f"{s['occupied_called_occupied']:.0%}",
+            f"{s['free_called_free']:.0%}",
+        )
+    return table
 
 
 def _print(result: DemoResult, seconds: float) -> None:
@@ -122,6 +162,9 @@ def _print(result: DemoResult, seconds: float) -> None:
     for name, scores in report["models"].items():
         table.add_row(name, *(f"{scores[key]:.4f}" for key, _ in _METRICS))
     stdout.print(table)
+    maps = (result.convert.get("ground_truth") or {}).get("models") or {}
+    if maps:
+        stdout.print(_map_table(maps))
     for sentence in findings(result):
         stdout.print(sentence, markup=False)
     files = Table(title=f"made in {result.outdir}/ in {seconds:.0f} s", title_justify="left")
