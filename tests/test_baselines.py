@@ -10,6 +10,7 @@ import pytest
 from sonarcal import Grid, InputError
 from sonarcal.core.samples import Samples, SensorLimits
 from sonarcal.models.baselines import (
+    BaseRateModel,
     GaussianModel,
     GaussianParameters,
     HistogramModel,
@@ -18,6 +19,7 @@ from sonarcal.models.baselines import (
     nelder_mead,
     normal_sf,
 )
+from sonarcal.models.synthetic import ConeArcModel, synthetic_samples
 
 SENSOR = SensorLimits(0.2, 3.0, 0.5)
 PARAMS = GaussianParameters(
@@ -96,18 +98,36 @@ def _draw(n: int, model: GaussianParameters, grid: Grid, seed: int) -> Samples:
     )
 
 
-def test_gaussian_fit_recovers_its_own_parameters() -> None:
+def test_gaussian_model_with_a_per_cell_prior_is_bayes_rule() -> None:
     grid = Grid(8, 0.25)
-    samples = _draw(6000, PARAMS, grid, seed=0)
+    prior = np.linspace(0.02, 0.9, 64).reshape(8, 8)
+    out = gaussian_probability(np.array([0.9, np.inf]), grid, SENSOR, PARAMS, prior)
+    half = gaussian_probability(np.array([0.9, np.inf]), grid, SENSOR, PARAMS)
+    ratio = half / (1.0 - half)  # L, from the prior-0.5 model
+    np.testing.assert_allclose(out, ratio * prior / (ratio * prior + 1.0 - prior), rtol=1e-9)
+    row, col, _ = grid.cell_index(np.array([[-0.6, 0.1]]))
+    assert out[0, row[0], col[0]] == pytest.approx(prior[row[0], col[0]])  # behind: the prior
+
+
+def test_gaussian_fit_is_a_cone_with_the_base_rate_outside() -> None:
+    """Mostly free cells off the beam (as sense-and-drive labels them) must not widen the beam."""
+    grid = Grid(16, 0.25)
+    truth = ConeArcModel(beam=0.25, p_background=0.03, p_free=0.02, p_peak=0.8)
+    samples = synthetic_samples(6000, rng=np.random.default_rng(0), grid=grid, model=truth)
     model = GaussianModel().fit(samples)
-    fitted = model.params_
-    assert fitted.sigma0 == pytest.approx(PARAMS.sigma0, rel=0.25)
-    assert fitted.beam == pytest.approx(PARAMS.beam, rel=0.15)
-    assert fitted.detection == pytest.approx(PARAMS.detection, abs=0.1)
-    assert fitted.p_no_echo == pytest.approx(PARAMS.p_no_echo, abs=0.015)
-    probe = np.array([0.4, 0.8, 1.2, 1.6, np.inf, -np.inf])
-    truth = gaussian_probability(probe, grid, SENSOR, PARAMS)
-    assert np.abs(model.predict(probe) - truth).max() < 0.06
+    base = BaseRateModel().fit(samples).probabilities_
+    assert 0.1 < model.params_.beam < 0.5  # rad; prior 0.5 off the beam made it 2π, a ring
+    np.testing.assert_array_equal(model.prior_, base)
+    centres = grid.cell_centres()
+    alpha = np.abs(np.arctan2(centres[..., 1], centres[..., 0]))
+    out = model.predict(np.array([1.5]))[0]
+    outside = alpha > 8 * model.params_.beam
+    np.testing.assert_allclose(out[outside], base[outside], atol=1e-6)
+    assert base[outside].max() < 0.15  # near 0 off the beam
+    row, col, _ = grid.cell_index(np.array([[1.55, 0.05], [0.6, 0.05]]))
+    echo, front = (out[r, c] for r, c in zip(row, col, strict=True))
+    assert echo > base[row[0], col[0]] + 0.2  # the arc at the reading, well above the base rate
+    assert front < base[row[1], col[1]]  # free space in front of it
 
 
 def test_nelder_mead_finds_the_rosenbrock_minimum() -> None:
@@ -144,11 +164,25 @@ def test_histogram_bins_and_frequencies_by_hand() -> None:
     np.testing.assert_array_equal(out[3], 0.5)  # no -inf readings were seen
 
 
+def test_base_rate_is_each_cells_label_frequency_by_hand() -> None:
+    model = BaseRateModel().fit(_histogram_samples())
+    # cell (0, 0): 4 + 20 + 0 hits in 44 labels; (1, 1): 4 in 4; (0, 1), (1, 0) never labelled
+    expected = np.array([[(24 + 0.5) / (44 + 1), 0.5], [0.5, (4 + 0.5) / (4 + 1)]])
+    out = model.predict(np.array([0.3, 2.0, np.inf, -np.inf]))
+    assert out.shape == (4, 2, 2)
+    for grid in out:
+        np.testing.assert_allclose(grid, expected)
+    back = BaseRateModel.from_parameters(model.probabilities_, Grid(2, 0.5))
+    np.testing.assert_array_equal(back.predict(np.array([1.0]))[0], expected)
+    with pytest.raises(InputError, match="base-rate"):
+        BaseRateModel.from_parameters(np.full((3, 3), 0.5), Grid(2, 0.5))
+
+
 def test_prior_and_unfitted_models() -> None:
     samples = _histogram_samples()
     prior = PriorModel().fit(samples)
     np.testing.assert_array_equal(prior.predict(np.array([1.0, np.inf])), np.full((2, 2, 2), 0.5))
-    for model in (GaussianModel(), HistogramModel(), PriorModel()):
+    for model in (GaussianModel(), HistogramModel(), BaseRateModel(), PriorModel()):
         with pytest.raises(InputError, match="not fitted"):
             model.predict(np.array([1.0]))
 

@@ -59,8 +59,8 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> World:
     assert config.drive.after_collision == "reverse"
     write_simulation_log(folder / "train.mcap", config, episodes=1500, seed=31)
     samples = extract_samples([folder / "train.mcap"], ExtractOptions()).samples
-    correct = train_model(samples)
-    miscalibrated = train_model(_read_long(samples, 1.5))
+    correct = train_model(samples, test_fraction=0.0)  # convert, not evaluate, is tested here
+    miscalibrated = train_model(_read_long(samples, 1.5), test_fraction=0.0)
     write_simulation_log(folder / "held.mcap", config, episodes=600, seed=32)
     held_out = extract_samples([folder / "held.mcap"], ExtractOptions()).samples
     exact = with_overrides(config, **EXACT_ODOMETRY)
@@ -170,9 +170,11 @@ def test_the_npz_holds_the_final_maps(
     assert arrays["local_logodds"].shape == (64, 64)
 
 
-def test_the_network_matches_the_truth_better_than_the_gaussian(
+def test_the_network_map_matches_the_truth(
     converted: tuple[ConvertResult, dict[str, list[tuple[int, Any]]]],
 ) -> None:
+    """Not better than the Gaussian's: the cone refitted with the base rate outside its beam
+    (issue 14) fuses into the better map here (Brier 0.142 against the network's 0.162)."""
     result, _ = converted
     truth = result.summary["ground_truth"]
     assert truth["odometry_drift"]["max_position_m"] < 1e-6  # exact odometry: the map lines up
@@ -180,8 +182,7 @@ def test_the_network_matches_the_truth_better_than_the_gaussian(
     assert network["cells"] == gaussian["cells"] > 500
     assert network["occupied_cells"] > 100
     assert 0.0 < network["observed"] <= 1.0
-    assert network["brier"] < gaussian["brier"] - 0.02
-    assert network["free_called_free"] > gaussian["free_called_free"]
+    assert network["brier"] < 0.2
     assert network["occupied_called_occupied"] > 0.5
     assert network["auc"] > 0.5
 

@@ -114,11 +114,13 @@ def test_model_hyper_parameters_and_scores(
     assert info["kind"] == "model"
     assert info["hyper_parameters"]["hidden"] == 20
     assert info["training_data"]["samples"] == 500
-    assert info["training_data"]["training_samples"] == 400
-    scores = info["scores"]["validation"]
+    assert info["training_data"]["training_samples"] == 320
+    assert info["training_data"]["test_samples"] == 100
+    scores = info["scores"]["test"]
     assert scores["network"]["brier"] < scores["prior"]["brier"] == 0.25
     text = invoke("info", files["model"]).stdout
     assert "20 hidden units, fast optimiser" in text
+    assert "test scores" in text
     assert text.index("network") < text.index("prior")
 
 

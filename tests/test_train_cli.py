@@ -14,7 +14,7 @@ from sonarcal.core.samples import Samples, save_samples
 from sonarcal.models.synthetic import synthetic_samples
 from tests.conftest import assert_clean_error, run_sonarcal
 
-MODELS = ["network", "gaussian", "histogram", "prior"]
+MODELS = ["network", "gaussian", "histogram", "base_rate", "prior"]
 
 
 @pytest.fixture(scope="module")
@@ -42,9 +42,12 @@ def test_train_writes_a_model_and_prints_a_summary(files: dict[str, Path]) -> No
     out = files["train_stdout"].read_text()
     for expected in (
         "best validation loss",
-        "3,200 / 800",
+        "2,560 / 640 / 800",
         "fast, 20 hidden units",
-        "validation network",
+        "the test part, held out from every fit and choice",
+        "test network",
+        "test base_rate",
+        "in beam: Brier 0.",
     ):
         assert expected in out
     model = load_model(files["model"])
@@ -74,8 +77,9 @@ def test_train_json_and_refusing_an_existing_output(files: dict[str, Path], tmp_
     summary = json.loads(result.stdout)
     assert summary["optimizer"] == "delta"
     assert summary["steps"] <= 2
-    assert set(summary["validation"]) == set(MODELS)
-    assert summary["n_train"] + summary["n_validation"] == summary["n_samples"] == 4000
+    assert set(summary["validation"]) == set(summary["test"]) == set(MODELS)
+    assert summary["n_train"] + summary["n_validation"] + summary["n_test"] == 4000
+    assert summary["n_samples"] == 4000
     assert load_model(target).meta["network"]["hyper_parameters"]["optimizer"] == "delta"
 
 
@@ -87,7 +91,12 @@ def test_evaluate_prints_the_table(files: dict[str, Path]) -> None:
         assert any(line.split("│")[1:2] and line.split("│")[1].strip() == name for line in lines), (
             name
         )
-    for title in ("Brier per range bin", "log-loss per range bin", "ECE per range bin"):
+    for title in (
+        "in the beam (cells in the sensor's field of view)",
+        "Brier per range bin",
+        "log-loss per range bin",
+        "ECE per range bin",
+    ):
         assert title in result.stdout
     assert "no echo" in result.stdout
     assert "too close" in result.stdout
@@ -100,7 +109,9 @@ def test_evaluate_json_has_exactly_the_spec_keys(files: dict[str, Path]) -> None
     assert set(report) == {"n_samples", "n_labels", "models", "per_range_bin"}
     assert list(report["models"]) == MODELS
     for scores in report["models"].values():
-        assert set(scores) == {"brier", "log_loss", "ece"}
+        assert set(scores) == {"brier", "log_loss", "ece", "in_beam"}
+        assert set(scores["in_beam"]) == {"brier", "log_loss", "ece", "n_labels"}
+        assert 0 < scores["in_beam"]["n_labels"] < report["n_labels"]
     assert report["n_samples"] == 1000
     assert report["models"]["prior"]["brier"] == pytest.approx(0.25)
     assert report["models"]["network"]["brier"] < report["models"]["prior"]["brier"]
@@ -140,5 +151,8 @@ def test_clean_errors(files: dict[str, Path], tmp_path: Path) -> None:
         run_sonarcal("train", files["train"], "-o", tmp_path / "h.npz", "--hidden", "2")
     )
     assert not (tmp_path / "h.npz").exists()
+    assert "--test-fraction" in assert_clean_error(
+        run_sonarcal("train", files["train"], "-o", tmp_path / "t.npz", "--test-fraction", "1")
+    )
     usage = run_sonarcal("train", files["train"], "-o", tmp_path / "x.npz", "--optimizer", "adam")
     assert usage.returncode == 2

@@ -14,7 +14,14 @@ import sonarcal
 from sonarcal import Grid, InputError
 from sonarcal.core.npzfile import write_npz
 from sonarcal.core.samples import Samples, SensorLimits, save_samples
-from sonarcal.models.baselines import HistogramModel, PriorModel
+from sonarcal.models.baselines import (
+    BaseRateModel,
+    GaussianModel,
+    HistogramModel,
+    PriorModel,
+    gaussian_probability,
+)
+from sonarcal.models.fieldofview import in_beam_cells
 from sonarcal.models.modelfile import TrainedModel, save_model
 from sonarcal.models.network import RBFNetwork, time_split
 from sonarcal.models.rangestats import InputAxis
@@ -23,7 +30,7 @@ from sonarcal.models.training import evaluate_model, range_bin_index, train_mode
 from tests.conftest import assert_same_bytes
 
 SPEC_KEYS = {"n_samples", "n_labels", "models"}
-MODELS = {"network", "gaussian", "histogram", "prior"}
+MODELS = {"network", "gaussian", "histogram", "base_rate", "prior"}
 METRICS = {"brier", "log_loss", "ece"}
 
 
@@ -46,7 +53,7 @@ def test_model_file_round_trip(tmp_path: Path, model: TrainedModel) -> None:
     back = sonarcal.load_model(path)
     ranges = np.array([0.25, 1.0, 2.2, 3.0, np.inf, -np.inf])
     np.testing.assert_array_equal(back.predict(ranges), model.predict(ranges))
-    for name in ("gaussian", "histogram", "prior"):
+    for name in ("gaussian", "histogram", "base_rate", "prior"):
         np.testing.assert_array_equal(
             back.baselines[name].predict(ranges), model.baselines[name].predict(ranges)
         )
@@ -54,12 +61,12 @@ def test_model_file_round_trip(tmp_path: Path, model: TrainedModel) -> None:
     assert back.sensor == model.sensor
     meta = back.meta
     assert meta["kind"] == "model"
-    assert meta["format_version"] == 1
+    assert meta["format_version"] == 2
     assert meta["samples_sha256"] == "ab" * 32
     assert meta["seed"] == 0
     assert meta["network"]["hyper_parameters"]["hidden"] == 20
     assert meta["input_axis"]["pos_inf_position"] == pytest.approx(3.0 + 2.8 / 17)
-    assert set(meta["scores"]["validation"]) == MODELS
+    assert set(meta["scores"]["validation"]) == set(meta["scores"]["test"]) == MODELS
     curve = meta["training_curve"]
     assert len(curve["step"]) == len(curve["validation_loss"]) >= 2
     assert "seconds" not in curve  # wall time would break byte-identical files
@@ -77,27 +84,50 @@ def test_same_seed_gives_a_byte_identical_model_file(tmp_path: Path, samples: Sa
         assert_same_bytes(paths[0], paths[1])
 
 
-def test_validation_scores_are_those_of_the_validation_split(
+def test_scores_are_those_of_the_validation_and_the_held_out_test_split(
     samples: Samples, model: TrainedModel
 ) -> None:
-    _, validation = time_split(samples, 0.2)
+    fitted, test = time_split(samples, 0.2)
+    train, validation = time_split(fitted, 0.2)
     assert model.meta["scores"]["validation"] == evaluate_model(model, validation)["models"]
-    assert model.meta["network"]["n_validation"] == len(validation) == 1600
+    assert model.meta["scores"]["test"] == evaluate_model(model, test)["models"]
+    assert model.meta["network"]["n_validation"] == len(validation) == 1280
+    assert model.meta["n_test"] == len(test) == 1600
+    assert model.meta["network"]["n_train"] == len(train) == 5120
+    # every baseline saw the training part only: the base rate is its label frequency
+    hits = (train.labels == 1).sum(axis=0)
+    labelled = (train.labels >= 0).sum(axis=0)
+    np.testing.assert_allclose(
+        model.baselines["base_rate"].predict(np.array([1.0]))[0], (hits + 0.5) / (labelled + 1)
+    )
 
 
-def test_network_beats_gaussian_beats_prior_on_held_out_samples(model: TrainedModel) -> None:
+def test_without_a_test_part_the_network_sees_what_it_did_before(samples: Samples) -> None:
+    small = samples.select(slice(0, 2000))
+    model = train_model(small, test_fraction=0.0, epochs=3)
+    assert model.meta["scores"]["test"] is None
+    assert model.meta["network"]["n_train"] == 1600
+    with pytest.raises(InputError, match="test-fraction"):
+        train_model(small, test_fraction=1.0)
+
+
+def test_held_out_scores_in_and_off_the_beam(model: TrainedModel) -> None:
+    """On a cone-shaped truth the fitted cone is hard to beat; every model beats 0.5 in the beam."""
     held_out = synthetic_samples(4000, rng=np.random.default_rng(99), grid=GRID)
     report = evaluate_model(model, held_out)
     brier = {name: report["models"][name]["brier"] for name in MODELS}
-    assert brier["network"] < brier["gaussian"] < brier["prior"] == pytest.approx(0.25)
+    beam = {name: report["models"][name]["in_beam"]["brier"] for name in MODELS}
+    assert brier["gaussian"] < brier["base_rate"] < brier["prior"] == pytest.approx(0.25)
     assert brier["network"] < brier["histogram"]
+    assert beam["gaussian"] < beam["network"] < beam["base_rate"] < beam["prior"]
 
 
 def test_evaluate_report_keys(model: TrainedModel, samples: Samples) -> None:
     report = evaluate_model(model, samples.select(slice(0, 500)))
     assert set(report) == SPEC_KEYS | {"per_range_bin"}
     assert set(report["models"]) == MODELS
-    assert all(set(m) == METRICS for m in report["models"].values())
+    assert all(set(m) == METRICS | {"in_beam"} for m in report["models"].values())
+    assert all(set(m["in_beam"]) == METRICS | {"n_labels"} for m in report["models"].values())
     bins = report["per_range_bin"]
     assert [b["range"] for b in bins[-2:]] == ["too close", "no echo"]
     assert sum(b["n_samples"] for b in bins) == 500
@@ -149,6 +179,61 @@ def test_evaluate_by_hand_on_a_tiny_input() -> None:
     assert bins["too close"]["models"]["network"] is None  # no labels there
 
 
+def test_in_beam_scores_count_the_cells_in_the_field_of_view_by_hand() -> None:
+    # 4 × 4 cells of 0.5 m; a 1 rad field of view holds only the centres (0.75, ±0.25), at 18.4°
+    grid, sensor = Grid(4, 0.5), SensorLimits(0.2, 3.0, 1.0)
+    np.testing.assert_array_equal(np.argwhere(in_beam_cells(grid, sensor)), [[1, 3], [2, 3]])
+    labels = np.full((3, 4, 4), -1, dtype=np.int8)
+    labels[0, 1, 3], labels[0, 2, 3], labels[0, 2, 2] = 1, 0, 0  # two in the beam, one not
+    labels[1, 2, 3], labels[1, 0, 0] = 1, 0
+    labels[2, 3, 3] = 1  # at 45°: outside
+    samples = Samples(
+        np.array([1.0, 2.0, np.inf], dtype=np.float32), labels, np.arange(3.0), grid, sensor
+    )
+    base = np.full((4, 4), 0.2)
+    axis = InputAxis(sensor.min_range, sensor.max_range, 4)
+    network = RBFNetwork.from_parameters(
+        axis, grid, axis.centres(), np.full(4, axis.spacing / 2), np.zeros((4, 4, 4)), hidden=4
+    )
+    model = TrainedModel(
+        grid, sensor, network, {"base_rate": BaseRateModel.from_parameters(base, grid)}
+    )
+    report = evaluate_model(model, samples)
+    beam = report["models"]["base_rate"]["in_beam"]
+    assert beam["n_labels"] == 3 == report["models"]["network"]["in_beam"]["n_labels"]
+    assert beam["brier"] == pytest.approx((0.8**2 + 0.2**2 + 0.8**2) / 3)
+    assert report["models"]["base_rate"]["brier"] == pytest.approx((3 * 0.8**2 + 3 * 0.2**2) / 6)
+    unknown = Samples(samples.ranges, labels, samples.stamps, grid, SensorLimits(0.2, 3.0))
+    assert evaluate_model(model, unknown)["models"]["network"]["in_beam"]["n_labels"] == 0
+
+
+def test_a_format_1_model_file_loads_without_a_base_rate(
+    tmp_path: Path, model: TrainedModel, samples: Samples
+) -> None:
+    """Files from before the base rate: no base_rate model, the Gaussian keeps its prior 0.5."""
+    current = tmp_path / "model.npz"
+    save_model(current, model, force=False)
+    old = tmp_path / "old.npz"
+    _rewrite(current, old, drop="base_rate_probabilities", meta_update={"format_version": 1})
+    back = sonarcal.load_model(old)
+    assert "base_rate" not in back.models()
+    gaussian = model.baselines["gaussian"]
+    assert isinstance(gaussian, GaussianModel)
+    ranges = np.array([0.5, 1.5, np.inf])
+    np.testing.assert_array_equal(
+        back.baselines["gaussian"].predict(ranges),
+        gaussian_probability(ranges, GRID, model.sensor, gaussian.params_),
+    )
+    report = evaluate_model(back, samples.select(slice(0, 200)))
+    assert set(report["models"]) == MODELS - {"base_rate"}
+    save_model(tmp_path / "again.npz", back, force=False)  # e.g. convert --adapt --save-model
+    assert sonarcal.load_model(tmp_path / "again.npz").meta["format_version"] == 1
+    broken = tmp_path / "broken.npz"
+    _rewrite(current, broken, drop="base_rate_probabilities")
+    with pytest.raises(InputError, match="base_rate_probabilities"):
+        sonarcal.load_model(broken)
+
+
 def test_range_bins() -> None:
     sensor = SensorLimits(0.2, 3.0, 0.5)
     got = range_bin_index(np.array([0.2, 0.75, 0.77, 3.0, 5.0, np.inf, -np.inf]), sensor)
@@ -196,7 +281,7 @@ def test_load_refuses_wrong_kind_newer_version_missing_arrays_and_pickles(
     save_samples(tmp_path / "samples.npz", samples.select(slice(0, 10)), meta={}, force=False)
     with pytest.raises(InputError, match="not a sonarcal model file"):
         sonarcal.load_model(tmp_path / "samples.npz")
-    _rewrite(good, tmp_path / "newer.npz", meta_update={"format_version": 2})
+    _rewrite(good, tmp_path / "newer.npz", meta_update={"format_version": 3})
     with pytest.raises(InputError, match="newer"):
         sonarcal.load_model(tmp_path / "newer.npz")
     _rewrite(good, tmp_path / "missing.npz", drop="network_weights")

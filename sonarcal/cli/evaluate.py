@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -29,7 +30,8 @@ def evaluate_command(
         bool, typer.Option("--json", help="Print the scores as one JSON object.")
     ] = False,
 ) -> None:
-    """Score the network and the gaussian, histogram and prior baselines, overall and per range."""
+    """Score the network and the gaussian, histogram, base-rate and prior baselines, overall, in
+    the beam (the sensor's field of view) and per range bin."""
     model = load_model(model_path)
     samples = load_samples(samples_path)
     limits = (samples.sensor.min_range, samples.sensor.max_range)
@@ -65,6 +67,7 @@ def _print_report(report: dict[str, Any], samples_path: Path) -> None:
     for name in models:
         overall.add_row(name, *(_number(report["models"][name][key]) for key, _ in _METRICS))
     stdout.print(overall)
+    _print_in_beam(report, models)
     for key, heading in _METRICS:
         table = Table(title=f"{heading} per range bin", title_justify="left")
         table.add_column("range", style="bold")
@@ -80,3 +83,22 @@ def _print_report(report: dict[str, Any], samples_path: Path) -> None:
                 row["range"], f"{row['n_samples']:,}", f"{row['n_labels']:,}", *map(_number, values)
             )
         stdout.print(table)
+
+
+def _print_in_beam(report: dict[str, Any], models: list[str]) -> None:
+    n_labels = report["models"]["network"]["in_beam"]["n_labels"]
+    table = Table(
+        title=f"in the beam (cells in the sensor's field of view): {n_labels:,} labelled cells",
+        title_justify="left",
+    )
+    table.add_column("model", style="bold")
+    for _, heading in _METRICS:
+        table.add_column(heading, justify="right")
+    for name in models:
+        scores = report["models"][name]["in_beam"]
+        table.add_row(name, *(_number(_finite(scores[key])) for key, _ in _METRICS))
+    stdout.print(table)
+
+
+def _finite(value: float) -> float | None:
+    return value if math.isfinite(value) else None

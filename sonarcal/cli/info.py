@@ -238,8 +238,9 @@ def _print_model(info: Mapping[str, Any]) -> None:
         ("training samples", data["samples"]),
         ("labelled cells", data["labelled_cells"]),
         (
-            "training / validation samples",
-            f"{data['training_samples']:,} / {data['validation_samples']:,}"
+            "training / validation / test samples",
+            f"{data['training_samples']:,} / {data['validation_samples']:,} / "
+            f"{data.get('test_samples') or 0:,}"
             if data["training_samples"] is not None
             else "–",
         ),
@@ -250,8 +251,9 @@ def _print_model(info: Mapping[str, Any]) -> None:
     if info.get("adaptation"):
         rows.append(("adapted at run time", "yes (see --json)"))
     print_table(f"{info['path']}: a model", rows)
-    scores = info["scores"].get("validation") or info["scores"].get("training") or {}
-    which = "validation" if info["scores"].get("validation") else "training"
+    # the test part is held out from everything (model files since format 2 have one)
+    which = next((k for k in ("test", "validation", "training") if info["scores"].get(k)), "")
+    scores = info["scores"].get(which) or {}
     if scores:
         _table(
             f"{which} scores (lower is better)",
@@ -261,5 +263,5 @@ def _print_model(info: Mapping[str, Any]) -> None:
 
 
 def _network_first(scores: Mapping[str, Any]) -> list[tuple[str, Any]]:
-    order = ["network", "gaussian", "histogram", "prior"]
+    order = ["network", "gaussian", "histogram", "base_rate", "prior"]
     return sorted(scores.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order else 9)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from enum import StrEnum
 from pathlib import Path
@@ -19,6 +20,13 @@ from ._app import app, friendly, print_json, print_table, progress_bar
 class OptimizerChoice(StrEnum):
     fast = "fast"
     delta = "delta"
+
+
+_SCORED_ON = {
+    "test": "the test part, held out from every fit and choice",
+    "validation": "the validation part (the network chose its ridge and stop on it)",
+    "training": "the training part (every model was fitted on it)",
+}
 
 
 @app.command("train")
@@ -53,14 +61,25 @@ def train_command(
         ),
     ] = None,
     validation_fraction: Annotated[
-        float, typer.Option(help="Last fraction of the samples (by time) held out for validation.")
+        float,
+        typer.Option(
+            help="Last fraction (by time) of the samples before the test part, on which the "
+            "network chooses its ridge and stops early."
+        ),
+    ] = 0.2,
+    test_fraction: Annotated[
+        float,
+        typer.Option(
+            help="Last fraction of the samples (by time) held out from every fit and choice, "
+            "for the summary's scores (0: none)."
+        ),
     ] = 0.2,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
     json_output: Annotated[
         bool, typer.Option("--json", help="Print the summary as one JSON object.")
     ] = False,
 ) -> None:
-    """Train the paper's RBF network (and the gaussian, histogram, prior baselines)."""
+    """Train the paper's RBF network (and the gaussian, histogram, base-rate, prior baselines)."""
     check_output(output, force=force)
     samples = load_samples(samples_path)
     digest = file_sha256(samples_path)
@@ -75,6 +94,7 @@ def train_command(
             epochs=epochs,
             learning_rate=learning_rate,
             validation_fraction=validation_fraction,
+            test_fraction=test_fraction,
             samples_sha256=digest,
             progress=progress,
         )
@@ -84,28 +104,41 @@ def train_command(
     if json_output:
         print_json(summary)
         return
+    print_table("sonarcal train", _rows(summary))
+
+
+def _rows(summary: dict[str, Any]) -> list[tuple[str, Any]]:
+    """The printed summary: the split, what training chose, and the least flattering scores."""
+    split = f"{summary['n_train']:,} / {summary['n_validation']:,} / {summary['n_test']:,}"
     rows: list[tuple[str, Any]] = [
-        ("output", str(output)),
+        ("output", summary["output"]),
         ("samples", summary["n_samples"]),
         ("labelled cells", summary["n_labels"]),
-        ("training / validation samples", f"{summary['n_train']:,} / {summary['n_validation']:,}"),
+        ("training / validation / test samples", split),
         ("optimizer", f"{summary['optimizer']}, {summary['hidden']} hidden units"),
         ("steps", summary["steps"]),
         ("ridge", summary["ridge"]),
         ("best validation loss", summary["validation_loss"] or "– (no validation part)"),
         ("seconds", summary["seconds"]),
     ]
-    scores = summary["validation"] or summary["training"]
-    which = "validation" if summary["validation"] else "training"
-    for name, values in scores.items():
+    # the test part is held out from everything; the validation part chose the ridge and the stop
+    which = next(key for key in ("test", "validation", "training") if summary[key])
+    rows.append(("scores on", _SCORED_ON[which]))
+    rows.append(("labelled cells in the beam", summary[which]["network"]["in_beam"]["n_labels"]))
+    for name, values in summary[which].items():
+        beam = values["in_beam"]
         rows.append(
             (
                 f"{which} {name}",
                 f"Brier {values['brier']:.4f}  log-loss {values['log_loss']:.4f}  "
-                f"ECE {values['ece']:.4f}",
+                f"ECE {values['ece']:.4f}  in beam: Brier {_score(beam['brier'])}",
             )
         )
-    print_table("sonarcal train", rows)
+    return rows
+
+
+def _score(value: float | None) -> str:
+    return "–" if value is None or math.isnan(value) else f"{value:.4f}"
 
 
 def _summary(meta: dict[str, Any], output: Path, seconds: float) -> dict[str, Any]:
@@ -116,6 +149,7 @@ def _summary(meta: dict[str, Any], output: Path, seconds: float) -> dict[str, An
         "n_labels": meta["n_labels"],
         "n_train": net["n_train"],
         "n_validation": net["n_validation"],
+        "n_test": meta["n_test"],
         "optimizer": net["hyper_parameters"]["optimizer"],
         "hidden": net["hyper_parameters"]["hidden"],
         "steps": net["steps"],
@@ -124,4 +158,5 @@ def _summary(meta: dict[str, Any], output: Path, seconds: float) -> dict[str, An
         "seconds": round(seconds, 3),
         "training": meta["scores"]["training"],
         "validation": meta["scores"]["validation"],
+        "test": meta["scores"]["test"],
     }

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .baselines import GaussianModel, HistogramModel, PriorModel
+from .baselines import BaseRateModel, GaussianModel, HistogramModel, PriorModel
 from .metrics import Score, ScoreAccumulator, score
 from .modelfile import Predictor, TrainedModel, load_model, save_model
 from .network import RBFNetwork
@@ -10,6 +10,7 @@ from .rangestats import InputAxis, RangeStats
 from .training import evaluate_model, train_model
 
 __all__ = [
+    "BaseRateModel",
     "GaussianModel",
     "HistogramModel",
     "InputAxis",

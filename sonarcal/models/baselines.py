@@ -1,9 +1,11 @@
 """Baselines the network is judged against, with the same fit/predict contract.
 
 * :class:`GaussianModel`: an Elfes-style sensor model turned into ``P(occupied | s)`` by Bayes'
-  rule (paper eqs. 3.2–3.3, prior 0.5), its four shape parameters fitted by Nelder–Mead on the same
-  masked squared error as the network.
+  rule (paper eqs. 3.2–3.3) with each cell's base rate as its prior, its four shape parameters
+  (range σ₀, σ₁, beam width, detection) fitted by Nelder–Mead on the same masked squared error as
+  the network: a cone that says the base rate wherever the beam does not reach.
 * :class:`HistogramModel`: per-range-bin label frequencies of the training samples.
+* :class:`BaseRateModel`: per-cell label frequencies of the training samples, ignoring the reading.
 * :class:`PriorModel`: 0.5 everywhere.
 
 The equations are in ``docs/models.md``.
@@ -50,6 +52,18 @@ def _not_fitted(name: str) -> InputError:
     return InputError(f"this {name} is not fitted yet; call fit() first")
 
 
+def shrunk_frequency(hits: FloatArray, labelled: FloatArray) -> FloatArray:
+    """``(hits + 0.5) / (labelled + 1)``: a label frequency shrunk by one pseudo-label to 0.5."""
+    return (hits + 0.5) / (labelled + 1.0)
+
+
+def base_rates(stats: RangeStats, grid: Grid) -> FloatArray:
+    """(cells, cells) each cell's shrunk hit frequency over every training reading."""
+    hits = stats.sums.sum(axis=0)
+    labelled = stats.counts.sum(axis=0)
+    return shrunk_frequency(hits, labelled).reshape(grid.cells, grid.cells)
+
+
 # --------------------------------------------------------------------- Gaussian
 
 
@@ -92,9 +106,13 @@ _PARAMETER_NAMES = ("sigma0", "sigma1", "beam", "detection", "p_no_echo", "p_too
 
 
 def gaussian_probability(
-    ranges: FloatArray, grid: Grid, sensor: SensorLimits, params: GaussianParameters
+    ranges: FloatArray,
+    grid: Grid,
+    sensor: SensorLimits,
+    params: GaussianParameters,
+    prior: FloatArray | float = PRIOR,
 ) -> FloatArray:
-    """``P(c occupied | s) = L / (1 + L)``: eqs. 3.2–3.3 with prior 0.5, ``L`` the likelihood ratio.
+    """``P(c occupied | s) = L π / (L π + 1 − π)``: eqs. 3.2–3.3, ``L`` the likelihood ratio.
 
     ``L = p(s | occ) / p(s | empty)`` with ``p(s | empty) = b(s)`` (the background density) and
     ``p(s | occ) = (1 − a) b(s) + a [b(s) (1 − Φ(z)) + φ(z) / σ · S_b(s)]``, ``z = (s − r) / σ``:
@@ -105,6 +123,8 @@ def gaussian_probability(
         grid: the sensor grid.
         sensor: the limits (``max_range`` bounds what the beam can see).
         params: the model's parameters.
+        prior: ``π = P(c occupied)`` before the reading, a number or (cells, cells); where the
+            beam does not reach (``L = 1``) the result is the prior.
 
     Returns:
         (n, cells, cells) float64.
@@ -134,7 +154,9 @@ def gaussian_probability(
             np.where(r < sensor.min_range, too_close, 1.0)[None, :],
         ),
     )
-    out = ratio / (1.0 + ratio)
+    pi = np.broadcast_to(np.asarray(prior, dtype=np.float64), (grid.cells, grid.cells))
+    pi = pi.reshape(1, -1)
+    out = ratio * pi / (ratio * pi + 1.0 - pi)
     return out.reshape(s.shape[0], grid.cells, grid.cells)
 
 
@@ -187,7 +209,13 @@ def nelder_mead(
 
 
 class GaussianModel:
-    """Elfes-style Gaussian sensor model through Bayes' rule (eqs. 3.2–3.3), fitted on the SSE."""
+    """Elfes-style Gaussian sensor model through Bayes' rule (eqs. 3.2–3.3), fitted on the SSE.
+
+    The prior of each cell is its base rate on the training samples (:func:`base_rates`), so
+    outside the beam the model says what is known without the reading; with a prior of 0.5 there
+    instead, off-beam free labels would pay 0.25 each and the fit would widen the beam to a
+    360° ring to make them lean free.
+    """
 
     def fit(self, samples: Samples, *, progress: ProgressFn = no_progress) -> Self:
         return self.fit_stats(_training_stats(samples), samples.grid, samples.sensor)
@@ -203,6 +231,7 @@ class GaussianModel:
         )
         ranges = axis.ranges_of(coarse.positions)
         scale = 1.0 / max(coarse.n_labels, 1)
+        prior = base_rates(stats, grid)
 
         floor = grid.resolution / math.sqrt(12.0)  # an echo comes from anywhere in the cell
 
@@ -217,7 +246,7 @@ class GaussianModel:
             )
 
         def loss(u: FloatArray) -> float:
-            probs = gaussian_probability(ranges, grid, sensor, params_of(u))
+            probs = gaussian_probability(ranges, grid, sensor, params_of(u), prior)
             return coarse.sse(probs.reshape(ranges.shape[0], -1)) * scale
 
         fov = sensor.field_of_view
@@ -235,14 +264,23 @@ class GaussianModel:
         self.train_loss_ = value
         self.grid_ = grid
         self.sensor_ = sensor
+        self.prior_ = prior
         return self
 
     @classmethod
     def from_parameters(
-        cls, params: GaussianParameters, grid: Grid, sensor: SensorLimits
+        cls,
+        params: GaussianParameters,
+        grid: Grid,
+        sensor: SensorLimits,
+        prior: FloatArray | None = None,
     ) -> GaussianModel:
+        """A fitted model from its parameters; ``prior`` (cells, cells), default 0.5 everywhere."""
+        pi = np.full((grid.cells, grid.cells), PRIOR) if prior is None else prior
+        if pi.shape != (grid.cells, grid.cells) or not np.all((pi > 0) & (pi < 1)):
+            raise InputError("the gaussian prior must be (cells, cells) probabilities in (0, 1)")
         model = cls()
-        model.params_, model.grid_, model.sensor_ = params, grid, sensor
+        model.params_, model.grid_, model.sensor_, model.prior_ = params, grid, sensor, pi
         return model
 
     def parameter_array(self) -> FloatArray:
@@ -259,7 +297,9 @@ class GaussianModel:
         """(n, cells, cells) ``P(occupied | s)`` for ranges (n,) metres."""
         if not hasattr(self, "params_"):
             raise _not_fitted("GaussianModel")
-        return gaussian_probability(_readings(ranges), self.grid_, self.sensor_, self.params_)
+        return gaussian_probability(
+            _readings(ranges), self.grid_, self.sensor_, self.params_, self.prior_
+        )
 
 
 # -------------------------------------------------------------------- histogram
@@ -305,7 +345,7 @@ class HistogramModel:
         hits = np.zeros_like(counts)
         np.add.at(counts, group_bin, stats.counts)
         np.add.at(hits, group_bin, stats.sums)
-        self.probabilities_ = ((hits + 0.5) / (counts + 1.0)).reshape(
+        self.probabilities_ = shrunk_frequency(hits, counts).reshape(
             n_total, grid.cells, grid.cells
         )
         self.bin_labels_ = counts.sum(axis=1)
@@ -343,6 +383,41 @@ class HistogramModel:
         if not hasattr(self, "probabilities_"):
             raise _not_fitted("HistogramModel")
         return self.probabilities_[self._bins(_readings(ranges))]
+
+
+# -------------------------------------------------------------------- base rate
+
+
+class BaseRateModel:
+    """Each cell's hit frequency among its labels over all training readings, whatever ``s``.
+
+    ``(hits + 0.5) / (labelled + 1)`` per cell (:func:`shrunk_frequency`), so a never-labelled cell
+    gets 0.5: what a map could know from the training drives without the sonar.
+    """
+
+    def fit(self, samples: Samples, *, progress: ProgressFn = no_progress) -> Self:
+        return self.fit_stats(_training_stats(samples), samples.grid, samples.sensor)
+
+    def fit_stats(self, stats: RangeStats, grid: Grid, sensor: SensorLimits) -> Self:
+        self.probabilities_ = base_rates(stats, grid)
+        return self
+
+    @classmethod
+    def from_parameters(cls, probabilities: FloatArray, grid: Grid) -> BaseRateModel:
+        if probabilities.shape != (grid.cells, grid.cells) or not np.all(
+            (probabilities > 0) & (probabilities < 1)
+        ):
+            raise InputError("base-rate probabilities must be (cells, cells) values in (0, 1)")
+        model = cls()
+        model.probabilities_ = probabilities
+        return model
+
+    def predict(self, ranges: NDArray[np.floating]) -> FloatArray:
+        """(n, cells, cells) the base rates, the same for every reading (n,) metres."""
+        if not hasattr(self, "probabilities_"):
+            raise _not_fitted("BaseRateModel")
+        n = _readings(ranges).shape[0]
+        return np.broadcast_to(self.probabilities_, (n, *self.probabilities_.shape)).copy()
 
 
 # ------------------------------------------------------------------------ prior

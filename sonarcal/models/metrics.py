@@ -40,8 +40,10 @@ class Score:
     log_loss: float
     ece: float
 
-    def to_json(self) -> dict[str, float]:
-        return {"brier": self.brier, "log_loss": self.log_loss, "ece": self.ece}
+    def to_json(self, *, count: bool = False) -> dict[str, float]:
+        """``{"brier", "log_loss", "ece"}``, and ``"n_labels"`` with ``count``."""
+        out = {"brier": self.brier, "log_loss": self.log_loss, "ece": self.ece}
+        return {**out, "n_labels": self.n_labels} if count else out
 
 
 class ScoreAccumulator:

@@ -3,10 +3,14 @@
 Arrays (float64): ``network_centres`` (H,) m, ``network_widths`` (H,) m, ``network_weights``
 (H, cells, cells); ``gaussian_parameters`` (6,) in
 :class:`~sonarcal.models.baselines.GaussianParameters` order; ``histogram_edges`` (B + 1,) m and
-``histogram_probabilities`` (B + 2, cells, cells) (the finite bins, then ``-inf``, then ``+inf``).
+``histogram_probabilities`` (B + 2, cells, cells) (the finite bins, then ``-inf``, then ``+inf``);
+``base_rate_probabilities`` (cells, cells), the base-rate model and the Gaussian's prior.
 ``meta`` (JSON): ``kind = "model"``, ``format_version``, ``sonarcal_version``, ``grid``, ``sensor``,
 ``input_axis``, ``network`` (hyper-parameters and what training chose), ``training_curve``,
 ``scores``, ``baselines``, ``seed``, ``samples_sha256`` and counts. Loading never unpickles.
+
+Format 1 (before the base rate) still loads: without ``base_rate_probabilities`` there is no
+``base_rate`` model and the Gaussian keeps the prior 0.5 it was fitted with.
 """
 
 from __future__ import annotations
@@ -24,15 +28,16 @@ from ..core.grid import Grid
 from ..core.npzfile import read_npz, write_npz
 from ..core.samples import SensorLimits
 from ..errors import InputError
-from .baselines import GaussianModel, HistogramModel, PriorModel
+from .baselines import PRIOR, BaseRateModel, GaussianModel, HistogramModel, PriorModel
 from .network import RBFNetwork
 from .rangestats import InputAxis
 
 FloatArray = NDArray[np.float64]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 KIND = "model"
-BASELINES = ("gaussian", "histogram", "prior")
+BASELINES = ("gaussian", "histogram", "base_rate", "prior")
+_BASE_RATE = "base_rate_probabilities"  # from format 2 on
 _ARRAYS = (
     "network_centres",
     "network_widths",
@@ -57,7 +62,8 @@ class TrainedModel:
         grid: the sensor grid (cells, resolution).
         sensor: the sensor limits it was trained for.
         network: the fitted :class:`~sonarcal.models.network.RBFNetwork`.
-        baselines: ``{"gaussian": …, "histogram": …, "prior": …}`` fitted baselines.
+        baselines: ``{"gaussian": …, "histogram": …, "base_rate": …, "prior": …}`` fitted
+            baselines (no ``base_rate`` in a format-1 file).
         meta: what the model file's ``meta`` holds (hyper-parameters, curve, scores, …).
     """
 
@@ -88,13 +94,13 @@ def _json_safe(value: Any) -> Any:
 
 
 def model_arrays(model: TrainedModel) -> dict[str, np.ndarray]:
-    """The arrays a model file holds."""
+    """The arrays a model file holds (no base rate: those of format 1)."""
     net = model.network
     gaussian = model.baselines["gaussian"]
     histogram = model.baselines["histogram"]
     assert isinstance(gaussian, GaussianModel)
     assert isinstance(histogram, HistogramModel)
-    return {
+    arrays = {
         "network_centres": net.centres_.astype(np.float64),
         "network_widths": net.widths_.astype(np.float64),
         "network_weights": net.weights_.astype(np.float64),
@@ -102,24 +108,39 @@ def model_arrays(model: TrainedModel) -> dict[str, np.ndarray]:
         "histogram_edges": histogram.edges_.astype(np.float64),
         "histogram_probabilities": histogram.probabilities_.astype(np.float64),
     }
+    base_rate = model.baselines.get("base_rate")
+    if base_rate is None:
+        if np.any(gaussian.prior_ != PRIOR):
+            raise InputError("a model whose gaussian has a base-rate prior needs its base_rate")
+        return arrays
+    assert isinstance(base_rate, BaseRateModel)
+    if not np.array_equal(gaussian.prior_, base_rate.probabilities_):
+        raise InputError("the gaussian's prior must be the model's base rate to be saved")
+    return {**arrays, _BASE_RATE: base_rate.probabilities_.astype(np.float64)}
 
 
 def save_model(path: Path, model: TrainedModel, *, force: bool) -> None:
-    """Write ``model`` to ``path`` atomically; the same model gives the same bytes."""
+    """Write ``model`` to ``path`` atomically; the same model gives the same bytes.
+
+    A model without a ``base_rate`` (one loaded from a format-1 file) is written as format 1.
+    """
+    arrays = model_arrays(model)
     meta = {
         **model.meta,
         "kind": KIND,
-        "format_version": FORMAT_VERSION,
+        "format_version": FORMAT_VERSION if _BASE_RATE in arrays else 1,
         "sonarcal_version": __version__,
         "grid": model.grid.to_json(),
         "sensor": model.sensor.to_json(),
         "input_axis": model.network.axis_.to_json(),
     }
-    write_npz(Path(path), model_arrays(model), _json_safe(meta), force=force)
+    write_npz(Path(path), arrays, _json_safe(meta), force=force)
 
 
 def load_model(path: Path | str) -> TrainedModel:
     """Read a model file written by ``sonarcal train``.
+
+    A format-1 file has no ``base_rate`` baseline and its Gaussian keeps the prior 0.5.
 
     Raises:
         InputError: not a sonarcal model file, a newer format version, missing or malformed
@@ -127,10 +148,11 @@ def load_model(path: Path | str) -> TrainedModel:
     """
     path = Path(path)
     arrays, meta = read_npz(path, kind=KIND, max_version=FORMAT_VERSION)
-    for name in _ARRAYS:
+    names = _ARRAYS if meta["format_version"] < 2 else (*_ARRAYS, _BASE_RATE)
+    for name in names:
         if name not in arrays or arrays[name].dtype.kind != "f":
             raise InputError(f"{path}: model file lacks a valid '{name}' array; retrain the model")
-    a = {name: arrays[name].astype(np.float64) for name in _ARRAYS}
+    a = {name: arrays[name].astype(np.float64) for name in names}
     try:
         grid = Grid.from_json(meta.get("grid"))
         sensor = SensorLimits.from_json(meta.get("sensor"))
@@ -141,8 +163,12 @@ def load_model(path: Path | str) -> TrainedModel:
         )
         ridge = meta["network"].get("ridge")
         network.ridge_ = float(ridge) if ridge is not None else 0.0
+        base_rate = BaseRateModel.from_parameters(a[_BASE_RATE], grid) if _BASE_RATE in a else None
         gaussian = GaussianModel.from_parameters(
-            GaussianModel.parameters_from_array(a["gaussian_parameters"]), grid, sensor
+            GaussianModel.parameters_from_array(a["gaussian_parameters"]),
+            grid,
+            sensor,
+            None if base_rate is None else base_rate.probabilities_,
         )
         histogram = HistogramModel.from_parameters(
             a["histogram_edges"], a["histogram_probabilities"], grid, sensor
@@ -154,6 +180,7 @@ def load_model(path: Path | str) -> TrainedModel:
     baselines: dict[str, Predictor] = {
         "gaussian": gaussian,
         "histogram": histogram,
+        **({} if base_rate is None else {"base_rate": base_rate}),
         "prior": PriorModel.for_grid(grid),
     }
     return TrainedModel(grid, sensor, network, baselines, meta)

@@ -1,10 +1,13 @@
 """Training and evaluation as ``sonarcal train`` and ``sonarcal evaluate`` run them.
 
-:func:`train_model` fits the network and every baseline on the same training part of a samples
-set (the first ``1 − validation_fraction`` in time order) and scores them on both parts;
-:func:`evaluate_model` scores a trained model on any samples set, overall and per range bin.
-Range bins: ``RANGE_BINS`` equal-width bins over the model's ``[min_range, max_range]``, then
-``-inf`` (too close) and ``+inf`` (no echo).
+:func:`train_model` splits the samples by time into training, validation and test parts (the last
+``test_fraction`` is the test part, the last ``validation_fraction`` of the rest the validation
+part), fits the network and every baseline on the same training part (the network tunes its ridge
+and stops early on the validation part) and scores them on all three: only the test part is
+held out from everything. :func:`evaluate_model` scores a trained model on any samples set,
+overall, per range bin and in the beam (:mod:`sonarcal.models.fieldofview`). Range bins:
+``RANGE_BINS`` equal-width bins over the model's ``[min_range, max_range]``, then ``-inf`` (too
+close) and ``+inf`` (no echo).
 """
 
 from __future__ import annotations
@@ -16,9 +19,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.progress import ProgressFn, no_progress
-from ..core.samples import Samples, SensorLimits
+from ..core.samples import UNKNOWN, Samples, SensorLimits
 from ..errors import InputError
-from .baselines import GaussianModel, HistogramModel, PriorModel
+from .baselines import BaseRateModel, GaussianModel, HistogramModel, PriorModel
+from .fieldofview import in_beam_cells
 from .metrics import ScoreAccumulator
 from .modelfile import Predictor, TrainedModel
 from .network import Optimizer, RBFNetwork, time_split
@@ -68,15 +72,19 @@ def train_model(
     epochs: int | None = None,
     learning_rate: float | None = None,
     validation_fraction: float = 0.2,
+    test_fraction: float = 0.2,
     samples_sha256: str | None = None,
     progress: ProgressFn = no_progress,
 ) -> TrainedModel:
-    """Fit the network and the baselines on the training part and score them on both parts.
+    """Fit the network and the baselines on the training part and score them on every part.
 
     Args:
         samples: labelled readings (any order; split by stamps).
         hidden, optimizer, seed, learn_centres, epochs, learning_rate, validation_fraction:
-            the network's hyper-parameters (see :class:`~sonarcal.models.network.RBFNetwork`).
+            the network's hyper-parameters (see :class:`~sonarcal.models.network.RBFNetwork`);
+            ``validation_fraction`` is of the samples before the test part.
+        test_fraction: the last fraction of the samples by time, held out from every fit and
+            choice; 0 scores on no test part.
         samples_sha256: the samples file's digest, recorded in the model's meta.
         progress: called as training proceeds, with the current validation loss.
 
@@ -84,6 +92,10 @@ def train_model(
         InputError: no labelled cells, or invalid hyper-parameters.
     """
     _check_labels(samples, "the samples")
+    if not 0.0 <= test_fraction < 1.0:
+        raise InputError(f"--test-fraction must be in [0, 1), got {test_fraction!r}")
+    fitted, test = time_split(samples, test_fraction)
+    _check_labels(fitted, "the samples before the test part")
     network = RBFNetwork(
         hidden,
         optimizer=optimizer,
@@ -92,25 +104,27 @@ def train_model(
         epochs=epochs,
         validation_fraction=validation_fraction,
         seed=seed,
-    ).fit(samples, progress=progress)
-    train, val = time_split(samples, validation_fraction)
+    ).fit(fitted, progress=progress)
+    train, val = time_split(fitted, validation_fraction)
     stats = stats_from_labels(network.axis_, train.ranges, train.labels)
     gaussian = GaussianModel().fit_stats(stats, samples.grid, samples.sensor)
     histogram = HistogramModel().fit_stats(stats, samples.grid, samples.sensor)
     baselines: dict[str, Predictor] = {
         "gaussian": gaussian,
         "histogram": histogram,
+        "base_rate": BaseRateModel().fit_stats(stats, samples.grid, samples.sensor),
         "prior": PriorModel().fit_stats(stats, samples.grid, samples.sensor),
     }
     model = TrainedModel(samples.grid, samples.sensor, network, baselines)
     history = network.history_
     finite_losses = [v for v in history["validation_loss"] if np.isfinite(v)]
-    validation = evaluate_model(model, val)["models"] if val.n_labels else None
     meta = {
         "seed": seed,
         "samples_sha256": samples_sha256,
         "n_samples": len(samples),
         "n_labels": samples.n_labels,
+        "test_fraction": test_fraction,
+        "n_test": len(test),
         "network": {
             "hyper_parameters": network.hyper_parameters(),
             "ridge": network.ridge_,
@@ -122,7 +136,8 @@ def train_model(
         "training_curve": {key: history[key] for key in ("step", "train_loss", "validation_loss")},
         "scores": {
             "training": evaluate_model(model, train)["models"],
-            "validation": validation,
+            "validation": evaluate_model(model, val)["models"] if val.n_labels else None,
+            "test": evaluate_model(model, test)["models"] if test.n_labels else None,
         },
         "baselines": {
             "gaussian": {**gaussian.params_.to_json(), "train_loss": gaussian.train_loss_},
@@ -132,6 +147,9 @@ def train_model(
                 "min_count": histogram.min_count,
                 "max_bins": histogram.max_bins,
                 "n_bins": int(histogram.edges_.shape[0] - 1),
+            },
+            "base_rate": {
+                "rule": "per cell over the training readings: (hits + 0.5) / (labelled + 1)"
             },
             "prior": {"probability": 0.5},
         },
@@ -143,9 +161,10 @@ def evaluate_model(model: TrainedModel, samples: Samples) -> dict[str, Any]:
     """Brier, log-loss and ECE of the network and each baseline on ``samples``.
 
     Returns:
-        ``{"n_samples", "n_labels", "models": {name: {"brier", "log_loss", "ece"}},
-        "per_range_bin": [{"range", "low", "high", "n_samples", "n_labels",
-        "models": {name: {…} or None}}]}``.
+        ``{"n_samples", "n_labels", "models": {name: {"brier", "log_loss", "ece", "in_beam":
+        {"brier", "log_loss", "ece", "n_labels"}}}, "per_range_bin": [{"range", "low", "high",
+        "n_samples", "n_labels", "models": {name: {"brier", "log_loss", "ece"} or None}}]}``;
+        ``in_beam`` counts the labelled cells in the samples' field of view.
 
     Raises:
         InputError: the samples' grid differs from the model's, or they hold no labels.
@@ -157,17 +176,8 @@ def evaluate_model(model: TrainedModel, samples: Samples) -> dict[str, Any]:
             f"grid at {model.grid.resolution} m; extract with the model's --cells and --resolution"
         )
     _check_labels(samples, "the samples")
-    models = model.models()
     bins = range_bins(model.sensor)
-    scores = {name: ScoreAccumulator(len(bins)) for name in models}
-    sample_count = np.zeros(len(bins), dtype=np.int64)
-    for start in range(0, len(samples), _CHUNK):
-        part = slice(start, start + _CHUNK)
-        ranges, labels = samples.ranges[part], samples.labels[part]
-        groups = range_bin_index(ranges, model.sensor)
-        sample_count += np.bincount(groups, minlength=len(bins))
-        for name, predictor in models.items():
-            scores[name].add(predictor.predict(ranges), labels, groups)
+    scores, in_beam, sample_count = _accumulate(model, samples, len(bins))
     per_bin = []
     for k, info in enumerate(bins):
         n_labels = scores["network"].score(k).n_labels
@@ -185,6 +195,31 @@ def evaluate_model(model: TrainedModel, samples: Samples) -> dict[str, Any]:
     return {
         "n_samples": len(samples),
         "n_labels": samples.n_labels,
-        "models": {name: acc.score().to_json() for name, acc in scores.items()},
+        "models": {
+            name: {**acc.score().to_json(), "in_beam": in_beam[name].score().to_json(count=True)}
+            for name, acc in scores.items()
+        },
         "per_range_bin": per_bin,
     }
+
+
+def _accumulate(
+    model: TrainedModel, samples: Samples, n_bins: int
+) -> tuple[dict[str, ScoreAccumulator], dict[str, ScoreAccumulator], NDArray[np.int64]]:
+    """Per model: score sums by range bin and in the beam; samples per range bin (n_bins,)."""
+    models = model.models()
+    scores = {name: ScoreAccumulator(n_bins) for name in models}
+    in_beam = {name: ScoreAccumulator() for name in models}
+    beam = in_beam_cells(samples.grid, samples.sensor)
+    sample_count = np.zeros(n_bins, dtype=np.int64)
+    for start in range(0, len(samples), _CHUNK):
+        part = slice(start, start + _CHUNK)
+        ranges, labels = samples.ranges[part], samples.labels[part]
+        beam_labels = np.where(beam, labels, np.int8(UNKNOWN))
+        groups = range_bin_index(ranges, model.sensor)
+        sample_count += np.bincount(groups, minlength=n_bins)
+        for name, predictor in models.items():
+            probabilities = predictor.predict(ranges)
+            scores[name].add(probabilities, labels, groups)
+            in_beam[name].add(probabilities, beam_labels)
+    return scores, in_beam, sample_count

@@ -398,6 +398,7 @@ def describe_model(path: Path) -> dict[str, Any]:
             "labelled_cells": meta.get("n_labels"),
             "training_samples": net.get("n_train"),
             "validation_samples": net.get("n_validation"),
+            "test_samples": meta.get("n_test"),
             "samples_sha256": meta.get("samples_sha256"),
             "seed": meta.get("seed"),
         },
