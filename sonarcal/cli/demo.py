@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from pathlib import Path
 from typing import Annotated, Any
@@ -111,16 +112,23 @@ def findings(result: DemoResult) -> list[str]:
 
 def _print(result: DemoResult, seconds: float) -> None:
     report = result.evaluation
+    in_beam = report["models"]["network"]["in_beam"]["n_labels"]
     table = Table(
         title=f"evaluation on the test drive: {report['n_samples']:,} samples, "
-        f"{report['n_labels']:,} labelled cells (lower is better)",
+        f"{report['n_labels']:,} labelled cells, {in_beam:,} in the beam (lower is better)",
         title_justify="left",
     )
     table.add_column("model", style="bold")
     for _, heading in _METRICS:
         table.add_column(heading, justify="right")
+    table.add_column("Brier in beam", justify="right")
     for name, scores in report["models"].items():
-        table.add_row(name, *(f"{scores[key]:.4f}" for key, _ in _METRICS))
+        beam = scores["in_beam"]["brier"]
+        table.add_row(
+            name,
+            *(f"{scores[key]:.4f}" for key, _ in _METRICS),
+            "–" if beam is None or math.isnan(beam) else f"{beam:.4f}",
+        )
     stdout.print(table)
     for sentence in findings(result):
         stdout.print(sentence, markup=False)

@@ -204,7 +204,7 @@ def _model_panel(
 
 
 def _model_title(model: TrainedModel) -> str:
-    n = model.meta.get("n_samples")
+    n = model.meta.get("network", {}).get("n_train")  # what the network was fitted on
     grid = model.grid
     return (
         f"Learned inverse sensor model ({grid.cells}×{grid.cells} cells of "
