@@ -149,3 +149,25 @@ def test_the_fusion_policy_masks_tempers_and_can_be_turned_off(tmp_path: Path) -
         "0",
     )
     assert "--temper" in assert_clean_error(bad)
+
+
+def test_another_sensor_model_makes_the_grids(inputs: tuple[Path, Path], tmp_path: Path) -> None:
+    log, model = inputs
+    out = tmp_path / "h.mcap"
+    result = run_sonarcal(
+        "convert", log, "--model", model, "-o", out, "--sensor-model", "histogram", "--json"
+    )
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)["sensor_model"] == "histogram"
+    grids = read_messages(out)["/sonarcal/sensor_grid"]
+    assert {v for _, m in grids for v in m.data} == {30}  # the histogram's 0.3 everywhere
+    no_cone = run_sonarcal(
+        "convert", log, "--model", model, "-o", tmp_path / "c.mcap", "--sensor-model", "tuned-cone"
+    )
+    assert "holds no tuned cone" in assert_clean_error(no_cone)
+    adapting = run_sonarcal(
+        "convert", log, "--model", model, "-o", tmp_path / "a.mcap", "--sensor-model", "cone",
+        "--adapt",
+    )  # fmt: skip
+    assert "--adapt" in assert_clean_error(adapting)
+    assert not any(tmp_path.glob("[ca].mcap"))

@@ -25,9 +25,21 @@ from ._app import (
 )
 
 
+class SensorModelChoice(StrEnum):
+    network = "network"
+    gaussian = "gaussian"
+    histogram = "histogram"
+    base_rate = "base_rate"
+    prior = "prior"
+    cone = "cone"
+    range_sensor_layer = "range-sensor-layer"
+    tuned_cone = "tuned-cone"
+
+
 class CompareChoice(StrEnum):
     gaussian = "gaussian"
     histogram = "histogram"
+    base_rate = "base_rate"
     prior = "prior"
     cone = "cone"
     range_sensor_layer = "range-sensor-layer"
@@ -61,6 +73,14 @@ def convert_command(
     ],
     range_topic: RangeTopicOption = RANGE_TOPIC,
     odom_topic: OdomTopicOption = ODOM_TOPIC,
+    sensor_model: Annotated[
+        SensorModelChoice,
+        typer.Option(
+            "--sensor-model",
+            help="Which of the model file's sensor models makes the grids: the network, a "
+            "baseline, or a classical model (tuned-cone: the cone train fitted to the samples).",
+        ),
+    ] = SensorModelChoice.network,
     map_cells: Annotated[
         int, typer.Option("--map-cells", min=2, max=1024, help="Cells per side of the local map.")
     ] = 64,
@@ -150,6 +170,7 @@ def convert_command(
     options = ConvertOptions(
         range_topic=range_topic,
         odom_topic=odom_topic,
+        sensor_model=sensor_model.value,
         map_cells=map_cells,
         adapt=adapt,
         adapt_learning_rate=adapt_learning_rate,

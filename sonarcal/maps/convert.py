@@ -39,7 +39,7 @@ from ..logs.topics import (
     TRUE_MAP_TOPIC,
     TRUE_POSE_TOPIC,
 )
-from ..models.modelfile import TrainedModel
+from ..models.modelfile import Predictor, TrainedModel
 from ..models.network import RBFNetwork
 from ..models.support import FusionPolicy
 from .classical import CLASSICAL, classical_model
@@ -199,6 +199,8 @@ class _LogConversion:
         if run.novelty is not None:
             weights = run.novelty.weights(se2.compose(poses, mounts))
         compare = [(odom, _weighted(ev, ranges, weights)) for ev, odom in run.compare.values()]
+        if run.network.policy is None:  # a classical sensor model: plain sums
+            weights = None
         if run.adaptation is None:
             probabilities = run.network.predictor.predict(ranges)
             batch = run.fusion.fuse(
@@ -274,12 +276,20 @@ def _weighted(evidence: Evidence, ranges: FloatArray, weights: FloatArray | None
     return lo * weights[:, None, None]
 
 
+def _learned(model: TrainedModel, name: str) -> Predictor:
+    """The model file's network or baseline ``name``."""
+    models = model.models()
+    if name not in models:
+        raise InputError(f"{name}: the model file holds no such model (train it again)")
+    return models[name]
+
+
 def _base_rates(
     paths: list[Path], model: TrainedModel, options: ConvertOptions, progress: ProgressFn
 ) -> dict[str, FloatArray | None]:
     """Each model's mean sensor grid over the inputs' valid readings (the first pass)."""
-    names = ["network", *(n for n in options.compare if n not in CLASSICAL)]
-    rates = {name: BaseRate(model.models()[name]) for name in names}
+    names = [n for n in (options.sensor_model, *options.compare) if n not in CLASSICAL]
+    rates = {name: BaseRate(_learned(model, name)) for name in names}
     tree = StaticTree()
 
     def run(log: LogFile, report: ProgressFn) -> None:
@@ -322,17 +332,17 @@ def _start(
             tuned = model.meta.get("tuned_cone")
             if name == "tuned-cone" and tuned is None:
                 raise InputError(
-                    "--compare tuned-cone: the model file holds no tuned cone "
+                    "tuned-cone: the model file holds no tuned cone "
                     "(train it again with this sonarcal)"
                 )
             cone = classical_model(name, model.grid, model.sensor.cone_width(), tuned=tuned)
             return Evidence(cone, None)
         return Evidence(
-            predictor or model.models()[name], bases.get(name), policy if fused else None
+            predictor or _learned(model, name), bases.get(name), policy if fused else None
         )
 
     adaptation = None
-    network = evidence("network")
+    network = evidence(options.sensor_model)
     if options.adapt:
         copy = _copy_network(model.network)
         adaptation = Adaptation(

@@ -22,7 +22,8 @@ from .mapfusion import Adaptation, AdaptSettings, MapFusion
 from .novelty import ReadingNovelty
 from .truthstream import TruthStream
 
-COMPARABLE = ("gaussian", "histogram", "prior", *CLASSICAL)
+COMPARABLE = ("gaussian", "histogram", "base_rate", "prior", *CLASSICAL)
+SENSOR_MODELS = ("network", *COMPARABLE)
 Fusion = Literal["model", "plain"]
 FUSIONS: tuple[Fusion, ...] = ("model", "plain")
 
@@ -33,6 +34,7 @@ class ConvertOptions:
 
     range_topic: str = RANGE_TOPIC
     odom_topic: str = ODOM_TOPIC
+    sensor_model: str = "network"
     map_cells: int = 64
     adapt: bool = False
     adapt_learning_rate: float = AdaptSettings.learning_rate
@@ -55,6 +57,12 @@ class ConvertOptions:
     def __post_init__(self) -> None:
         if not (isinstance(self.map_cells, int) and 2 <= self.map_cells <= 1024):
             raise InputError(f"--map-cells must be an integer in [2, 1024], got {self.map_cells}")
+        if self.sensor_model not in SENSOR_MODELS:
+            raise InputError(
+                f"--sensor-model takes {', '.join(SENSOR_MODELS)}; got {self.sensor_model!r}"
+            )
+        if self.adapt and self.sensor_model != "network":
+            raise InputError("--adapt adapts the network: it needs --sensor-model network")
         for name in self.compare:
             if name not in COMPARABLE:
                 raise InputError(f"--compare takes {', '.join(COMPARABLE)}; got {name!r}")

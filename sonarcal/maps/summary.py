@@ -47,7 +47,8 @@ def ground_truth_report(run: ConvertRun, warnings: list[str]) -> dict[str, Any] 
     if truth.map_from_odom is None:
         warnings.append("no ground-truth pose at any converted reading; no truth comparison")
         return None
-    maps = {"network": run.fusion.odom} | {name: odom for name, (_, odom) in run.compare.items()}
+    maps = {run.options.sensor_model: run.fusion.odom}
+    maps |= {name: odom for name, (_, odom) in run.compare.items()}
     scores = {
         name: score_map(
             odom.probabilities(),
@@ -99,6 +100,7 @@ def run_summary(run: ConvertRun, output: Path) -> tuple[dict[str, Any], list[str
         "messages": dict(sorted(run.grids.counts.items())),
         "maps_written": run.grids.counts.get(MAP_TOPIC, 0),
         "reading_prior": run.options.reading_prior,
+        "sensor_model": run.options.sensor_model,
         "fusion": _fusion_summary(run),
         "odom_map": {
             "frame": run.frames[0],
