@@ -147,6 +147,12 @@ def _print_streams(info: Mapping[str, Any]) -> None:
             ("child", "parent", "x [m]", "y [m]", "yaw [rad]"),
             [(t["child"], t["parent"], t["x"], t["y"], t["yaw"]) for t in info["tf_static"]],
         )
+    if info["tf_constant"]:
+        _table(
+            "constant transforms on /tf (static for sonarcal)",
+            ("child", "parent", "x [m]", "y [m]", "yaw [rad]"),
+            [(t["child"], t["parent"], t["x"], t["y"], t["yaw"]) for t in info["tf_constant"]],
+        )
 
 
 def _print_maps(info: Mapping[str, Any]) -> None:

@@ -79,13 +79,17 @@ def decode_odometry(batch: RawBatch, typestore: Any) -> OdometryBatch:
     return OdometryBatch(batch.log_time.astype(np.int64), pose, f["child_frame_id"])
 
 
-def add_static_transforms(tree: StaticTree, messages: list[Any]) -> None:
-    """Add every transform of decoded ``tf2_msgs/msg/TFMessage`` messages to ``tree``."""
+def add_static_transforms(tree: StaticTree, messages: list[Any], *, on_tf: bool = False) -> None:
+    """Add every transform of decoded ``tf2_msgs/msg/TFMessage`` messages to ``tree``.
+
+    ``on_tf``: they came on ``/tf`` (static only while constant, :meth:`StaticTree.add_tf`).
+    """
     for message in messages:
         for tf in message.transforms:
             t, q = tf.transform.translation, tf.transform.rotation
             yaw = float(se2.yaw_from_quaternion(q.x, q.y, q.z, q.w))
-            tree.add(tf.header.frame_id, tf.child_frame_id, np.array([t.x, t.y, yaw]))
+            add = tree.add_tf if on_tf else tree.add
+            add(tf.header.frame_id, tf.child_frame_id, np.array([t.x, t.y, yaw]))
 
 
 @dataclass

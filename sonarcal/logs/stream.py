@@ -4,8 +4,11 @@
 with ``strict``, refused); :class:`LogStream` streams one open log as :class:`Window`\\ s: the
 valid range readings (REP 117 via :class:`~sonarcal.logs.decode.RangeFilter`) with the index of
 their sensor frame, the odometry of the body frame, the raw batches of every other wanted topic,
-and ``/tf_static`` added to a :class:`~sonarcal.logs.tf.StaticTree` as it arrives. Messages older
-than one already read on their topic (an out-of-order chunk) are dropped and counted.
+and ``/tf_static`` added to a :class:`~sonarcal.logs.tf.StaticTree` as it arrives. ``/tf`` is
+added too (static while constant) in the windows where a sensor frame still needs it: while none is
+known yet, one has no mount, or one's mount came through ``/tf`` (to see whether it changes); a log
+whose sensors ``/tf_static`` places never pays for decoding ``/tf``. Messages older than one already
+read on their topic (an out-of-order chunk) are dropped and counted.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from ..errors import LogError
 from .decode import RangeFilter, add_static_transforms, decode_odometry, decode_ranges
 from .rosio import Damage, LogFile, RawBatch, TopicInfo, decode_fields, open_log, require_topics
 from .tf import StaticTree
-from .topics import TF_STATIC_TOPIC
+from .topics import TF_STATIC_TOPIC, TF_TOPIC
 
 FloatArray = NDArray[np.float64]
 MIN_WINDOW_MESSAGES = 20_000  # messages of the wanted topics decoded together ...
@@ -59,6 +62,20 @@ class SensorFrames:
     def unmounted(self) -> set[str]:
         """Frames no static transform placed on the body."""
         return {f for f, m in zip(self.frames, self.mounts, strict=True) if m is None}
+
+    def need_tf(self, tree: StaticTree) -> bool:
+        """Whether ``/tf`` may still place or move a sensor: no frame yet, one unmounted, or one
+        mounted through a ``/tf`` edge."""
+        return not self.frames or bool(self.unmounted()) or any(map(tree.via_tf, self.frames))
+
+    def moved(self, tree: StaticTree, body: str) -> set[str]:
+        """Mounted frames whose transform no longer gives the mount used (a changed ``/tf``)."""
+        out = set()
+        for frame, mount in zip(self.frames, self.mounts, strict=True):
+            now = tree.pose(frame, body)
+            if mount is not None and (now is None or not np.allclose(now, mount)):
+                out.add(frame)
+        return out
 
 
 @dataclass(frozen=True)
@@ -116,7 +133,7 @@ class LogStream:
         have = log.topics()
         self.wanted = [range_topic, odom_topic, *(required or {}).values()]
         self.wanted += [
-            t for t in (TF_STATIC_TOPIC, *optional) if t in have and t not in self.wanted
+            t for t in (TF_STATIC_TOPIC, TF_TOPIC, *optional) if t in have and t not in self.wanted
         ]
         if readings_only:
             self.wanted = [range_topic]
@@ -152,13 +169,17 @@ class LogStream:
         otherwise pay it per chunk; the reading bound keeps what a consumer holds per reading
         (convert's maps) small.
         """
-        tf_decode = self.log.decoder(TF_STATIC_TOPIC) if TF_STATIC_TOPIC in self.wanted else None
         for raw in self._merged(self.log.iter_windows(self.wanted, progress=progress)):
-            if tf_decode is not None and TF_STATIC_TOPIC in raw:
-                add_static_transforms(
-                    self.tree, [tf_decode(p) for p in raw[TF_STATIC_TOPIC].payloads()]
-                )
-            yield Window(self._readings(raw), self._odometry(raw), raw)
+            if TF_STATIC_TOPIC in raw:
+                self._add_tf(raw[TF_STATIC_TOPIC], on_tf=False)
+            readings = self._readings(raw)
+            if TF_TOPIC in raw and self.sensors.need_tf(self.tree):
+                self._add_tf(raw[TF_TOPIC], on_tf=True)
+            yield Window(readings, self._odometry(raw), raw)
+
+    def _add_tf(self, batch: RawBatch, *, on_tf: bool) -> None:
+        decode = self.log.decoder(batch.topic)
+        add_static_transforms(self.tree, [decode(p) for p in batch.payloads()], on_tf=on_tf)
 
     def _merged(self, windows: Iterator[dict[str, RawBatch]]) -> Iterator[dict[str, RawBatch]]:
         pending: dict[str, list[RawBatch]] = {}
@@ -214,6 +235,8 @@ class StreamTotals:
     filters: list[RangeFilter] = field(default_factory=list)
     limits: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     unmounted: set[str] = field(default_factory=set)
+    varying: set[str] = field(default_factory=set)
+    moved: set[str] = field(default_factory=set)
     dropped_late: int = 0
     late_messages: int = 0
     chunks_lost: int = 0
@@ -230,6 +253,8 @@ class StreamTotals:
         for name, value in stream.sensors.limits.items():
             self.limits.setdefault(name, value)
         self.unmounted |= stream.sensors.unmounted()
+        self.moved |= stream.sensors.moved(stream.tree, stream.body)
+        self.varying |= stream.tree.varying
 
     def add_damage(self, damage: Damage) -> None:
         self.damage_notes.extend(damage.notes)
@@ -272,9 +297,17 @@ class StreamTotals:
 
     def frame_warnings(self) -> list[str]:
         out = [
-            f"no /tf_static transform places sensor frame '{frame}' on the robot; "
-            "assumed at the body origin facing forward"
+            f"sensor frame '{frame}' is placed only by a /tf transform that changes over the log "
+            "(a moving sensor is not supported); assumed at the body origin facing forward"
+            if frame in self.varying
+            else f"no /tf_static transform (nor a constant /tf one) places sensor frame "
+            f"'{frame}' on the robot; assumed at the body origin facing forward"
             for frame in sorted(self.unmounted)
+        ]
+        out += [
+            f"sensor frame '{frame}' was placed by a /tf transform that later changed; "
+            "its first value was used throughout"
+            for frame in sorted(self.moved)
         ]
         if self.dropped_late:
             out.append(

@@ -25,6 +25,7 @@ from ..errors import InputError
 from ..logs.contacts import SUPPORTED as CONTACT_TYPES
 from ..logs.decode import decode_ranges
 from ..logs.rosio import LogFile, RawBatch, decode_fields, open_log
+from ..logs.tf import TF_TOLERANCE
 from ..logs.topics import (
     CONTACT_TOPIC,
     GRID_TYPE,
@@ -34,6 +35,7 @@ from ..logs.topics import (
     RANGE_TOPIC,
     RANGE_TYPE,
     TF_STATIC_TOPIC,
+    TF_TOPIC,
 )
 from ..models.modelfile import load_model
 from ..models.training import range_bin_index, range_bins
@@ -193,6 +195,7 @@ def describe_log(path: Path) -> dict[str, Any]:
         maps = {t: GridTopicSummary(t) for t, i in topics.items() if i.msgtype == GRID_TYPE}
         odometry: dict[str, tuple[str, str]] = {}
         statics: dict[str, dict[str, Any]] = {}
+        on_tf: dict[str, dict[str, Any] | None] = {}  # None: it changed
         readable = [t for t, i in topics.items() if i.message_encoding == "cdr"]
         for window in log.iter_windows(readable):
             for topic, batch in window.items():
@@ -205,6 +208,9 @@ def describe_log(path: Path) -> dict[str, Any]:
                 elif topic == TF_STATIC_TOPIC:
                     decode = log.decoder(topic)
                     _add_static(statics, [decode(p) for p in batch.payloads()])
+                elif topic == TF_TOPIC:
+                    decode = log.decoder(topic)
+                    _add_tf(on_tf, [decode(p) for p in batch.payloads()])
         span = log.time_range()
         damage = log.damage
         duration = 0.0 if span is None else (span[1] - span[0]) / 1e9
@@ -237,6 +243,7 @@ def describe_log(path: Path) -> dict[str, Any]:
                 if i.msgtype in CONTACT_TYPES
             ],
             "tf_static": [statics[child] for child in sorted(statics)],
+            "tf_constant": [e for _, e in sorted(on_tf.items()) if e is not None],
             "maps": [_map_entry(m.result(log)) for m in maps.values()],
             "simulated": _simulated(log.metadata()),
             "damage": {
@@ -254,19 +261,41 @@ def describe_log(path: Path) -> dict[str, Any]:
     return info
 
 
+def _transform_entry(tf: Any) -> dict[str, Any]:
+    """A ``geometry_msgs/msg/TransformStamped`` as parent, child, x, y, z (m) and yaw (rad)."""
+    t, q = tf.transform.translation, tf.transform.rotation
+    return {
+        "parent": tf.header.frame_id.lstrip("/"),
+        "child": tf.child_frame_id.lstrip("/"),
+        "x": float(t.x),
+        "y": float(t.y),
+        "z": float(t.z),
+        "yaw": float(se2.yaw_from_quaternion(q.x, q.y, q.z, q.w)),
+    }
+
+
 def _add_static(statics: dict[str, dict[str, Any]], messages: list[Any]) -> None:
     """Every transform of ``tf2_msgs/msg/TFMessage`` messages, by child frame (latest wins)."""
     for message in messages:
         for tf in message.transforms:
-            t, q = tf.transform.translation, tf.transform.rotation
-            statics[tf.child_frame_id.lstrip("/")] = {
-                "parent": tf.header.frame_id.lstrip("/"),
-                "child": tf.child_frame_id.lstrip("/"),
-                "x": float(t.x),
-                "y": float(t.y),
-                "z": float(t.z),
-                "yaw": float(se2.yaw_from_quaternion(q.x, q.y, q.z, q.w)),
-            }
+            statics[tf.child_frame_id.lstrip("/")] = _transform_entry(tf)
+
+
+def _add_tf(on_tf: dict[str, dict[str, Any] | None], messages: list[Any]) -> None:
+    """``/tf`` transforms by child frame: the first value while every later one equals it (a
+    constant transform, static for sonarcal), None once one differs."""
+    for message in messages:
+        for tf in message.transforms:
+            entry = _transform_entry(tf)
+            first = on_tf.setdefault(entry["child"], entry)
+            if first is not None and not _same_transform(first, entry):
+                on_tf[entry["child"]] = None
+
+
+def _same_transform(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    """Same parent, and x, y, yaw within :data:`~sonarcal.logs.tf.TF_TOLERANCE`."""
+    delta = [a[k] - b[k] for k in ("x", "y")] + [float(se2.wrap_angle(a["yaw"] - b["yaw"]))]
+    return bool(a["parent"] == b["parent"] and max(map(abs, delta)) <= TF_TOLERANCE)
 
 
 def _map_entry(grid: Any) -> dict[str, Any]:
