@@ -36,6 +36,22 @@ app = typer.Typer(
 # flags that several commands take, declared once
 RangeTopicOption = Annotated[str, typer.Option("--range-topic", help="sensor_msgs/Range topic.")]
 OdomTopicOption = Annotated[str, typer.Option("--odom-topic", help="nav_msgs/Odometry topic.")]
+RangeTopicsOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--range-topic",
+        help="Range source: a sensor_msgs/Range topic or glob ('/sonar/*'), a PointCloud, "
+        "PointCloud2 or p2os SonarArray ring topic; repeatable. Default /sonar/range.",
+    ),
+]
+RingOption = Annotated[
+    str | None,
+    typer.Option(
+        "--ring",
+        help="Ring geometry for transducers without a transform: pioneer3dx, "
+        "pioneer3dx-front or a ring FILE.toml (docs/logs.md#sonar-rings).",
+    ),
+]
 
 stdout = Console(highlight=False, soft_wrap=True)
 stderr = Console(stderr=True, highlight=False, soft_wrap=True)

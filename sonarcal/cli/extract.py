@@ -1,4 +1,4 @@
-"""``sonarcal extract``: (s, G_bin) samples from ROS 2 range logs."""
+"""``sonarcal extract``: (s, G_bin) samples from range logs (ROS 2 and ROS 1)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ from ..labels.labelling import Footprint
 from ..logs.topics import CONTACT_TOPIC, ODOM_TOPIC, RANGE_TOPIC
 from ._app import (
     OdomTopicOption,
-    RangeTopicOption,
+    RangeTopicsOption,
+    RingOption,
     app,
     friendly,
     print_json,
@@ -29,10 +30,12 @@ from ._app import (
 @friendly
 def extract_command(
     logs: Annotated[
-        list[Path], typer.Argument(help="MCAP files or rosbag2 folders, appended in order.")
+        list[Path],
+        typer.Argument(help="MCAP files, rosbag2 folders or ROS 1 bags, appended in order."),
     ],
     output: Annotated[Path, typer.Option("-o", "--output", help="The samples file to write.")],
-    range_topic: RangeTopicOption = RANGE_TOPIC,
+    range_topic: RangeTopicsOption = None,
+    ring: RingOption = None,
     odom_topic: OdomTopicOption = ODOM_TOPIC,
     contact_topic: Annotated[
         str, typer.Option("--contact-topic", help="Bumper topic (see docs/extract.md for types).")
@@ -71,7 +74,8 @@ def extract_command(
     footprint: Footprint = "center" if free_footprint == "center" else "body"
     check_output(output, force=force)
     options = ExtractOptions(
-        range_topic=range_topic,
+        range_topic=tuple(range_topic) if range_topic else RANGE_TOPIC,
+        ring=ring,
         odom_topic=odom_topic,
         contact_topic=contact_topic,
         grid=Grid(cells, resolution),
@@ -94,6 +98,8 @@ def extract_command(
         f"extracted {output}",
         [
             ("samples", summary["samples"]),
+            ("transducers", summary["transducers"]),
+            ("empty readings (no transducer reading)", summary["empty_readings"]),
             ("samples ending in a hit", summary["hits"]),
             ("free labels", summary["free_labels"]),
             ("hit labels", summary["hit_labels"]),

@@ -3,7 +3,9 @@
 Arrays: ``ranges`` float32 (n,) metres (``+inf`` no echo, ``-inf`` too close); ``labels`` int8
 (n, cells, cells) with -1 unknown, 0 free, 1 hit, indexed ``[sample, row=y, col=x]`` in the sensor
 grid; ``stamps`` float64 (n,) log time of each reading in seconds (for the time-ordered validation
-split); ``meta`` JSON.
+split); optionally ``transducer`` int64 (n,), each sample's index into ``meta.transducers`` (the
+table of the transducers that made them: frame, ring number, mount); ``meta`` JSON. Files written
+before transducers were recorded have neither and load with ``transducer`` None (one sensor).
 """
 
 from __future__ import annotations
@@ -51,8 +53,36 @@ class SensorLimits:
 
 
 @dataclass(frozen=True)
+class Transducer:
+    """One transducer that made samples: its ``frame``, its ring number (``sonar_3`` → 3, None
+    for a frame without one) and ``mount`` (3,) x, y (m), heading (rad) in the body frame."""
+
+    frame: str
+    number: int | None
+    mount: NDArray[np.float64]
+
+    def to_json(self) -> dict[str, Any]:
+        return {"frame": self.frame, "number": self.number, "mount": self.mount.tolist()}
+
+    @classmethod
+    def from_json(cls, data: Any) -> Transducer:
+        try:
+            number = data["number"]
+            mount = np.asarray(data["mount"], dtype=np.float64)
+            if mount.shape != (3,) or not (number is None or isinstance(number, int)):
+                raise ValueError(data)
+            return cls(str(data["frame"]), number, mount)
+        except (KeyError, TypeError, ValueError) as err:
+            raise InputError(f"transducer malformed in meta: {data!r}") from err
+
+
+@dataclass(frozen=True)
 class Samples:
-    """A set of labelled readings in time order."""
+    """A set of labelled readings in time order (pooled over transducers).
+
+    ``transducer`` (n,) int64 indexes ``transducers``; None when the samples do not say (files
+    from before transducers were recorded: one sensor).
+    """
 
     ranges: NDArray[np.float32]
     labels: NDArray[np.int8]
@@ -60,6 +90,8 @@ class Samples:
     grid: Grid
     sensor: SensorLimits
     meta: dict[str, Any] = field(default_factory=dict)
+    transducer: NDArray[np.int64] | None = None
+    transducers: tuple[Transducer, ...] = ()
 
     def __post_init__(self) -> None:
         n = self.ranges.shape[0]
@@ -72,6 +104,17 @@ class Samples:
             raise InputError(
                 f"samples arrays disagree: ranges {self.ranges.shape}, labels {self.labels.shape}, "
                 f"stamps {self.stamps.shape} for a {cells}×{cells} grid"
+            )
+        if self.transducer is not None and (
+            self.transducer.shape != (n,)
+            or (
+                n
+                and not 0 <= self.transducer.min() <= self.transducer.max() < len(self.transducers)
+            )
+        ):
+            raise InputError(
+                f"samples' transducer indices {self.transducer.shape} do not index the "
+                f"{len(self.transducers)} transducers of the table"
             )
         if np.isnan(self.ranges).any():
             raise InputError("samples hold NaN ranges; NaN readings must be dropped by extract")
@@ -93,6 +136,8 @@ class Samples:
             self.grid,
             self.sensor,
             self.meta,
+            None if self.transducer is None else self.transducer[index],
+            self.transducers,
         )
 
 
@@ -106,11 +151,15 @@ def save_samples(path: Path, samples: Samples, *, meta: dict[str, Any], force: b
         "grid": samples.grid.to_json(),
         "sensor": samples.sensor.to_json(),
     }
+    if samples.transducer is not None:
+        full_meta["transducers"] = [t.to_json() for t in samples.transducers]
     arrays: dict[str, np.ndarray] = {
         "ranges": samples.ranges.astype(np.float32),
         "labels": samples.labels.astype(np.int8),
         "stamps": samples.stamps.astype(np.float64),
     }
+    if samples.transducer is not None:
+        arrays["transducer"] = samples.transducer.astype(np.int64)
     write_npz(path, arrays, full_meta, force=force)
 
 
@@ -126,6 +175,12 @@ def load_samples(path: Path) -> Samples:
         raise InputError(f"{path}: labels must be -1 (unknown), 0 (free) or 1 (hit)")
     ranges = arrays["ranges"].astype(np.float32)
     stamps = arrays.get("stamps", np.arange(ranges.shape[0], dtype=np.float64)).astype(np.float64)
+    transducer = arrays.get("transducer")
+    if transducer is not None and transducer.dtype.kind not in "iu":
+        raise InputError(f"{path}: samples file's 'transducer' array is not integer")
+    table = meta.get("transducers", []) if transducer is not None else []
+    if not isinstance(table, list):
+        raise InputError(f"{path}: meta.transducers must be a list, got {table!r}")
     return Samples(
         ranges,
         labels.astype(np.int8),
@@ -133,6 +188,8 @@ def load_samples(path: Path) -> Samples:
         grid,
         SensorLimits.from_json(meta.get("sensor")),
         meta,
+        None if transducer is None else transducer.astype(np.int64),
+        tuple(Transducer.from_json(t) for t in table),
     )
 
 

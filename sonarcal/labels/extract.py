@@ -1,9 +1,11 @@
-"""``sonarcal extract``: (s, G_bin) samples from ROS 2 range logs (docs/extract.md).
+"""``sonarcal extract``: (s, G_bin) samples from range logs (docs/extract.md).
 
 The adapter between the log reader and the pure segmentation (:mod:`sonarcal.labels.segmentation`):
-each input is streamed window by window by :mod:`sonarcal.logs.stream` (range, odometry, static
-transforms, shared with ``convert``); the contact topic is interpreted here and everything fed to
-the :class:`~sonarcal.labels.segmentation.SampleBuilder`.
+each input is streamed window by window by :mod:`sonarcal.logs.stream` (range sources, odometry,
+static transforms, shared with ``convert``); the contact topic is interpreted here and everything
+fed to the :class:`~sonarcal.labels.segmentation.SampleBuilder`. Each transducer's samples are
+labelled in its own sensor frame and pooled in time order; every sample keeps the index of its
+transducer in the samples file's table (:class:`~sonarcal.core.samples.Transducer`).
 """
 
 from __future__ import annotations
@@ -13,11 +15,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..core.grid import Grid
 from ..core.progress import ProgressFn, no_progress
 from ..core.records import Contacts, Odometry, Readings
-from ..core.samples import Samples, SensorLimits, file_sha256
+from ..core.ring import Ring, load_ring
+from ..core.samples import Samples, SensorLimits, Transducer, file_sha256
 from ..errors import LogError
 from ..logs.contacts import ContactInterpreter, check_contact_type
 from ..logs.rosio import LogFile
@@ -32,7 +36,8 @@ from .segmentation import BuiltSamples, SampleBuilder
 class ExtractOptions:
     """What ``sonarcal extract`` was asked to do (its flags)."""
 
-    range_topic: str = RANGE_TOPIC
+    range_topic: str | tuple[str, ...] = RANGE_TOPIC  # names or globs
+    ring: str | None = None  # --ring NAME|FILE.toml
     odom_topic: str = ODOM_TOPIC
     contact_topic: str = CONTACT_TOPIC
     grid: Grid = field(default_factory=Grid)
@@ -43,8 +48,11 @@ class ExtractOptions:
     strict: bool = False
 
     def to_json(self) -> dict[str, Any]:
+        """The flags for a samples file's meta (``ring`` only when given: older files lack it)."""
         out = asdict(self)
         out["grid"] = self.grid.to_json()
+        if self.ring is None:
+            del out["ring"]
         return out
 
 
@@ -64,11 +72,24 @@ class _Totals:
     parts: list[BuiltSamples] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
     streams: StreamTotals = field(default_factory=StreamTotals)
+    transducers: list[Transducer] = field(default_factory=list)
+    contact_events: int = 0
 
-    def add_run(self, run: _LogExtraction) -> None:
+    def add_run(self, run: _LogExtraction, parts: list[BuiltSamples]) -> None:
+        """Count one input; its samples' sensor indices become indices into :attr:`transducers`."""
         for key, value in asdict(run.builder.counts).items():
             self.counts[key] = self.counts.get(key, 0) + value
         self.streams.add_stream(run.stream)
+        self.contact_events += run.contact_events
+        sensors = run.stream.sensors
+        mounts = run.stream.mounts()
+        table = np.zeros(len(sensors.frames), np.int64)
+        for i, frame in enumerate(sensors.frames):
+            known = [j for j, t in enumerate(self.transducers) if t.frame == frame]
+            if not known:
+                self.transducers.append(Transducer(frame, sensors.transducer(i), mounts[i]))
+            table[i] = known[0] if known else len(self.transducers) - 1
+        self.parts += [BuiltSamples(p.time_ns, p.range_m, table[p.sensor], p.labels) for p in parts]
 
 
 def _empty_contacts() -> Contacts:
@@ -78,14 +99,18 @@ def _empty_contacts() -> Contacts:
 class _LogExtraction:
     """One input log, streamed into a :class:`SampleBuilder`."""
 
-    def __init__(self, log: LogFile, options: ExtractOptions, tree: StaticTree):
+    def __init__(
+        self, log: LogFile, options: ExtractOptions, tree: StaticTree, ring: Ring | None
+    ) -> None:
         self.log = log
         self.options = options
+        self.contact_events = 0
         self.stream = LogStream(
             log,
             range_topic=options.range_topic,
             odom_topic=options.odom_topic,
             tree=tree,
+            ring=ring,
             max_is_no_echo=options.max_is_no_echo,
             required={"contact": options.contact_topic},
         )
@@ -120,6 +145,7 @@ class _LogExtraction:
             contacts = self.contacts.events(
                 batch.log_time[keep].tolist(), [self.decode_contact(p) for p in payloads]
             )
+            self.contact_events += contacts.time_ns.size
         self.builder.mounts = self.stream.mounts()
         return self.builder.feed(window.readings, window.odometry, contacts)
 
@@ -135,16 +161,17 @@ def extract_samples(
     """Extract samples from ``paths`` (appended in order).
 
     Raises:
-        LogError: an input is not a log, lacks a topic, has an unsupported contact type, or (with
-            ``strict``) is damaged.
+        LogError: an input is not a log, lacks a topic, has an unsupported contact type or range
+            source, holds readings but no contact event, or (with ``strict``) is damaged.
+        ConfigError: a ``ring`` that is neither built in nor a valid ring file.
     """
+    ring = load_ring(options.ring) if options.ring else None
     tree = StaticTree()
     totals = _Totals()
 
     def run(log: LogFile, report: ProgressFn) -> None:
-        extraction = _LogExtraction(log, options, tree)
-        totals.parts.extend(extraction.run(report))
-        totals.add_run(extraction)
+        extraction = _LogExtraction(log, options, tree, ring)
+        totals.add_run(extraction, extraction.run(report))
 
     read_logs(paths, run, strict=options.strict, totals=totals.streams, progress=progress)
     return _result(paths, options, totals)
@@ -162,25 +189,50 @@ def _sensor_limits(streams: StreamTotals, warnings: list[str]) -> SensorLimits:
     return sensor
 
 
+RING_COUNTS = ("transducers", "empty_readings")  # summary keys a one-sensor samples file omits
+
+
+def _transducers(sensor: NDArray[np.int64], table: list[Transducer]) -> dict[str, Any]:
+    """The samples' transducer fields: recorded when they pool several transducers (a file from
+    one sensor stays the one-sensor file it always was)."""
+    if len(table) < 2:
+        return {}
+    return {"transducer": sensor, "transducers": tuple(table)}
+
+
 def _result(paths: list[Path], options: ExtractOptions, totals: _Totals) -> ExtractResult:
     streams = totals.streams
     if not streams.limits:
         inputs = ", ".join(map(str, paths))
         notes = streams.damage_notes
         damage = f" (damaged: {'; '.join(notes)})" if notes else ""
-        raise LogError(f"no valid range readings on {options.range_topic} in {inputs}{damage}")
+        topic = options.range_topic
+        topics = topic if isinstance(topic, str) else ", ".join(topic)
+        raise LogError(f"no valid range readings on {topics} in {inputs}{damage}")
+    if not totals.contact_events:
+        raise LogError(
+            f"{', '.join(map(str, paths))} has {streams.readings:,} range readings but no contact "
+            f"event on {options.contact_topic}; extract labels a reading by the collision that "
+            "ends its path, so it needs a log of driving into things (sense-and-drive)"
+        )
     cells = options.grid.cells
     parts = totals.parts
     time_ns = np.concatenate([p.time_ns for p in parts])
     ranges = np.concatenate([p.range_m for p in parts])
+    sensor = np.concatenate([p.sensor for p in parts])
     labels = np.concatenate([p.labels for p in parts]).reshape(-1, cells, cells)
     warnings = streams.warnings("every complete sample was kept")
-    sensor = _sensor_limits(streams, warnings)
+    limits = _sensor_limits(streams, warnings)
     warnings += streams.frame_warnings()
     counts = totals.counts
     readings = streams.reading_counts()
     samples = Samples(
-        ranges.astype(np.float32), labels, time_ns.astype(np.float64) / 1e9, options.grid, sensor
+        ranges.astype(np.float32),
+        labels,
+        time_ns.astype(np.float64) / 1e9,
+        options.grid,
+        limits,
+        **_transducers(sensor, totals.transducers),
     )
     summary = {
         "samples": len(samples),
@@ -188,6 +240,8 @@ def _result(paths: list[Path], options: ExtractOptions, totals: _Totals) -> Extr
         "free_labels": counts.get("free_labels", 0),
         "hit_labels": counts.get("hit_labels", 0),
         "readings": streams.readings,
+        "transducers": len(totals.transducers),
+        "empty_readings": sum(streams.empty.values()) + streams.empty_messages,
         "no_echo": readings["no_echo"],
         "too_close": readings["too_close"],
         "max_as_no_echo": readings["max_as_no_echo"],
@@ -210,6 +264,10 @@ def samples_meta(
     return {
         "sources": [source for path in paths for source in _sources(path)],
         "options": options.to_json(),
-        "counts": {k: v for k, v in result.summary.items() if k != "damage"},
+        "counts": {
+            k: v
+            for k, v in result.summary.items()
+            if k != "damage" and (k not in RING_COUNTS or result.samples.transducer is not None)
+        },
         "damage": result.summary["damage"],
     }

@@ -7,7 +7,9 @@ odometry since the oldest unfinished reading.
 The rules (SPEC "extract", documented in docs/extract.md):
 
 - each reading starts one sample; its path runs from the reading to the first contact after it or
-  to the next reading, whichever comes first (the log's last reading: to its last odometry);
+  to the next reading of the same sensor, whichever comes first (the log's last reading of a
+  sensor: to its last odometry); with one sensor that is the next reading, and the transducers of
+  a ring, which fire together, each get the path until they fire again;
 - odometry is interpolated at the reading and the path's end (position linearly, heading on the
   circle); a gap between odometry samples longer than ``max_gap_s``, or an implied speed above
   ``max_speed``, ends the path there, and a contact after such a break is not used;
@@ -46,15 +48,26 @@ class BuildCounts:
 
 @dataclass(frozen=True)
 class BuiltSamples:
-    """Samples from one :meth:`SampleBuilder.feed`: (n,) times, ranges; (n, cells, cells) labels."""
+    """Samples from one :meth:`SampleBuilder.feed`: (n,) times, ranges, sensor index (into the
+    builder's mounts); (n, cells, cells) labels in that sensor's grid."""
 
     time_ns: IntArray
     range_m: FloatArray
+    sensor: IntArray
     labels: NDArray[np.int8]
 
 
 def _empty_readings() -> Readings:
     return Readings(np.zeros(0, np.int64), np.zeros(0), np.zeros(0, np.int64))
+
+
+def _next_of_same_sensor(sensor: IntArray) -> IntArray:
+    """(r,) index of the next reading of the same sensor, -1 where there is none yet."""
+    out = np.full(sensor.shape[0], -1, dtype=np.int64)
+    for s in np.unique(sensor).tolist():
+        same = np.flatnonzero(sensor == s)
+        out[same[:-1]] = same[1:]
+    return out
 
 
 @dataclass
@@ -94,12 +107,14 @@ class SampleBuilder:
         horizon = int(self._odom_t[-1]) if self._odom_t.size else None
         out_t: list[int] = []
         out_r: list[float] = []
+        out_s: list[int] = []
         out_labels: list[NDArray[np.int8]] = []
         pending = self._readings
+        following = _next_of_same_sensor(pending.sensor)
         done = 0
         for i in range(pending.time_ns.shape[0]):
             start = int(pending.time_ns[i])
-            next_reading = int(pending.time_ns[i + 1]) if i + 1 < pending.time_ns.shape[0] else None
+            next_reading = int(pending.time_ns[following[i]]) if following[i] >= 0 else None
             contact_index = int(np.searchsorted(self._contact_t, start, side="right"))
             contact_t = (
                 int(self._contact_t[contact_index])
@@ -120,6 +135,7 @@ class SampleBuilder:
                 continue
             out_t.append(start)
             out_r.append(float(pending.range_m[i]))
+            out_s.append(int(pending.sensor[i]))
             out_labels.append(labels)
         self._readings = Readings(
             pending.time_ns[done:], pending.range_m[done:], pending.sensor[done:]
@@ -129,6 +145,7 @@ class SampleBuilder:
         return BuiltSamples(
             np.asarray(out_t, dtype=np.int64),
             np.asarray(out_r, dtype=np.float64),
+            np.asarray(out_s, dtype=np.int64),
             np.stack(out_labels) if out_labels else np.zeros((0, cells, cells), np.int8),
         )
 

@@ -40,6 +40,26 @@ class RangeBatch:
     field_of_view: FloatArray
     frame_id: NDArray[np.str_]
 
+    def select(self, keep: NDArray[np.bool_] | NDArray[np.int64]) -> RangeBatch:
+        """The rows ``keep`` picks."""
+        return RangeBatch(
+            self.time_ns[keep],
+            self.range_m[keep],
+            self.min_range[keep],
+            self.max_range[keep],
+            self.field_of_view[keep],
+            self.frame_id[keep],
+        )
+
+    @staticmethod
+    def concat(parts: list[RangeBatch]) -> RangeBatch:
+        """The rows of ``parts`` (one or more) in time order (stable: ties keep part order)."""
+        if len(parts) == 1:
+            return parts[0]
+        names = ("time_ns", "range_m", "min_range", "max_range", "field_of_view", "frame_id")
+        joined = RangeBatch(*(np.concatenate([getattr(p, n) for p in parts]) for n in names))
+        return joined.select(np.argsort(joined.time_ns, kind="stable"))
+
 
 @dataclass(frozen=True)
 class OdometryBatch:

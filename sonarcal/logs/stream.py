@@ -13,7 +13,8 @@ read on their topic (an out-of-order chunk) are dropped and counted.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Collection, Iterator, Mapping
+import fnmatch
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,11 +23,13 @@ from numpy.typing import NDArray
 
 from ..core.progress import ProgressFn
 from ..core.records import Odometry, Readings
+from ..core.ring import Ring, pioneer3dx, transducer_of
 from ..errors import LogError
-from .decode import RangeFilter, add_static_transforms, decode_odometry, decode_ranges
+from .decode import RangeBatch, RangeFilter, add_static_transforms, decode_odometry
 from .rosio import Damage, LogFile, RawBatch, TopicInfo, decode_fields, open_log, require_topics
+from .sources import RangeSource, check_source_type
 from .tf import StaticTree
-from .topics import TF_STATIC_TOPIC, TF_TOPIC
+from .topics import RANGE_TYPE, TF_STATIC_TOPIC, TF_TOPIC
 
 FloatArray = NDArray[np.float64]
 MIN_WINDOW_MESSAGES = 20_000  # messages of the wanted topics decoded together ...
@@ -35,11 +38,16 @@ MAX_WINDOW_READINGS = 500  # ... unless that many readings come first (bounds pe
 
 @dataclass
 class SensorFrames:
-    """Sensor frames seen in Range messages, each with its mount in the body frame."""
+    """Sensor (transducer) frames seen in readings, each with its mount in the body frame.
+
+    A frame's mount comes from the transform tree, else (with a ``ring``) from the ring transducer
+    its name numbers (``sonar_3`` → transducer 3).
+    """
 
     frames: list[str] = field(default_factory=list)
     mounts: list[FloatArray | None] = field(default_factory=list)
     limits: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    ring: Ring | None = None
 
     def index(self, frame_ids: NDArray[np.str_]) -> NDArray[np.int64]:
         """The index of each reading's frame (new frames are appended)."""
@@ -57,7 +65,19 @@ class SensorFrames:
         for i, frame in enumerate(self.frames):
             if self.mounts[i] is None:
                 self.mounts[i] = tree.pose(frame, body)
+            if self.mounts[i] is None:
+                self.mounts[i] = self._ring_mount(frame)
         return np.array([np.zeros(3) if m is None else m for m in self.mounts]).reshape(-1, 3)
+
+    def _ring_mount(self, frame: str) -> FloatArray | None:
+        transducer = transducer_of(frame)
+        if self.ring is None or transducer is None:
+            return None
+        return self.ring.pose_of(transducer)
+
+    def transducer(self, index: int) -> int | None:
+        """The ring number of sensor ``index``'s frame (``sonar_3`` → 3), None without one."""
+        return transducer_of(self.frames[index])
 
     def unmounted(self) -> set[str]:
         """Frames no static transform placed on the body."""
@@ -73,6 +93,7 @@ class SensorFrames:
         out = set()
         for frame, mount in zip(self.frames, self.mounts, strict=True):
             now = tree.pose(frame, body)
+            now = self._ring_mount(frame) if now is None else now
             if mount is not None and (now is None or not np.allclose(now, mount)):
                 out.add(frame)
         return out
@@ -100,24 +121,31 @@ class LogStream:
 
     Args:
         log: the open log.
-        range_topic, odom_topic: the ``sensor_msgs/Range`` and ``nav_msgs/Odometry`` topics.
+        range_topic: the range sources: a topic name or glob (``'/sonar/*'``), or several; each
+            a ``sensor_msgs/Range``, PointCloud, PointCloud2 or SonarArray topic
+            (:mod:`sonarcal.logs.sources`).
+        odom_topic: the ``nav_msgs/Odometry`` topic.
         tree: static transforms, shared by the inputs of one run (``/tf_static`` is added).
+        ring: the ring geometry for transducer frames without a transform and for ring topics
+            (default for those: ``pioneer3dx``, the robot RosAria and p2os drive).
         max_is_no_echo: a reading equal to ``max_range`` means no echo.
         required: further topics the log must have, by role (e.g. ``{"contact": …}``).
         optional: further topics streamed when the log has them.
-        readings_only: stream the range topic alone (odometry windows stay empty).
+        readings_only: stream the range topics alone (odometry windows stay empty).
 
     Raises:
-        LogError: a required topic is missing (the message lists what the log has).
+        LogError: a required topic is missing (the message lists what the log has), or a range
+            topic is of no supported type.
     """
 
     def __init__(
         self,
         log: LogFile,
         *,
-        range_topic: str,
+        range_topic: str | Sequence[str],
         odom_topic: str,
         tree: StaticTree,
+        ring: Ring | None = None,
         max_is_no_echo: bool = False,
         required: Mapping[str, str] | None = None,
         optional: Collection[str] = (),
@@ -125,27 +153,43 @@ class LogStream:
     ) -> None:
         self.log = log
         self.tree = tree
-        self.range_topic = range_topic
+        self.range_topics = match_range_topics(log, range_topic)
         self.odom_topic = odom_topic
+        ranges = {f"range {t}": t for t in self.range_topics}
         self.topics: dict[str, TopicInfo] = require_topics(
-            log, {"range": range_topic, "odometry": odom_topic, **(required or {})}
+            log, {**ranges, "odometry": odom_topic, **(required or {})}
         )
+        self.sources = self._sources(ring)
         have = log.topics()
-        self.wanted = [range_topic, odom_topic, *(required or {}).values()]
+        self.wanted = [*self.range_topics, odom_topic, *(required or {}).values()]
         self.wanted += [
             t for t in (TF_STATIC_TOPIC, TF_TOPIC, *optional) if t in have and t not in self.wanted
         ]
         if readings_only:
-            self.wanted = [range_topic]
+            self.wanted = list(self.range_topics)
         self.body = "base_link"
         self.odom_frame = "odom"
         self._frames_known = False
-        self.sensors = SensorFrames()
+        self.ring_defaulted = ring is None and any(s.ring for s in self.sources.values())
+        self.sensors = SensorFrames(ring=ring or self._default_ring())
         self.filter = RangeFilter(max_is_no_echo=max_is_no_echo)
-        self.readings = 0  # range messages seen
+        self.readings = 0  # transducer readings seen (ring slots without a reading excluded)
         self.dropped_late = 0
-        self._stores = {t: log.typestore_for(t) for t in (range_topic, odom_topic)}
+        self._odom_store = log.typestore_for(odom_topic)
         self._watermarks: dict[str, int] = {}
+
+    def _sources(self, ring: Ring | None) -> dict[str, RangeSource]:
+        out = {}
+        for topic in self.range_topics:
+            msgtype = self.topics[f"range {topic}"].msgtype
+            check_source_type(topic, msgtype)
+            store = self.log.typestore_for(topic)
+            ring_for = None if msgtype == RANGE_TYPE else (ring or pioneer3dx())
+            out[topic] = RangeSource(topic, msgtype, store, ring_for)
+        return out
+
+    def _default_ring(self) -> Ring | None:
+        return pioneer3dx() if self.ring_defaulted else None
 
     def take(self, topic: str, time_ns: NDArray[np.int64]) -> NDArray[np.bool_]:
         """Which messages (k,) are not older than what ``topic`` already delivered."""
@@ -188,7 +232,7 @@ class LogStream:
             for topic, batch in window.items():
                 pending.setdefault(topic, []).append(batch)
                 messages += len(batch)
-            readings += len(window[self.range_topic]) if self.range_topic in window else 0
+            readings += sum(len(window[t]) for t in self.range_topics if t in window)
             if messages >= MIN_WINDOW_MESSAGES or readings >= MAX_WINDOW_READINGS:
                 yield {topic: RawBatch.concat(parts) for topic, parts in pending.items()}
                 pending, messages, readings = {}, 0, 0
@@ -199,32 +243,65 @@ class LogStream:
         if self.odom_topic not in raw:
             return _no_odometry()
         batch = raw[self.odom_topic]
-        decoded = decode_odometry(batch, self._stores[self.odom_topic])
+        decoded = decode_odometry(batch, self._odom_store)
         keep = self.take(self.odom_topic, decoded.time_ns)
         if not self._frames_known and decoded.child_frame_id.size:
             self.body = str(decoded.child_frame_id[0]).lstrip("/") or "base_link"
-            parent = decode_fields(batch, self._stores[self.odom_topic], ("header.frame_id",))
+            parent = decode_fields(batch, self._odom_store, ("header.frame_id",))
             self.odom_frame = str(parent["header.frame_id"][0]).lstrip("/") or "odom"
             self._frames_known = True
         return Odometry(decoded.time_ns[keep], decoded.pose[keep])
 
     def _readings(self, raw: dict[str, RawBatch]) -> Readings:
-        if self.range_topic not in raw:
+        parts = [self._decoded(t, raw[t]) for t in self.range_topics if t in raw]
+        if not parts:
             return _no_readings()
-        ranges = decode_ranges(raw[self.range_topic], self._stores[self.range_topic])
-        self.readings += ranges.time_ns.size
+        ranges = RangeBatch.concat(parts)
         valid, values = self.filter.apply(ranges)
-        keep = valid & self.take(self.range_topic, ranges.time_ns)
-        sensor = self.sensors.index(ranges.frame_id[keep])
+        sensor = self.sensors.index(ranges.frame_id[valid])
         for name, lo, hi, fov in zip(
-            ranges.frame_id[keep].tolist(),
-            ranges.min_range[keep].tolist(),
-            ranges.max_range[keep].tolist(),
-            ranges.field_of_view[keep].tolist(),
+            ranges.frame_id[valid].tolist(),
+            ranges.min_range[valid].tolist(),
+            ranges.max_range[valid].tolist(),
+            ranges.field_of_view[valid].tolist(),
             strict=True,
         ):
             self.sensors.limits.setdefault(name, (lo, hi, fov))
-        return Readings(ranges.time_ns[keep], values[keep], sensor)
+        return Readings(ranges.time_ns[valid], values[valid], sensor)
+
+    def _decoded(self, topic: str, batch: RawBatch) -> RangeBatch:
+        """The transducer readings of one range topic's batch that are not late."""
+        ranges = self.sources[topic].decode(batch, lambda frame: self.tree.pose(frame, self.body))
+        self.readings += ranges.time_ns.size
+        return ranges.select(self.take(topic, ranges.time_ns))
+
+
+def match_range_topics(log: LogFile, patterns: str | Sequence[str]) -> list[str]:
+    """The log's topics that the names or globs ``patterns`` match, in pattern order.
+
+    Raises:
+        LogError: a pattern matches no topic (the message lists what the log has).
+    """
+    have = list(log.topics())
+    out: list[str] = []
+    for pattern in [patterns] if isinstance(patterns, str) else patterns:
+        if not any(c in pattern for c in "*?["):
+            require_topics(log, {"range": pattern})
+            found = [pattern]
+        else:
+            found = sorted(fnmatch.filter(have, pattern), key=_natural)
+        if not found:
+            raise LogError(
+                f"{log.path}: no topic matches {pattern!r}; it has: {log.describe_topics()}"
+            )
+        out += [t for t in found if t not in out]
+    return out
+
+
+def _natural(topic: str) -> tuple[str, int]:
+    """Sort key putting ``/sonar/2`` before ``/sonar/10``."""
+    head = topic.rstrip("0123456789")
+    return head, int(topic[len(head) :] or -1)
 
 
 @dataclass
@@ -237,6 +314,10 @@ class StreamTotals:
     unmounted: set[str] = field(default_factory=set)
     varying: set[str] = field(default_factory=set)
     moved: set[str] = field(default_factory=set)
+    unplaced: set[str] = field(default_factory=set)
+    empty: dict[str, int] = field(default_factory=dict)
+    empty_messages: int = 0
+    ring_defaulted: bool = False
     dropped_late: int = 0
     late_messages: int = 0
     chunks_lost: int = 0
@@ -255,6 +336,12 @@ class StreamTotals:
         self.unmounted |= stream.sensors.unmounted()
         self.moved |= stream.sensors.moved(stream.tree, stream.body)
         self.varying |= stream.tree.varying
+        self.ring_defaulted |= stream.ring_defaulted
+        for source in stream.sources.values():
+            self.unplaced |= source.unplaced
+            self.empty_messages += source.empty_messages
+            for frame, count in source.empty.items():
+                self.empty[frame] = self.empty.get(frame, 0) + count
 
     def add_damage(self, damage: Damage) -> None:
         self.damage_notes.extend(damage.notes)
@@ -304,6 +391,16 @@ class StreamTotals:
             f"'{frame}' on the robot; assumed at the body origin facing forward"
             for frame in sorted(self.unmounted)
         ]
+        out += [
+            f"no transform places point frame '{frame}' of a ring topic on the robot; its points "
+            "were taken in the body frame"
+            for frame in sorted(self.unplaced)
+        ]
+        if self.ring_defaulted:
+            out.append(
+                "no --ring given: ring topics read with the pioneer3dx geometry (the robot "
+                "RosAria and p2os drive)"
+            )
         out += [
             f"sensor frame '{frame}' was placed by a /tf transform that later changed; "
             "its first value was used throughout"

@@ -23,6 +23,10 @@ MAP_TOPIC = GRIDS_PREFIX + "map"
 
 # message types
 RANGE_TYPE = "sensor_msgs/msg/Range"
+POINTCLOUD_TYPE = "sensor_msgs/msg/PointCloud"  # a ring, point i = transducer i (RosAria)
+POINTCLOUD2_TYPE = "sensor_msgs/msg/PointCloud2"
+SONAR_ARRAY_TYPE = "p2os_msgs/msg/SonarArray"  # a ring, ranges[i] = transducer i (p2os)
+RING_TYPES = (POINTCLOUD_TYPE, POINTCLOUD2_TYPE, SONAR_ARRAY_TYPE)
 ODOM_TYPE = "nav_msgs/msg/Odometry"
 GRID_TYPE = "nav_msgs/msg/OccupancyGrid"
 TF_TYPE = "tf2_msgs/msg/TFMessage"
