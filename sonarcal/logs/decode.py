@@ -40,6 +40,26 @@ class RangeBatch:
     field_of_view: FloatArray
     frame_id: NDArray[np.str_]
 
+    def select(self, keep: NDArray[np.bool_] | NDArray[np.int64]) -> RangeBatch:
+        """The rows ``keep`` picks."""
+        return RangeBatch(
+            self.time_ns[keep],
+            self.range_m[keep],
+            self.min_range[keep],
+            self.max_range[keep],
+            self.field_of_view[keep],
+            self.frame_id[keep],
+        )
+
+    @staticmethod
+    def concat(parts: list[RangeBatch]) -> RangeBatch:
+        """The rows of ``parts`` (one or more) in time order (stable: ties keep part order)."""
+        if len(parts) == 1:
+            return parts[0]
+        names = ("time_ns", "range_m", "min_range", "max_range", "field_of_view", "frame_id")
+        joined = RangeBatch(*(np.concatenate([getattr(p, n) for p in parts]) for n in names))
+        return joined.select(np.argsort(joined.time_ns, kind="stable"))
+
 
 @dataclass(frozen=True)
 class OdometryBatch:
@@ -79,13 +99,17 @@ def decode_odometry(batch: RawBatch, typestore: Any) -> OdometryBatch:
     return OdometryBatch(batch.log_time.astype(np.int64), pose, f["child_frame_id"])
 
 
-def add_static_transforms(tree: StaticTree, messages: list[Any]) -> None:
-    """Add every transform of decoded ``tf2_msgs/msg/TFMessage`` messages to ``tree``."""
+def add_static_transforms(tree: StaticTree, messages: list[Any], *, on_tf: bool = False) -> None:
+    """Add every transform of decoded ``tf2_msgs/msg/TFMessage`` messages to ``tree``.
+
+    ``on_tf``: they came on ``/tf`` (static only while constant, :meth:`StaticTree.add_tf`).
+    """
     for message in messages:
         for tf in message.transforms:
             t, q = tf.transform.translation, tf.transform.rotation
             yaw = float(se2.yaw_from_quaternion(q.x, q.y, q.z, q.w))
-            tree.add(tf.header.frame_id, tf.child_frame_id, np.array([t.x, t.y, yaw]))
+            add = tree.add_tf if on_tf else tree.add
+            add(tf.header.frame_id, tf.child_frame_id, np.array([t.x, t.y, yaw]))
 
 
 @dataclass
