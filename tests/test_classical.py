@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -74,22 +75,25 @@ def test_classical_model_by_name() -> None:
 
 def test_convert_compares_the_classical_models(tmp_path: Path) -> None:
     samples = REPO / "data_samples"
+    model = load_model(samples / "model.npz")
     result = convert_logs(
         [samples / "test_drive.mcap"],
-        load_model(samples / "model.npz"),
+        model,
         tmp_path / "grids.mcap",
-        ConvertOptions(compare=("cone", "range-sensor-layer")),
+        ConvertOptions(compare=("cone", "range-sensor-layer", "tuned-cone")),
         force=False,
     )
     models = result.summary["ground_truth"]["models"]
-    assert set(models) == {"network", "cone", "range-sensor-layer"}
+    assert set(models) == {"network", "cone", "range-sensor-layer", "tuned-cone"}
     for s in models.values():
         assert 0.0 < s["auc"] < 1.0
         assert s["cells"] == models["network"]["cells"]
+    assert models["tuned-cone"] != models["cone"]  # train's fitted parameters, not the defaults
+    older = replace(model, meta={k: v for k, v in model.meta.items() if k != "tuned_cone"})
     with pytest.raises(InputError, match="tuned cone"):
         convert_logs(
             [samples / "test_drive.mcap"],
-            load_model(samples / "model.npz"),
+            older,
             tmp_path / "other.mcap",
             ConvertOptions(compare=("tuned-cone",)),
             force=False,
