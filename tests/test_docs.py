@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from benchmarks.tables import render
 from sonarcal.cli.reference import cli_reference
 from tests.conftest import REPO
 
@@ -77,3 +78,10 @@ def test_readme_starts_with_the_demo_and_shows_its_figure() -> None:
     images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", readme)
     assert "docs/img/fig4.png" in images
     assert all((REPO / image).is_file() for image in images)
+
+
+def test_the_performance_tables_are_what_the_benchmark_json_renders() -> None:
+    committed = (DOCS / "performance.md").read_text(encoding="utf-8")
+    stale = "docs/performance.md is stale: run `python -m benchmarks.tables`"
+    assert render(committed) == committed, stale
+    assert "| `tuned-cone` |" in committed  # the win table was rendered
