@@ -55,7 +55,7 @@ MAP_MODELS = ("gaussian", "cone", "range-sensor-layer", "tuned-cone")
 FILES = {
     "calibration.mcap": "calibration log: sense-and-drive in random worlds",
     "calibration.npz": "samples extracted from the calibration log",
-    "model.npz": "the trained network with its gaussian, histogram and prior baselines",
+    "model.npz": "the trained network, its baselines and the cone fitted to the same samples",
     "test_drive.mcap": "test drive in the demo world (continuous, exact odometry, another seed)",
     "test_drive.npz": "samples extracted from the test drive",
     "mapping_drive.mcap": "a mapping drive in the demo world (continuous, 10 Hz, exact odometry)",
@@ -79,7 +79,8 @@ class DemoOptions:
 
 @dataclass(frozen=True)
 class DemoResult:
-    """What the demo made: files (name → description), scores, the bundle, stage times (s)."""
+    """What the demo made: files (name → description), scores, the bundle, stage times (s), the
+    conversion's summary and the held-out calibration scores (``train``'s test part)."""
 
     outdir: Path
     files: dict[str, str]
@@ -88,6 +89,7 @@ class DemoResult:
     seconds: dict[str, float]
     warnings: list[str] = field(default_factory=list)
     convert: dict[str, Any] = field(default_factory=dict)
+    held_out: dict[str, Any] = field(default_factory=dict)
 
 
 def data_file(name: str) -> Path:
@@ -342,6 +344,7 @@ def run_demo(
         stages.seconds,
         run.warnings,
         converted,
+        model.meta["scores"].get("test") or {},
     )
 
 

@@ -14,7 +14,7 @@ import pytest
 from matplotlib.image import imread
 
 from sonarcal import load_model
-from sonarcal.cli.demo import _summary, findings, map_findings
+from sonarcal.cli.demo import _summary, findings, held_out_findings, map_findings
 from sonarcal.core import se2
 from sonarcal.demo import FILES, DemoOptions, DemoResult, bundle_profile, check_outdir, run_demo
 from sonarcal.errors import OutputError
@@ -226,3 +226,25 @@ def test_the_map_claim_needs_the_best_auc_and_the_best_brier() -> None:
     (lost,) = map_findings(maps(0.86, 0.16))
     assert "is not better than every other model's: AUC 0.860" in lost
     assert map_findings({"network": {"auc": 0.9, "brier": 0.1}}) == []
+
+
+def test_the_held_out_sentence_names_the_best_baseline_and_says_which_is_lower() -> None:
+    scores = {
+        "network": {"brier": 0.044, "ece": 0.010},
+        "gaussian": {"brier": 0.045, "ece": 0.009},
+        "histogram": {"brier": 0.050, "ece": 0.028},
+        "prior": {"brier": 0.25, "ece": 0.44},
+    }
+    (below,) = held_out_findings(scores)
+    assert below == (
+        "On held-out calibration samples (train's test part) the network's Brier score 0.0440 "
+        "(ECE 0.010) is below the best baseline's, gaussian 0.0450 (ECE 0.009)."
+    )
+    scores["network"]["brier"] = 0.046
+    assert "is not below the best baseline's, gaussian" in held_out_findings(scores)[0]
+    assert held_out_findings({}) == []
+
+
+def test_the_demo_reports_its_held_out_scores(demo: DemoResult) -> None:
+    assert set(demo.held_out) >= {"network", "gaussian", "histogram", "base_rate", "prior"}
+    assert any(s.startswith("On held-out calibration samples") for s in findings(demo))

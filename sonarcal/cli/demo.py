@@ -63,6 +63,7 @@ def _summary(result: DemoResult, seconds: float) -> dict[str, Any]:
         "files": {str(result.outdir / name): what for name, what in result.files.items()},
         "evaluation": {k: result.evaluation[k] for k in ("n_samples", "n_labels", "models")},
         "bundle": result.bundle,
+        "held_out": result.held_out,
         "maps": (result.convert.get("ground_truth") or {}).get("models"),
     }
 
@@ -101,8 +102,25 @@ def findings(result: DemoResult) -> list[str]:
             f"with range ({shown}) and the cells in front of the sensor are {front} against the "
             "prior 0.5."
         )
+    out.extend(held_out_findings(result.held_out))
     out.extend(map_findings((result.convert.get("ground_truth") or {}).get("models") or {}))
     return out
+
+
+def held_out_findings(scores: dict[str, dict[str, Any]]) -> list[str]:
+    """The held-out calibration samples (the protocol the models were fitted on), where the
+    test drive's protocol shift (it backs off and reads the wall it hit) does not apply."""
+    if "network" not in scores:
+        return []
+    others = {n: s for n, s in scores.items() if n not in ("network", "prior")}
+    best = min(others, key=lambda n: others[n]["brier"])
+    net = scores["network"]
+    relation = "below" if net["brier"] < others[best]["brier"] else "not below"
+    return [
+        f"On held-out calibration samples (train's test part) the network's Brier score "
+        f"{net['brier']:.4f} (ECE {net['ece']:.3f}) is {relation} the best baseline's, {best} "
+        f"{others[best]['brier']:.4f} (ECE {others[best]['ece']:.3f})."
+    ]
 
 
 def map_findings(maps: dict[str, dict[str, Any]]) -> list[str]:
