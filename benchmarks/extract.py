@@ -1,10 +1,13 @@
-"""extract: messages/s of ``sonarcal extract`` against plain mcap iteration of the same file.
+"""extract: messages/s of ``sonarcal extract`` against the library path a user would write.
 
-The input is a simulated log (``sonarcal simulate`` defaults). The baseline is what any Python tool
-pays just to walk the file: ``mcap.reader.make_reader(f).iter_messages(log_time_order=False)``
-over every message, decoding nothing. sonarcal's figure includes reading, decoding the topics it
-needs, segmentation and labelling (not writing the npz). Ratio = sonarcal's messages/s over the
-baseline's, both counting every message in the file.
+The input is a simulated log (``sonarcal simulate`` defaults). The baseline, like for like: the
+mcap library iterating **the same topics** extract reads (range, odometry, contacts,
+``/tf_static``: ``make_reader(f).iter_messages(topics=…, log_time_order=False)``) and rosbags
+decoding each message (``typestore.deserialize_cdr``), which yields every field extract needs and
+more; no segmentation or labelling. sonarcal's figure includes reading, decoding, segmentation
+and labelling (not writing the npz). Both rates count the messages of those topics (the messages
+read); ratio = sonarcal's rate over the baseline's. ``walk_every_message`` is the bare walk of the
+whole file, decoding nothing, for scale.
 """
 
 from __future__ import annotations
@@ -16,16 +19,39 @@ from pathlib import Path
 from typing import Any
 
 from mcap.reader import make_reader
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from benchmarks._timing import median_seconds
 from sonarcal.labels.extract import ExtractOptions, extract_samples
 from sonarcal.logs.simlog import write_simulation_log
+from sonarcal.logs.topics import CONTACT_TOPIC, ODOM_TOPIC, RANGE_TOPIC, TF_STATIC_TOPIC
 from sonarcal.sim.config import default_config
+
+READ_TOPICS = (RANGE_TOPIC, ODOM_TOPIC, CONTACT_TOPIC, TF_STATIC_TOPIC)
+"""What extract reads of a simulated log (its default topics)."""
 
 
 def _iterate(path: Path) -> int:
     with path.open("rb") as stream:
         return sum(1 for _ in make_reader(stream).iter_messages(log_time_order=False))
+
+
+def _iterate_and_decode(path: Path) -> int:
+    """The user's path: mcap over extract's topics, rosbags decoding every message with the
+    definitions the file stores (``ros2msg`` schemas)."""
+    store = get_typestore(Stores.EMPTY)
+    count = 0
+    with path.open("rb") as stream:
+        reader = make_reader(stream)
+        for schema in reader.get_summary().schemas.values():  # type: ignore[union-attr]
+            store.register(get_types_from_msg(schema.data.decode(), schema.name))
+        for schema, _, message in reader.iter_messages(
+            topics=list(READ_TOPICS), log_time_order=False
+        ):
+            assert schema is not None  # every channel of a ros2 log has a schema
+            store.deserialize_cdr(message.data, schema.name)
+            count += 1
+    return count
 
 
 _PEAK_RSS = """
@@ -67,20 +93,32 @@ def run(quick: bool = False) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "bench.mcap"
         _, messages = write_simulation_log(path, default_config(), episodes=episodes, seed=0)
-        base_seconds, counted = median_seconds(lambda: _iterate(path), repeats)
+        walk_seconds, counted = median_seconds(lambda: _iterate(path), repeats)
+        base_seconds, read = median_seconds(lambda: _iterate_and_decode(path), repeats)
         seconds, result = median_seconds(lambda: extract_samples([path], ExtractOptions()), repeats)
         size = path.stat().st_size
         rss = memory(Path(folder), 250 if quick else 1000)
     assert counted == messages
     return {
-        "messages_per_s": messages / seconds,
+        "messages_per_s": read / seconds,
         "samples_per_s": len(result.samples) / seconds,
         "baseline": {
-            "name": "mcap iter_messages(log_time_order=False), same file",
-            "messages_per_s": messages / base_seconds,
+            "name": "mcap iter_messages of the same topics + rosbags deserialize_cdr of each",
+            "messages_per_s": read / base_seconds,
         },
         "ratio": base_seconds / seconds,
-        "input": {"episodes": episodes, "messages": messages, "bytes": size, "repeats": repeats},
+        "walk_every_message": {
+            "name": "mcap iter_messages(log_time_order=False) of every message, no decoding",
+            "messages_per_s": messages / walk_seconds,
+        },
+        "input": {
+            "episodes": episodes,
+            "messages": messages,
+            "messages_read": read,
+            "topics": list(READ_TOPICS),
+            "bytes": size,
+            "repeats": repeats,
+        },
         "memory": rss,
     }
 
