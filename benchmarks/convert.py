@@ -9,11 +9,19 @@ work). Measured in the same run, each the median of several repeats after a warm
   (the default base-rate pass, per-reading sensor grids, local maps, the odom map once a second,
   ``/tf``, copied ground truth), from the log file to the grids file;
 - **fused, one pass**: the same with ``reading_prior = "0.5"`` (no base-rate pass);
-- **per-reading conversion**: ``model.predict`` of the same readings in one batch.
+- **a plain loop** (the baseline, issue 14: what a user would write): for each reading in turn,
+  ``model.predict`` of that reading, its log-odds, and ``np.add.at`` of them into one odom map at
+  the footprint's cells (each sensor-grid cell's centre placed by the reading's sensor pose) — no
+  base rate, no local map, no output, the poses given (decoded and interpolated outside the
+  timing), so the baseline does less than convert;
+- **per-reading conversion**: ``model.predict`` of the same readings in one batch (for scale).
+
+Ratio = convert's fused readings/s over the plain loop's.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -22,10 +30,12 @@ from typing import Any
 import numpy as np
 
 from benchmarks._timing import median_seconds
+from sonarcal.core import se2
 from sonarcal.core.samples import SensorLimits
 from sonarcal.logs.decode import RangeFilter, decode_ranges
 from sonarcal.logs.ranginglog import write_ranging_log
 from sonarcal.logs.rosio import open_log
+from sonarcal.logs.topics import ODOM_TOPIC, RANGE_TOPIC
 from sonarcal.maps.convert import ConvertOptions, convert_logs
 from sonarcal.models.synthetic import synthetic_samples
 from sonarcal.models.training import train_model
@@ -35,15 +45,48 @@ TEST_DRIVE = Path(__file__).resolve().parents[1] / "sonarcal" / "data" / "test_d
 _THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def _ranges(path: Path) -> np.ndarray:
+def _sensor_poses(path: Path, mount: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Valid readings (n,) m and their sensor poses (n, 3) in odom: the odometry sample at each
+    reading's log time (the ranging log reads at every odometry sample), composed with ``mount``."""
     with open_log(path) as log:
-        store = log.typestore_for("/sonar/range")
-        parts = []
-        for window in log.iter_windows(["/sonar/range"]):
-            batch = decode_ranges(window["/sonar/range"], store)
-            valid, values = RangeFilter().apply(batch)
+        decode = log.decoder(ODOM_TOPIC)
+        times, poses = [], []
+        for window in log.iter_windows([ODOM_TOPIC]):
+            batch = window[ODOM_TOPIC]
+            for i in range(len(batch)):
+                pose = decode(batch.payload(i)).pose.pose
+                q = pose.orientation
+                yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y**2 + q.z**2))
+                poses.append((pose.position.x, pose.position.y, yaw))
+            times.append(batch.log_time)
+    odom_t, odom = np.concatenate(times), np.array(poses)
+    reading_t, ranges = _reading_times(path)
+    index = np.clip(np.searchsorted(odom_t, reading_t), 0, odom_t.shape[0] - 1)
+    return ranges, se2.compose(odom[index], mount)
+
+
+def _reading_times(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    with open_log(path) as log:
+        store = log.typestore_for(RANGE_TOPIC)
+        times, parts = [], []
+        for window in log.iter_windows([RANGE_TOPIC]):
+            batch = window[RANGE_TOPIC]
+            valid, values = RangeFilter().apply(decode_ranges(batch, store))
+            times.append(batch.log_time[valid])
             parts.append(values[valid])
-    return np.concatenate(parts)
+    return np.concatenate(times), np.concatenate(parts)
+
+
+def plain_loop(model: Any, ranges: np.ndarray, sensor_poses: np.ndarray) -> np.ndarray:
+    """The baseline: one reading at a time into an odom map of 0.25 m cells (4096² bounded)."""
+    res = model.grid.resolution
+    centres = model.grid.cell_centres().reshape(-1, 2)
+    odom = np.zeros((4096, 4096))
+    for s, pose in zip(ranges, sensor_poses, strict=True):
+        p = np.clip(model.predict(np.array([s]))[0].reshape(-1), 0.05, 0.95)
+        cells = np.floor(se2.transform_points(pose, centres) / res).astype(np.int64) + 2048
+        np.add.at(odom, (cells[:, 1], cells[:, 0]), np.log(p / (1 - p)))
+    return odom
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -67,20 +110,27 @@ def run(quick: bool = False) -> dict[str, Any]:
 
         fused_s, result = median_seconds(lambda: fused("readings"), repeats)
         single_s, _ = median_seconds(lambda: fused("0.5"), repeats)
-        ranges = _ranges(log)
+        _, ranges = _reading_times(log)
         predict_s, _ = median_seconds(lambda: model.predict(ranges), max(repeats, 5))
+        loop_ranges, poses = _sensor_poses(log, np.asarray(sonar.mount, dtype=np.float64))
+        loop_s, _ = median_seconds(lambda: plain_loop(model, loop_ranges, poses), repeats)
         out_size = out.stat().st_size
     converted = result.summary["converted"]
     fused_rate = converted / fused_s
     per_reading = ranges.shape[0] / predict_s
+    loop_rate = loop_ranges.shape[0] / loop_s
     return {
         "readings_per_s": fused_rate,
         "fused_one_pass_readings_per_s": converted / single_s,
         "baseline": {
-            "name": "per-reading conversion alone (model.predict of the same readings, one batch)",
+            "name": "a plain per-reading numpy loop into one odom map (no outputs)",
+            "readings_per_s": loop_rate,
+        },
+        "ratio": fused_rate / loop_rate,
+        "conversion_alone": {
+            "name": "model.predict of the same readings, one batch",
             "readings_per_s": per_reading,
         },
-        "ratio": fused_rate / per_reading,
         "input": {
             "episodes": episodes,
             "readings": readings,
@@ -96,6 +146,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         "targets": {
             "fused_5k_readings_per_s": fused_rate >= 5_000,
             "per_reading_100k_readings_per_s": per_reading >= 100_000,
+            "twice_the_plain_loop": fused_rate >= 2.0 * loop_rate,
         },
     }
 
