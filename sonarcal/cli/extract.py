@@ -12,6 +12,7 @@ from ..core.outputs import check_output
 from ..core.samples import save_samples
 from ..labels.extract import ExtractOptions, extract_samples, samples_meta
 from ..labels.labelling import Footprint
+from ..labels.workers import DaskRunner, LocalRunner, Runner, default_jobs
 from ..logs.topics import CONTACT_TOPIC, ODOM_TOPIC, RANGE_TOPIC
 from ._app import (
     OdomTopicOption,
@@ -64,7 +65,23 @@ def extract_command(
     max_gap: Annotated[
         float, typer.Option("--max-gap", min=0.0, help="Longest odometry gap inside a path, s.")
     ] = 1.0,
-    strict: Annotated[bool, typer.Option("--strict", help="Refuse damaged logs.")] = False,
+    strict: Annotated[
+        bool, typer.Option("--strict", help="Refuse damaged logs and fail if any log fails.")
+    ] = False,
+    jobs: Annotated[
+        int | None,
+        typer.Option(
+            "--jobs", min=1, help="Worker processes for the recordings (default: the cores)."
+        ),
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            metavar="ADDRESS",
+            help="Run on this Dask distributed scheduler (tcp://host:port; sonarcal[dask]).",
+        ),
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
@@ -73,6 +90,7 @@ def extract_command(
         raise typer.BadParameter("must be 'center' or 'body'", param_hint="--free-footprint")
     footprint: Footprint = "center" if free_footprint == "center" else "body"
     check_output(output, force=force)
+    runner = _runner(jobs, scheduler)
     options = ExtractOptions(
         range_topic=tuple(range_topic) if range_topic else RANGE_TOPIC,
         ring=ring,
@@ -86,7 +104,7 @@ def extract_command(
         strict=strict,
     )
     with progress_bar("extracting", enabled=not as_json) as progress:
-        result = extract_samples(logs, options, progress=progress)
+        result = extract_samples(logs, options, progress=progress, runner=runner)
     save_samples(output, result.samples, meta=samples_meta(logs, options, result), force=force)
     warn(result.warnings)
     summary = {"output": str(output), **result.summary}
@@ -111,5 +129,14 @@ def extract_command(
             ("dropped: out of order", dropped["out_of_order"]),
             ("paths cut by odometry gaps", summary["paths_cut_by_gaps"]),
             ("chunks lost to damage", summary["damage"]["chunks_lost"]),
+            ("recordings that failed", len(summary["failed"])),
         ],
     )
+
+
+def _runner(jobs: int | None, scheduler: str | None) -> Runner:
+    if scheduler is not None and jobs is not None:
+        raise typer.BadParameter("give --jobs or --scheduler, not both", param_hint="--jobs")
+    if scheduler is not None:
+        return DaskRunner(scheduler)
+    return LocalRunner(default_jobs() if jobs is None else jobs)

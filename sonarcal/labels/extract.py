@@ -11,6 +11,7 @@ transducer in the samples file's table (:class:`~sonarcal.core.samples.Transduce
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,7 @@ from ..logs.tf import StaticTree
 from ..logs.topics import CONTACT_TOPIC, ODOM_TOPIC, RANGE_TOPIC
 from .labelling import Footprint
 from .segmentation import BuiltSamples, SampleBuilder
+from .workers import LocalRunner, Outcome, Runner, recordings
 
 
 @dataclass(frozen=True)
@@ -66,8 +68,8 @@ class ExtractResult:
 
 
 @dataclass
-class _Totals:
-    """What every input contributed, summed over the inputs."""
+class RecordingTotals:
+    """What the inputs of one recording (or of several, merged) contributed; picklable."""
 
     parts: list[BuiltSamples] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
@@ -77,19 +79,37 @@ class _Totals:
 
     def add_run(self, run: _LogExtraction, parts: list[BuiltSamples]) -> None:
         """Count one input; its samples' sensor indices become indices into :attr:`transducers`."""
-        for key, value in asdict(run.builder.counts).items():
-            self.counts[key] = self.counts.get(key, 0) + value
+        self._add_counts(asdict(run.builder.counts))
         self.streams.add_stream(run.stream)
         self.contact_events += run.contact_events
         sensors = run.stream.sensors
         mounts = run.stream.mounts()
-        table = np.zeros(len(sensors.frames), np.int64)
-        for i, frame in enumerate(sensors.frames):
-            known = [j for j, t in enumerate(self.transducers) if t.frame == frame]
+        table = [
+            Transducer(f, sensors.transducer(i), mounts[i]) for i, f in enumerate(sensors.frames)
+        ]
+        self._add_parts(table, parts)
+
+    def merge(self, other: RecordingTotals) -> None:
+        """Add a later recording's totals (read elsewhere) as if its inputs had been read here."""
+        self._add_counts(other.counts)
+        self.streams.merge(other.streams)
+        self.contact_events += other.contact_events
+        self._add_parts(other.transducers, other.parts)
+
+    def _add_counts(self, counts: dict[str, int]) -> None:
+        for key, value in counts.items():
+            self.counts[key] = self.counts.get(key, 0) + value
+
+    def _add_parts(self, table: list[Transducer], parts: list[BuiltSamples]) -> None:
+        """``parts`` whose sensor indices index ``table``, re-indexed into :attr:`transducers`
+        (a frame already known keeps its first entry)."""
+        index = np.zeros(len(table), np.int64)
+        for i, transducer in enumerate(table):
+            known = [j for j, t in enumerate(self.transducers) if t.frame == transducer.frame]
             if not known:
-                self.transducers.append(Transducer(frame, sensors.transducer(i), mounts[i]))
-            table[i] = known[0] if known else len(self.transducers) - 1
-        self.parts += [BuiltSamples(p.time_ns, p.range_m, table[p.sensor], p.labels) for p in parts]
+                self.transducers.append(transducer)
+            index[i] = known[0] if known else len(self.transducers) - 1
+        self.parts += [BuiltSamples(p.time_ns, p.range_m, index[p.sensor], p.labels) for p in parts]
 
 
 def _empty_contacts() -> Contacts:
@@ -155,26 +175,72 @@ def _sources(path: Path) -> list[dict[str, str]]:
     return [{"path": str(p), "sha256": file_sha256(p)} for p in files]
 
 
-def extract_samples(
-    paths: list[Path], options: ExtractOptions, *, progress: ProgressFn = no_progress
-) -> ExtractResult:
-    """Extract samples from ``paths`` (appended in order).
+def extract_recording(
+    options: ExtractOptions, paths: list[Path], progress: ProgressFn = no_progress
+) -> RecordingTotals:
+    """The samples and counts of one recording's inputs, read in order with one transform tree.
 
     Raises:
         LogError: an input is not a log, lacks a topic, has an unsupported contact type or range
-            source, holds readings but no contact event, or (with ``strict``) is damaged.
+            source, or (with ``strict``) is damaged.
         ConfigError: a ``ring`` that is neither built in nor a valid ring file.
     """
     ring = load_ring(options.ring) if options.ring else None
     tree = StaticTree()
-    totals = _Totals()
+    totals = RecordingTotals()
 
     def run(log: LogFile, report: ProgressFn) -> None:
         extraction = _LogExtraction(log, options, tree, ring)
         totals.add_run(extraction, extraction.run(report))
 
     read_logs(paths, run, strict=options.strict, totals=totals.streams, progress=progress)
-    return _result(paths, options, totals)
+    return totals
+
+
+def extract_samples(
+    paths: list[Path],
+    options: ExtractOptions,
+    *,
+    progress: ProgressFn = no_progress,
+    runner: Runner | None = None,
+) -> ExtractResult:
+    """Extract samples from ``paths`` (appended in order), recording by recording on ``runner``
+    (default: this process); the result is the same for any runner.
+
+    Raises:
+        LogError: every recording failed (the first one's reason), or one did under ``strict``;
+            or no input holds valid readings, or they hold readings but no contact event.
+        ConfigError: a ``ring`` that is neither built in nor a valid ring file.
+    """
+    if options.ring:
+        load_ring(options.ring)  # a bad ring is the run's error, not every recording's
+    task = partial(extract_recording, options)
+    outcomes = (runner or LocalRunner()).run(task, recordings(paths), progress)
+    totals, failures = merge_outcomes(outcomes, strict=options.strict)
+    result = _result(paths, options, totals)
+    result.summary["failed"] = failures
+    result.warnings[:0] = [f"{f['logs']} not extracted: {f['error']}" for f in failures]
+    return result
+
+
+def merge_outcomes(
+    outcomes: list[Outcome[RecordingTotals]], *, strict: bool
+) -> tuple[RecordingTotals, list[dict[str, str]]]:
+    """The recordings' totals merged in order, and the failed ones (``{"logs", "error"}``).
+
+    Raises:
+        LogError: every recording failed, or (``strict``) any did.
+    """
+    totals = RecordingTotals()
+    failures = []
+    for outcome in outcomes:
+        if outcome.value is not None:
+            totals.merge(outcome.value)
+            continue
+        failures.append({"logs": ", ".join(map(str, outcome.paths)), "error": str(outcome.error)})
+        if strict or len(failures) == len(outcomes):
+            raise LogError(str(outcome.error))
+    return totals, failures
 
 
 def _sensor_limits(streams: StreamTotals, warnings: list[str]) -> SensorLimits:
@@ -200,7 +266,7 @@ def _transducers(sensor: NDArray[np.int64], table: list[Transducer]) -> dict[str
     return {"transducer": sensor, "transducers": tuple(table)}
 
 
-def _result(paths: list[Path], options: ExtractOptions, totals: _Totals) -> ExtractResult:
+def _result(paths: list[Path], options: ExtractOptions, totals: RecordingTotals) -> ExtractResult:
     streams = totals.streams
     if not streams.limits:
         inputs = ", ".join(map(str, paths))
@@ -267,7 +333,9 @@ def samples_meta(
         "counts": {
             k: v
             for k, v in result.summary.items()
-            if k != "damage" and (k not in RING_COUNTS or result.samples.transducer is not None)
+            if k not in ("damage", "failed")
+            and (k not in RING_COUNTS or result.samples.transducer is not None)
         },
         "damage": result.summary["damage"],
+        **({"failed": result.summary["failed"]} if result.summary.get("failed") else {}),
     }

@@ -343,6 +343,27 @@ class StreamTotals:
             for frame, count in source.empty.items():
                 self.empty[frame] = self.empty.get(frame, 0) + count
 
+    def merge(self, other: StreamTotals) -> None:
+        """Add the totals of inputs read elsewhere (a worker) as if read here next."""
+        self.readings += other.readings
+        self.filters += other.filters
+        for name, value in other.limits.items():
+            self.limits.setdefault(name, value)
+        self.unmounted |= other.unmounted
+        self.varying |= other.varying
+        self.moved |= other.moved
+        self.unplaced |= other.unplaced
+        for frame, count in other.empty.items():
+            self.empty[frame] = self.empty.get(frame, 0) + count
+        self.empty_messages += other.empty_messages
+        self.ring_defaulted |= other.ring_defaulted
+        self.dropped_late += other.dropped_late
+        self.late_messages += other.late_messages
+        self.chunks_lost += other.chunks_lost
+        self.messages_lost += other.messages_lost
+        self.messages_lost_unknown |= other.messages_lost_unknown
+        self.damage_notes += other.damage_notes
+
     def add_damage(self, damage: Damage) -> None:
         self.damage_notes.extend(damage.notes)
         self.chunks_lost += damage.chunks_lost

@@ -1,0 +1,226 @@
+"""Running one task per recording in worker processes or on a Dask cluster, results in input order.
+
+A *recording* is a run of consecutive inputs that belong together (:func:`recordings`); a task is a
+picklable top-level function ``task(paths, progress) -> T`` (``functools.partial`` of one). The
+runners return one :class:`Outcome` per recording, in the order given, whatever order the workers
+finish in, so the caller's output is the same for any number of workers:
+
+- :class:`LocalRunner` with ``jobs == 1`` runs in this process (progress within each recording);
+  with more, in a pool of ``jobs`` processes (progress as recordings complete). A worker that dies
+  breaks the pool: the recordings it left unfinished are then run again one per fresh process, so
+  only the one that kills its worker again is reported failed.
+- :class:`DaskRunner` submits the same tasks to a Dask distributed scheduler (``sonarcal[dask]``);
+  a recording whose worker died (Dask's ``KilledWorker``, after its own retries) is reported failed.
+
+A :class:`~sonarcal.errors.SonarcalError` raised by a task (an unreadable log, damage under
+``--strict``) is that recording's failure, never the run's; any other exception is a bug and
+propagates.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Generic, Protocol, TypeVar
+
+from ..core.progress import ProgressFn, no_progress
+from ..errors import InputError, SonarcalError
+from ..logs.rosio import open_log
+from ..logs.stream import input_size
+from ..logs.topics import TF_STATIC_TOPIC
+
+T = TypeVar("T")
+Task = Callable[[list[Path], ProgressFn], T]
+
+
+@dataclass(frozen=True)
+class Outcome(Generic[T]):
+    """What one recording's task gave: its value, or the one-line reason it failed."""
+
+    paths: tuple[Path, ...]
+    value: T | None = None
+    error: str | None = None
+
+
+def recordings(paths: Sequence[Path]) -> list[list[Path]]:
+    """Consecutive inputs grouped into recordings.
+
+    An input with a ``/tf_static`` topic starts a recording; one without continues the one before
+    (a split recording whose later files rely on the first file's static transforms); one that
+    cannot be opened stands alone (it fails by itself). Inputs of
+    one recording share their transform tree and run in order on one worker; recordings are
+    independent.
+    """
+    groups: list[list[Path]] = []
+    alone = True  # the group before stands alone: there is none, or its input cannot be opened
+    for path in paths:
+        transforms = _static_transforms(path)
+        if transforms is False and not alone:
+            groups[-1].append(path)
+        else:
+            groups.append([path])
+        alone = transforms is None
+    return groups
+
+
+def _static_transforms(path: Path) -> bool | None:
+    """Whether the log has a ``/tf_static`` topic; None if it cannot be opened."""
+    try:
+        with open_log(path) as log:
+            return TF_STATIC_TOPIC in log.topics()
+    except SonarcalError:
+        return None
+
+
+class Runner(Protocol):
+    """Runs ``task`` once per recording; outcomes in the order of ``groups``."""
+
+    def run(
+        self, task: Task[T], groups: list[list[Path]], progress: ProgressFn
+    ) -> list[Outcome[T]]: ...
+
+
+def default_jobs() -> int:
+    """The machine's cores (the ones this process may use)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _run_here(task: Task[T], paths: list[Path], progress: ProgressFn) -> Outcome[T]:
+    try:
+        return Outcome(tuple(paths), value=task(paths, progress))
+    except SonarcalError as err:
+        return Outcome(tuple(paths), error=str(err))
+
+
+class _Bytes:
+    """Progress over every recording's bytes: offsets within one, or whole recordings done."""
+
+    def __init__(self, groups: list[list[Path]], progress: ProgressFn) -> None:
+        self.sizes = [sum(input_size(p) for p in group) for group in groups]
+        self.total = float(sum(self.sizes))
+        self.done = 0.0
+        self.progress = progress
+
+    def within(self, index: int) -> ProgressFn:
+        base = float(sum(self.sizes[:index]))
+
+        def report(done: float, _total: float, status: str = "") -> None:
+            self.progress(base + done, self.total, status)
+
+        return report
+
+    def finished(self, index: int) -> None:
+        self.done += self.sizes[index]
+        self.progress(self.done, self.total, "")
+
+
+@dataclass(frozen=True)
+class LocalRunner:
+    """Recordings in this process (``jobs == 1``) or a pool of ``jobs`` worker processes."""
+
+    jobs: int = 1
+
+    def __post_init__(self) -> None:
+        if self.jobs < 1:
+            raise InputError(f"--jobs must be at least 1, got {self.jobs}")
+
+    def run(
+        self, task: Task[T], groups: list[list[Path]], progress: ProgressFn
+    ) -> list[Outcome[T]]:
+        meter = _Bytes(groups, progress)
+        if self.jobs == 1 or len(groups) == 1:
+            return [_run_here(task, g, meter.within(i)) for i, g in enumerate(groups)]
+        outcomes: dict[int, Outcome[T]] = {}
+        with _pool(min(self.jobs, len(groups))) as pool:
+            futures = {
+                pool.submit(_run_here, task, g, no_progress): i for i, g in enumerate(groups)
+            }
+            _collect(futures, outcomes, meter)
+        for index in sorted(set(range(len(groups))) - set(outcomes)):  # a worker died
+            outcomes[index] = _isolated(task, groups[index])
+            meter.finished(index)
+        return [outcomes[i] for i in range(len(groups))]
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    """Worker processes forked from a clean server (forking this process, with the progress
+    bar's thread, could deadlock), sonarcal imported once there."""
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(["sonarcal.labels.extract"])
+    return ProcessPoolExecutor(max_workers=workers, mp_context=context)
+
+
+def _collect(
+    futures: dict[Future[Outcome[T]], int], outcomes: dict[int, Outcome[T]], meter: _Bytes
+) -> None:
+    """Outcomes of the futures that finish before the pool breaks (if it does)."""
+    try:
+        for future in as_completed(futures):
+            index = futures[future]
+            outcomes[index] = future.result()
+            meter.finished(index)
+    except BrokenProcessPool:
+        for future, index in futures.items():
+            if future.done() and future.exception() is None:
+                outcomes.setdefault(index, future.result())
+
+
+def _isolated(task: Task[T], paths: list[Path]) -> Outcome[T]:
+    """One recording in a process of its own: reported failed if that process dies too."""
+    with _pool(1) as pool:
+        try:
+            return pool.submit(_run_here, task, paths, no_progress).result()
+        except BrokenProcessPool:
+            return Outcome(tuple(paths), error="its worker process died (killed or out of memory)")
+
+
+@dataclass(frozen=True)
+class DaskRunner:
+    """Recordings as tasks on the Dask distributed scheduler at ``address`` (``tcp://host:port``).
+
+    The paths must name the logs where the workers run (a shared file system or URLs they see).
+    """
+
+    address: str
+    timeout_s: float = 30.0
+
+    def run(
+        self, task: Task[T], groups: list[list[Path]], progress: ProgressFn
+    ) -> list[Outcome[T]]:
+        distributed = _distributed()
+        meter = _Bytes(groups, progress)
+        try:
+            client = distributed.Client(self.address, timeout=self.timeout_s)
+        except (OSError, TimeoutError, ValueError) as err:
+            raise InputError(f"cannot reach the Dask scheduler at {self.address}: {err}") from err
+        with client:
+            futures = [client.submit(_run_here, task, g, no_progress, pure=False) for g in groups]
+            outcomes: dict[int, Outcome[T]] = {}
+            index_of = {f.key: i for i, f in enumerate(futures)}
+            for future in distributed.as_completed(futures):
+                index = index_of[future.key]
+                outcomes[index] = _dask_outcome(future, groups[index], distributed)
+                meter.finished(index)
+        return [outcomes[i] for i in range(len(groups))]
+
+
+def _distributed() -> Any:
+    try:
+        import distributed  # noqa: PLC0415  (the optional extra, imported only when asked for)
+    except ImportError as err:
+        raise InputError(
+            "--scheduler needs Dask distributed: pip install 'sonarcal[dask]'"
+        ) from err
+    return distributed
+
+
+def _dask_outcome(future: Any, paths: list[Path], distributed: Any) -> Outcome[Any]:
+    try:
+        return future.result()  # type: ignore[no-any-return]
+    except distributed.KilledWorker:
+        return Outcome(tuple(paths), error="its Dask worker died (killed or out of memory)")

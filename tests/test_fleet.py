@@ -1,0 +1,92 @@
+"""A fleet's logs (issue 16): extract in parallel gives the serial bytes; failures per log."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from sonarcal.labels.workers import recordings
+from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
+from tests.test_extract import write_robot_bag
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """Three small simulated recordings and a damaged copy of the first (cut mid-file)."""
+    folder = tmp_path_factory.mktemp("fleet")
+    logs = []
+    for seed in (1, 2, 3):
+        log = folder / f"robot{seed}.mcap"
+        result = run_sonarcal("simulate", "-o", log, "--episodes", 60, "--seed", seed)
+        assert result.returncode == 0, result.stderr
+        logs.append(log)
+    cut = folder / "cut.mcap"
+    data = logs[0].read_bytes()
+    cut.write_bytes(data[: len(data) // 3])
+    return [*logs, cut]
+
+
+def _extract(logs: list[Path], out: Path, *flags: str) -> tuple[str, str]:
+    result = run_sonarcal("extract", *logs, "-o", out, "--json", *flags)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary.pop("output") == str(out)
+    return json.dumps(summary), result.stderr
+
+
+def test_jobs_give_the_serial_bytes_summary_and_warnings(fleet: list[Path], tmp_path: Path) -> None:
+    logs = [fleet[0], fleet[3], fleet[1], fleet[2]]
+    serial = _extract(logs, tmp_path / "one.npz", "--jobs", "1")
+    parallel = _extract(logs, tmp_path / "two.npz", "--jobs", "2")
+    assert_same_bytes(tmp_path / "two.npz", tmp_path / "one.npz")
+    assert parallel == serial
+    assert serial[1].count("damaged input:") == 1  # the damage report, once, the same
+    assert "cut.mcap: file ends at byte" in serial[1]
+    summary = json.loads(serial[0])
+    assert summary["failed"] == []
+    assert summary["samples"] > 180
+
+
+def test_an_unreadable_log_is_reported_and_the_rest_extracted(
+    fleet: list[Path], tmp_path: Path
+) -> None:
+    bad = tmp_path / "bad.mcap"
+    bad.write_text("not a log")
+    logs = [fleet[1], bad, fleet[2]]
+    summary, stderr = _extract(logs, tmp_path / "s.npz", "--jobs", "2")
+    failed = json.loads(summary)["failed"]
+    assert failed == [{"logs": str(bad), "error": failed[0]["error"]}]
+    assert "not an MCAP file" in failed[0]["error"]
+    assert f"warning: {bad} not extracted: " in stderr
+    alone, _ = _extract([fleet[1], fleet[2]], tmp_path / "good.npz", "--jobs", "1")
+    assert json.loads(summary)["samples"] == json.loads(alone)["samples"]
+    strict = run_sonarcal("extract", *logs, "-o", tmp_path / "strict.npz", "--strict")
+    assert "not an MCAP file" in assert_clean_error(strict)
+    assert not (tmp_path / "strict.npz").exists()
+
+
+def test_a_log_without_static_transforms_continues_the_recording_before(tmp_path: Path) -> None:
+    with_tf = write_robot_bag(tmp_path / "first")
+    without = write_robot_bag(
+        tmp_path / "second", edit=lambda messages, _t: [m for m in messages if m[0] != "/tf_static"]
+    )
+    other = tmp_path / "third"
+    shutil.copytree(with_tf, other)
+    bad = tmp_path / "bad.mcap"
+    bad.write_text("not a log")
+    groups = recordings([with_tf, without, other, bad, without])
+    assert groups == [[with_tf, without], [other], [bad], [without]]
+
+
+def test_bad_jobs_and_unreachable_scheduler_are_clean_errors(
+    fleet: list[Path], tmp_path: Path
+) -> None:
+    zero = run_sonarcal("extract", fleet[1], "-o", tmp_path / "s.npz", "--jobs", "0")
+    assert zero.returncode == 2
+    both = run_sonarcal(
+        "extract", fleet[1], "-o", tmp_path / "s.npz", "--jobs", "2", "--scheduler", "tcp://x:1"
+    )
+    assert both.returncode == 2
