@@ -6,8 +6,10 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from sonarcal.core.samples import load_samples
 from sonarcal.labels.workers import recordings
 from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
 from tests.test_extract import write_robot_bag
@@ -90,3 +92,62 @@ def test_bad_jobs_and_unreachable_scheduler_are_clean_errors(
         "extract", fleet[1], "-o", tmp_path / "s.npz", "--jobs", "2", "--scheduler", "tcp://x:1"
     )
     assert both.returncode == 2
+
+
+def _model(path: Path) -> tuple[dict[str, np.ndarray], dict[str, object]]:
+    with np.load(path) as archive:
+        arrays = {k: archive[k] for k in archive.files if k != "meta"}
+        return arrays, json.loads(str(archive["meta"]))
+
+
+def test_statistics_train_the_samples_model_and_merge_exactly(
+    fleet: list[Path], tmp_path: Path
+) -> None:
+    log = fleet[1]
+    _extract([log], tmp_path / "s.npz")
+    summary, _ = _extract([log], tmp_path / "st.npz", "--stats")
+    assert json.loads(summary)["samples"] == len(load_samples(tmp_path / "s.npz"))
+    for source, model in (("s.npz", "m_samples.npz"), ("st.npz", "m_stats.npz")):
+        trained = run_sonarcal("train", tmp_path / source, "-o", tmp_path / model)
+        assert trained.returncode == 0, trained.stderr
+    samples_arrays, samples_meta = _model(tmp_path / "m_samples.npz")
+    stats_arrays, stats_meta = _model(tmp_path / "m_stats.npz")
+    assert samples_arrays.keys() == stats_arrays.keys()
+    for name, values in samples_arrays.items():
+        np.testing.assert_array_equal(stats_arrays[name], values, err_msg=name)
+    assert stats_meta["tuned_cone"] == samples_meta["tuned_cone"]
+    assert stats_meta["network"] == samples_meta["network"]
+    test_scores = stats_meta["scores"]["test"]["network"]  # type: ignore[index]
+    expected = samples_meta["scores"]["test"]["network"]  # type: ignore[index]
+    assert test_scores["brier"] == pytest.approx(expected["brier"], rel=1e-12)
+    assert test_scores["ece"] == pytest.approx(expected["ece"], rel=1e-12)
+    # two statistics files merge into the statistics of one run over both logs
+    _extract([fleet[2]], tmp_path / "st2.npz", "--stats")
+    _extract([log, fleet[2]], tmp_path / "both.npz", "--stats", "--jobs", "2")
+    for inputs, model in (
+        ([tmp_path / "st.npz", tmp_path / "st2.npz"], "merged.npz"),
+        ([tmp_path / "both.npz"], "both_model.npz"),
+        ([tmp_path / "s.npz", tmp_path / "st2.npz"], "mixed.npz"),
+    ):
+        trained = run_sonarcal("train", *inputs, "-o", tmp_path / model)
+        assert trained.returncode == 0, trained.stderr
+    merged, _ = _model(tmp_path / "merged.npz")
+    for other in ("both_model.npz", "mixed.npz"):
+        for name, values in _model(tmp_path / other)[0].items():
+            np.testing.assert_array_equal(merged[name], values, err_msg=f"{other}: {name}")
+
+
+def test_the_delta_rule_refuses_statistics(fleet: list[Path], tmp_path: Path) -> None:
+    _extract([fleet[1]], tmp_path / "st.npz", "--stats")
+    result = run_sonarcal(
+        "train", tmp_path / "st.npz", "-o", tmp_path / "m.npz", "--optimizer", "delta"
+    )
+    assert "delta rule" in assert_clean_error(result)
+    assert not (tmp_path / "m.npz").exists()
+
+
+def test_statistics_files_are_deterministic(fleet: list[Path], tmp_path: Path) -> None:
+    _extract([fleet[1], fleet[2]], tmp_path / "a.npz", "--stats", "--jobs", "1")
+    _extract([fleet[1], fleet[2]], tmp_path / "b.npz", "--stats", "--jobs", "2")
+    assert_same_bytes(tmp_path / "b.npz", tmp_path / "a.npz")
+    assert _model(tmp_path / "a.npz")[1]["kind"] == "stats"

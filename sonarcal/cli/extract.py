@@ -10,7 +10,15 @@ import typer
 from ..core.grid import Grid
 from ..core.outputs import check_output
 from ..core.samples import save_samples
-from ..labels.extract import ExtractOptions, extract_samples, samples_meta
+from ..core.trainstats import save_stats
+from ..labels.extract import (
+    ExtractOptions,
+    ExtractResult,
+    StatsResult,
+    extract_samples,
+    extract_stats,
+    samples_meta,
+)
 from ..labels.labelling import Footprint
 from ..labels.workers import DaskRunner, LocalRunner, Runner, default_jobs
 from ..logs.topics import CONTACT_TOPIC, ODOM_TOPIC, RANGE_TOPIC
@@ -83,6 +91,12 @@ def extract_command(
         ),
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
+    stats: Annotated[
+        bool,
+        typer.Option(
+            "--stats", help="Write the training statistics (a stats file) instead of the samples."
+        ),
+    ] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Extract sense-and-drive samples (a reading and its labelled grid) from logs."""
@@ -104,8 +118,14 @@ def extract_command(
         strict=strict,
     )
     with progress_bar("extracting", enabled=not as_json) as progress:
-        result = extract_samples(logs, options, progress=progress, runner=runner)
-    save_samples(output, result.samples, meta=samples_meta(logs, options, result), force=force)
+        if stats:
+            made = extract_stats(logs, options, progress=progress, runner=runner)
+            save_stats(output, made.stats, meta=samples_meta(logs, options, made), force=force)
+            result: ExtractResult | StatsResult = made
+        else:
+            result = extract_samples(logs, options, progress=progress, runner=runner)
+            meta = samples_meta(logs, options, result)
+            save_samples(output, result.samples, meta=meta, force=force)
     warn(result.warnings)
     summary = {"output": str(output), **result.summary}
     if as_json:

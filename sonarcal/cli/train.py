@@ -12,8 +12,11 @@ import typer
 
 from ..core.outputs import check_output
 from ..core.samples import file_sha256, load_samples
+from ..core.trainstats import file_kind, load_training_stats
+from ..errors import InputError
 from ..models.modelfile import save_model
-from ..models.training import train_model
+from ..models.network import Optimizer
+from ..models.training import train_model, train_model_stats
 from ._app import app, friendly, print_json, print_table, progress_bar
 
 
@@ -32,9 +35,12 @@ _SCORED_ON = {
 @app.command("train")
 @friendly
 def train_command(
-    samples_path: Annotated[
-        Path,
-        typer.Argument(metavar="SAMPLES.npz", help="Samples file written by `sonarcal extract`."),
+    inputs: Annotated[
+        list[Path],
+        typer.Argument(
+            metavar="SAMPLES.npz...",
+            help="Samples or statistics files (`extract [--stats]`); several merge exactly.",
+        ),
     ],
     *,
     output: Annotated[Path, typer.Option("--output", "-o", help="Model file to write.")],
@@ -81,23 +87,42 @@ def train_command(
 ) -> None:
     """Train the paper's RBF network (and the gaussian, histogram, base-rate, prior baselines)."""
     check_output(output, force=force)
-    samples = load_samples(samples_path)
-    digest = file_sha256(samples_path)
+    chosen: Optimizer = "delta" if optimizer is OptimizerChoice.delta else "fast"
     start = time.perf_counter()
-    with progress_bar(f"training ({optimizer.value})") as progress:
-        model = train_model(
-            samples,
-            hidden=hidden,
-            optimizer="delta" if optimizer is OptimizerChoice.delta else "fast",
-            seed=seed,
-            learn_centres=learn_centres,
-            epochs=epochs,
-            learning_rate=learning_rate,
-            validation_fraction=validation_fraction,
-            test_fraction=test_fraction,
-            samples_sha256=digest,
-            progress=progress,
-        )
+    if len(inputs) == 1 and file_kind(inputs[0]) == "samples":
+        with progress_bar(f"training ({optimizer.value})") as progress:
+            model = train_model(
+                load_samples(inputs[0]),
+                hidden=hidden,
+                optimizer=chosen,
+                seed=seed,
+                learn_centres=learn_centres,
+                epochs=epochs,
+                learning_rate=learning_rate,
+                validation_fraction=validation_fraction,
+                test_fraction=test_fraction,
+                samples_sha256=file_sha256(inputs[0]),
+                progress=progress,
+            )
+    else:
+        if chosen == "delta":
+            raise InputError(
+                "the delta rule trains on the samples themselves, one at a time: give it one "
+                "samples file (not statistics, not several files), or use --optimizer fast"
+            )
+        stats, sources = load_training_stats(inputs)
+        with progress_bar("training (fast, from statistics)") as progress:
+            model = train_model_stats(
+                stats,
+                hidden=hidden,
+                seed=seed,
+                learn_centres=learn_centres,
+                epochs=epochs,
+                validation_fraction=validation_fraction,
+                test_fraction=test_fraction,
+                inputs=sources,
+                progress=progress,
+            )
     seconds = time.perf_counter() - start
     save_model(output, model, force=force)
     summary = _summary(model.meta, output, seconds)

@@ -10,7 +10,7 @@ transducer in the samples file's table (:class:`~sonarcal.core.samples.Transduce
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -23,6 +23,7 @@ from ..core.progress import ProgressFn, no_progress
 from ..core.records import Contacts, Odometry, Readings
 from ..core.ring import Ring, load_ring
 from ..core.samples import Samples, SensorLimits, Transducer, file_sha256
+from ..core.trainstats import TrainingStats, merge_stats
 from ..errors import LogError
 from ..logs.contacts import ContactInterpreter, check_contact_type
 from ..logs.rosio import LogFile
@@ -76,6 +77,7 @@ class RecordingTotals:
     streams: StreamTotals = field(default_factory=StreamTotals)
     transducers: list[Transducer] = field(default_factory=list)
     contact_events: int = 0
+    stats: list[TrainingStats] = field(default_factory=list)
 
     def add_run(self, run: _LogExtraction, parts: list[BuiltSamples]) -> None:
         """Count one input; its samples' sensor indices become indices into :attr:`transducers`."""
@@ -95,6 +97,7 @@ class RecordingTotals:
         self.streams.merge(other.streams)
         self.contact_events += other.contact_events
         self._add_parts(other.transducers, other.parts)
+        self.stats += other.stats
 
     def _add_counts(self, counts: dict[str, int]) -> None:
         for key, value in counts.items():
@@ -176,9 +179,14 @@ def _sources(path: Path) -> list[dict[str, str]]:
 
 
 def extract_recording(
-    options: ExtractOptions, paths: list[Path], progress: ProgressFn = no_progress
+    options: ExtractOptions,
+    paths: list[Path],
+    progress: ProgressFn = no_progress,
+    *,
+    stats: bool = False,
 ) -> RecordingTotals:
-    """The samples and counts of one recording's inputs, read in order with one transform tree.
+    """The samples and counts of one recording's inputs, read in order with one transform tree;
+    with ``stats``, their training statistics instead of the samples.
 
     Raises:
         LogError: an input is not a log, lacks a topic, has an unsupported contact type or range
@@ -194,6 +202,10 @@ def extract_recording(
         totals.add_run(extraction, extraction.run(report))
 
     read_logs(paths, run, strict=options.strict, totals=totals.streams, progress=progress)
+    if stats and totals.parts:
+        limits = _sensor_limits(totals.streams, [])
+        totals.stats = [TrainingStats.from_samples(_samples(totals, options.grid, limits))]
+        totals.parts = []
     return totals
 
 
@@ -212,15 +224,62 @@ def extract_samples(
             or no input holds valid readings, or they hold readings but no contact event.
         ConfigError: a ``ring`` that is neither built in nor a valid ring file.
     """
+    totals, failures = _run(paths, options, runner, progress, stats=False)
+    summary, warnings, limits = _summary(totals, sum(p.time_ns.shape[0] for p in totals.parts))
+    samples = _samples(totals, options.grid, limits)
+    return ExtractResult(samples, *_failures(summary, warnings, failures))
+
+
+@dataclass
+class StatsResult:
+    """The training statistics and what a user needs to know about how they were made."""
+
+    stats: TrainingStats
+    summary: dict[str, Any]
+    warnings: list[str]
+
+
+def extract_stats(
+    paths: list[Path],
+    options: ExtractOptions,
+    *,
+    progress: ProgressFn = no_progress,
+    runner: Runner | None = None,
+) -> StatsResult:
+    """:func:`extract_samples`, keeping only the training statistics: each recording's samples
+    become statistics where they were made (:mod:`sonarcal.core.trainstats`), so memory holds
+    one recording's samples per worker. Raises as :func:`extract_samples`."""
+    totals, failures = _run(paths, options, runner, progress, stats=True)
+    summary, warnings, limits = _summary(totals, sum(s.n_samples for s in totals.stats))
+    if not totals.stats:
+        raise LogError(f"{', '.join(map(str, paths))} gave no samples to summarise")
+    merged = merge_stats(totals.stats)
+    stats = replace(merged, sensor=limits)
+    return StatsResult(stats, *_failures(summary, warnings, failures))
+
+
+def _run(
+    paths: list[Path],
+    options: ExtractOptions,
+    runner: Runner | None,
+    progress: ProgressFn,
+    *,
+    stats: bool,
+) -> tuple[RecordingTotals, list[dict[str, str]]]:
     if options.ring:
         load_ring(options.ring)  # a bad ring is the run's error, not every recording's
-    task = partial(extract_recording, options)
+    task = partial(extract_recording, options, stats=stats)
     outcomes = (runner or LocalRunner()).run(task, recordings(paths), progress)
     totals, failures = merge_outcomes(outcomes, strict=options.strict)
-    result = _result(paths, options, totals)
-    result.summary["failed"] = failures
-    result.warnings[:0] = [f"{f['logs']} not extracted: {f['error']}" for f in failures]
-    return result
+    _checked(paths, options, totals)
+    return totals, failures
+
+
+def _failures(
+    summary: dict[str, Any], warnings: list[str], failures: list[dict[str, str]]
+) -> tuple[dict[str, Any], list[str]]:
+    summary["failed"] = failures
+    return summary, [f"{f['logs']} not extracted: {f['error']}" for f in failures] + warnings
 
 
 def merge_outcomes(
@@ -266,7 +325,7 @@ def _transducers(sensor: NDArray[np.int64], table: list[Transducer]) -> dict[str
     return {"transducer": sensor, "transducers": tuple(table)}
 
 
-def _result(paths: list[Path], options: ExtractOptions, totals: RecordingTotals) -> ExtractResult:
+def _checked(paths: list[Path], options: ExtractOptions, totals: RecordingTotals) -> None:
     streams = totals.streams
     if not streams.limits:
         inputs = ", ".join(map(str, paths))
@@ -281,27 +340,37 @@ def _result(paths: list[Path], options: ExtractOptions, totals: RecordingTotals)
             f"event on {options.contact_topic}; extract labels a reading by the collision that "
             "ends its path, so it needs a log of driving into things (sense-and-drive)"
         )
-    cells = options.grid.cells
+
+
+def _samples(totals: RecordingTotals, grid: Grid, limits: SensorLimits) -> Samples:
+    """The recordings' samples, appended in order (limits: the sensors', see _sensor_limits)."""
     parts = totals.parts
     time_ns = np.concatenate([p.time_ns for p in parts])
     ranges = np.concatenate([p.range_m for p in parts])
     sensor = np.concatenate([p.sensor for p in parts])
-    labels = np.concatenate([p.labels for p in parts]).reshape(-1, cells, cells)
+    labels = np.concatenate([p.labels for p in parts]).reshape(-1, grid.cells, grid.cells)
+    return Samples(
+        ranges.astype(np.float32),
+        labels,
+        time_ns.astype(np.float64) / 1e9,
+        grid,
+        limits,
+        **_transducers(sensor, totals.transducers),
+    )
+
+
+def _summary(
+    totals: RecordingTotals, n_samples: int
+) -> tuple[dict[str, Any], list[str], SensorLimits]:
+    """The summary, the warnings and the sensor limits of the merged recordings."""
+    streams = totals.streams
     warnings = streams.warnings("every complete sample was kept")
     limits = _sensor_limits(streams, warnings)
     warnings += streams.frame_warnings()
     counts = totals.counts
     readings = streams.reading_counts()
-    samples = Samples(
-        ranges.astype(np.float32),
-        labels,
-        time_ns.astype(np.float64) / 1e9,
-        options.grid,
-        limits,
-        **_transducers(sensor, totals.transducers),
-    )
     summary = {
-        "samples": len(samples),
+        "samples": n_samples,
         "hits": counts.get("hits", 0),
         "free_labels": counts.get("free_labels", 0),
         "hit_labels": counts.get("hit_labels", 0),
@@ -320,13 +389,14 @@ def _result(paths: list[Path], options: ExtractOptions, totals: RecordingTotals)
         "paths_cut_by_gaps": counts.get("paths_cut_by_gaps", 0),
         "damage": streams.damage_summary(),
     }
-    return ExtractResult(samples, summary, warnings)
+    return summary, warnings, limits
 
 
 def samples_meta(
-    paths: list[Path], options: ExtractOptions, result: ExtractResult
+    paths: list[Path], options: ExtractOptions, result: ExtractResult | StatsResult
 ) -> dict[str, Any]:
-    """The ``meta`` of the samples file: sources with sha256, options, counts."""
+    """The ``meta`` of the samples (or statistics) file: sources with sha256, options, counts
+    (the ring's only for several transducers, as the samples record them)."""
     return {
         "sources": [source for path in paths for source in _sources(path)],
         "options": options.to_json(),
@@ -334,7 +404,7 @@ def samples_meta(
             k: v
             for k, v in result.summary.items()
             if k not in ("damage", "failed")
-            and (k not in RING_COUNTS or result.samples.transducer is not None)
+            and (k not in RING_COUNTS or result.summary["transducers"] >= 2)
         },
         "damage": result.summary["damage"],
         **({"failed": result.summary["failed"]} if result.summary.get("failed") else {}),

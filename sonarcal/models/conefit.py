@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..core.samples import HIT, Samples
+from ..core.samples import Samples
+from ..core.trainstats import LabelTable
 
 TEMPER = 0.1
 """The factor on the labels' evidence (the best of 0.5, 0.3, 0.2, 0.1 on the map benchmark's
@@ -37,10 +38,11 @@ calibration mapping drives; docs/maps.md)."""
 BoolArray = NDArray[np.bool_]
 
 
-def _frequency(hits: BoolArray, region: BoolArray) -> tuple[float, int]:
-    """Smoothed hit frequency ``(k + ½) / (n + 1)`` over ``region`` and its label count ``n``."""
-    n = int(np.count_nonzero(region))
-    return (float(np.count_nonzero(hits & region)) + 0.5) / (n + 1.0), n
+def _frequency(table: LabelTable, region: BoolArray) -> tuple[float, int]:
+    """Smoothed hit frequency ``(k + ½) / (n + 1)`` of the labels in ``region`` (U, c, c) and
+    their count ``n``."""
+    n = round(float(table.labelled[region].sum()))
+    return (float(table.hits[region].sum()) + 0.5) / (n + 1.0), n
 
 
 def _logit(p: float) -> float:
@@ -51,27 +53,27 @@ def _sigmoid(x: float) -> float:
     return 1.0 / (1.0 + math.exp(-x))
 
 
-def fit_cone(samples: Samples, *, temper: float = TEMPER) -> dict[str, Any]:
+def fit_cone(samples: Samples | LabelTable, *, temper: float = TEMPER) -> dict[str, Any]:
     """The cone's parameters (``ConeModel`` fields, radians) and the frequencies they came from.
 
     Returns:
         ``{"half_angle", "p_free", "p_occ", "arc", "no_echo_free", "no_echo_range",
         "fit": {"temper", "base_rate", "free", "occupied", "no_echo", "labels": {…}}}``.
     """
-    grid, sensor = samples.grid, samples.sensor
+    table = samples if isinstance(samples, LabelTable) else LabelTable.from_samples(samples)
+    grid, sensor = table.grid, table.sensor
     centres = grid.cell_centres()
     rho = np.hypot(centres[..., 0], centres[..., 1])
     half_angle = sensor.cone_width() / 2.0
     inside = np.abs(np.arctan2(centres[..., 1], centres[..., 0])) <= half_angle
-    ranges = np.asarray(samples.ranges, dtype=np.float64)
+    ranges = table.ranges
     finite = np.isfinite(ranges)
-    depth = rho[None] - np.where(finite, ranges, 0.0)[:, None, None]  # (n, c, c) m past the echo
-    known, hits = samples.labels >= 0, samples.labels == HIT
-    cone = known & inside[None] & finite[:, None, None]
-    base, _ = _frequency(hits, known)
-    free, n_free = _frequency(hits, cone & (depth < -grid.resolution / 2.0))
-    occupied, n_occupied = _frequency(hits, cone & (np.abs(depth) <= grid.resolution / 2.0))
-    none, n_none = _frequency(hits, known & inside[None] & np.isposinf(ranges)[:, None, None])
+    depth = rho[None] - np.where(finite, ranges, 0.0)[:, None, None]  # (U, c, c) m past the echo
+    cone = inside[None] & finite[:, None, None]
+    base, _ = _frequency(table, np.ones(depth.shape, bool))
+    free, n_free = _frequency(table, cone & (depth < -grid.resolution / 2.0))
+    occupied, n_occupied = _frequency(table, cone & (np.abs(depth) <= grid.resolution / 2.0))
+    none, n_none = _frequency(table, inside[None] & np.isposinf(ranges)[:, None, None])
     free_evidence = _logit(free) - _logit(base)
     no_echo = (_logit(none) - _logit(base)) / free_evidence if n_none and free_evidence < 0 else 0.0
     return {

@@ -95,6 +95,37 @@ class ScoreAccumulator:
         self.bin_p += np.bincount(k, weights=p, minlength=size).reshape(n, ECE_BINS)
         self.bin_y += np.bincount(k, weights=y, minlength=size).reshape(n, ECE_BINS)
 
+    def add_counts(
+        self,
+        probabilities: NDArray[np.floating],
+        labelled: NDArray[np.floating],
+        hits: NDArray[np.floating],
+        groups: NDArray[np.integer],
+    ) -> None:
+        """Add predictions made once per distinct reading for every label it holds.
+
+        Args:
+            probabilities: (U, cells, cells) predicted ``P(occupied)`` at each reading.
+            labelled, hits: (U, cells, cells) labelled cells and hits at each reading.
+            groups: (U,) group of each reading.
+        """
+        rows = len(groups)
+        p = np.clip(np.asarray(probabilities, dtype=np.float64), 0.0, 1.0).reshape(-1)
+        n = np.asarray(labelled, dtype=np.float64).reshape(-1)
+        k = np.asarray(hits, dtype=np.float64).reshape(-1)
+        g = np.repeat(np.asarray(groups, dtype=np.int64), p.shape[0] // max(rows, 1))
+        size = self.n_groups
+        self.count += np.bincount(g, weights=n, minlength=size)
+        self.squared += np.bincount(g, weights=n * p * p - 2.0 * k * p + k, minlength=size)
+        pc = np.clip(p, LOG_LOSS_EPS, 1.0 - LOG_LOSS_EPS)
+        log = k * np.log(pc) + (n - k) * np.log1p(-pc)
+        self.log -= np.bincount(g, weights=log, minlength=size)
+        b = g * ECE_BINS + np.minimum((p * ECE_BINS).astype(np.int64), ECE_BINS - 1)
+        total = size * ECE_BINS
+        self.bin_count += np.bincount(b, weights=n, minlength=total).reshape(size, ECE_BINS)
+        self.bin_p += np.bincount(b, weights=n * p, minlength=total).reshape(size, ECE_BINS)
+        self.bin_y += np.bincount(b, weights=k, minlength=total).reshape(size, ECE_BINS)
+
     def score(self, group: int | None = None) -> Score:
         """Scores of one group, or of all together (``None``)."""
         pick = slice(None) if group is None else slice(group, group + 1)

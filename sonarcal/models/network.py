@@ -34,7 +34,7 @@ from ..core.samples import UNKNOWN, Samples, SensorLimits
 from ..errors import InputError
 from .deltarule import DeltaState, fit_delta, sparse_samples
 from .fastfit import fit_fast
-from .rangestats import InputAxis, stats_from_labels, stats_from_targets
+from .rangestats import InputAxis, RangeStats, stats_from_labels, stats_from_targets
 from .rbf import BIAS, DEFAULT_LEARNING_RATE, FitSettings, design
 
 FloatArray = NDArray[np.float64]
@@ -200,11 +200,62 @@ class RBFNetwork:
         train_part, val_part = slice(0, n_train), slice(n_train, n)
         train = make_stats(axis, ranges[train_part], train_part)
         val = make_stats(axis, ranges[val_part], val_part) if n_train < n else None
+        if self.optimizer == "fast":
+            return self.fit_stats(
+                train,
+                val,
+                n_train=n_train,
+                n_validation=n - n_train,
+                grid=grid,
+                progress=progress,
+                start=start,
+            )
         if val is not None and val.n_labels == 0:
             val = None
-        z_centres = np.arange(self.hidden, dtype=np.float64)
-        z_widths = np.full(self.hidden, 0.5)
-        settings = FitSettings(
+        data = sparse_samples(axis, ranges[train_part], mask[train_part], dense_targets[train_part])
+        params, history = fit_delta(
+            data, train, val, self._init(), self._settings(), start=start, progress=progress
+        )
+        self.ridge_ = self.ridge or 0.0
+        return self._fitted(axis, grid, params, history, (n_train, n - n_train))
+
+    def fit_stats(
+        self,
+        train: RangeStats,
+        val: RangeStats | None,
+        *,
+        n_train: int,
+        n_validation: int,
+        grid: Grid,
+        progress: ProgressFn = no_progress,
+        start: float | None = None,
+    ) -> Self:
+        """Fit (``fast`` only) on the statistics of the training and validation parts, of
+        ``n_train`` and ``n_validation`` samples (the counts the meta records); ``start``: the
+        ``time.perf_counter()`` the history's seconds count from (default: now).
+
+        Raises:
+            InputError: the ``delta`` optimiser (it needs the samples themselves).
+        """
+        if self.optimizer != "fast":
+            raise InputError(
+                "the delta rule trains on the samples themselves, one at a time: give samples "
+                "files, not statistics files (or use --optimizer fast)"
+            )
+        start = time.perf_counter() if start is None else start
+        if val is not None and val.n_labels == 0:
+            val = None
+        params, history, self.ridge_ = fit_fast(
+            train, val, self._init(), self._settings(), start=start, progress=progress
+        )
+        return self._fitted(train.axis, grid, params, history, (n_train, n_validation))
+
+    def _init(self) -> tuple[FloatArray, FloatArray]:
+        """(centres, widths) (H,) in centre spacings: evenly spread, half a spacing wide."""
+        return np.arange(self.hidden, dtype=np.float64), np.full(self.hidden, 0.5)
+
+    def _settings(self) -> FitSettings:
+        return FitSettings(
             epochs=self.epochs,
             patience=self.patience,
             learn_centres=self.learn_centres,
@@ -212,23 +263,18 @@ class RBFNetwork:
             learning_rate=self.learning_rate,
             seed=self.seed,
         )
-        init = (z_centres, z_widths)
-        if self.optimizer == "fast":
-            params, history, self.ridge_ = fit_fast(
-                train, val, init, settings, start=start, progress=progress
-            )
-        else:
-            data = sparse_samples(
-                axis, ranges[train_part], mask[train_part], dense_targets[train_part]
-            )
-            params, history = fit_delta(
-                data, train, val, init, settings, start=start, progress=progress
-            )
-            self.ridge_ = self.ridge or 0.0
+
+    def _fitted(
+        self,
+        axis: InputAxis,
+        grid: Grid,
+        params: tuple[FloatArray, ...],
+        history: dict[str, list[float]],
+        counts: tuple[int, int],
+    ) -> Self:
         self._set(axis, grid, params)
         self.history_ = history
-        self.n_train_ = n_train
-        self.n_validation_ = n - n_train
+        self.n_train_, self.n_validation_ = counts
         return self
 
     def _set(self, axis: InputAxis, grid: Grid, params: tuple[FloatArray, ...]) -> None:

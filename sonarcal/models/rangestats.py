@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.trainstats import LabelTable
 from ..errors import InputError
 
 FloatArray = NDArray[np.float64]
@@ -222,6 +223,29 @@ def stats_from_labels(
         return block >= 0, block
 
     return _accumulate(axis, ranges, flat.shape[1], rows_fn)
+
+
+def stats_from_table(axis: InputAxis, table: LabelTable) -> RangeStats:
+    """The statistics of a :class:`~sonarcal.core.trainstats.LabelTable`'s binary labels: the
+    same as :func:`stats_from_labels` on the samples it sums (the counts are integers)."""
+    unique, inverse, shift = _group(axis, axis.positions(table.ranges))
+    n_groups, n_cells = unique.shape[0], table.grid.cells**2
+
+    def merge(values: FloatArray) -> FloatArray:
+        out = np.zeros((n_groups, n_cells))
+        np.add.at(out, inverse, values.reshape(-1, n_cells))
+        return out
+
+    hits = merge(table.hits)
+    return RangeStats(
+        axis,
+        unique,
+        np.bincount(inverse, weights=table.samples, minlength=n_groups).astype(np.int64),
+        merge(table.labelled),
+        hits,
+        hits,
+        shift,
+    )
 
 
 def stats_from_targets(

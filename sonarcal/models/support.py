@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.samples import Samples
+from ..core.trainstats import LabelTable
 
 FloatArray = NDArray[np.float64]
 
@@ -51,16 +52,16 @@ def range_bins(ranges: FloatArray, edges: FloatArray) -> NDArray[np.int64]:
     return np.where(np.isposinf(ranges), count, np.where(np.isneginf(ranges), count + 1, finite))
 
 
-def penalised_information(samples: Samples, *, bin_width: float = 0.25) -> FloatArray:
+def penalised_information(samples: Samples | LabelTable, *, bin_width: float = 0.25) -> FloatArray:
     """``I(c)`` (cells, cells) nats, the penalised mutual information of range bin and label."""
-    sensor = samples.sensor
+    table = samples if isinstance(samples, LabelTable) else LabelTable.from_samples(samples)
+    sensor = table.sensor
     edges = np.arange(sensor.min_range, sensor.max_range + bin_width, bin_width)
-    bins = range_bins(np.asarray(samples.ranges, dtype=np.float64), edges)
-    labels = samples.labels
-    shape = (edges.shape[0] + 1, *labels.shape[1:])
+    bins = range_bins(table.ranges, edges)
+    shape = (edges.shape[0] + 1, *table.labelled.shape[1:])
     n, k = np.zeros(shape), np.zeros(shape)
-    np.add.at(n, bins, labels >= 0)
-    np.add.at(k, bins, labels == 1)
+    np.add.at(n, bins, table.labelled)
+    np.add.at(k, bins, table.hits)
     total, hits = n.sum(axis=0), k.sum(axis=0)
     overall = (hits + 0.5) / (total + 1.0)
     per_bin = (k + 0.5) / (n + 1.0)
@@ -73,7 +74,9 @@ INFORMATION_FLOOR = 1e-9
 ``I(c) = 0`` exactly, which rounding (another CPU's ``log``) could lift to +1e-17."""
 
 
-def information_mask(samples: Samples, *, bin_width: float = 0.25) -> NDArray[np.bool_]:
+def information_mask(
+    samples: Samples | LabelTable, *, bin_width: float = 0.25
+) -> NDArray[np.bool_]:
     """(cells, cells) True where the reading carries information about the cell (``I(c) > 0``)."""
     information = penalised_information(samples, bin_width=bin_width)
     return np.asarray(information > INFORMATION_FLOOR)
@@ -110,7 +113,7 @@ class FusionPolicy:
             raise ValueError(f"the novelty window must be >= 0, got {self.novelty_window}")
 
     @classmethod
-    def learned(cls, samples: Samples) -> FusionPolicy:
+    def learned(cls, samples: Samples | LabelTable) -> FusionPolicy:
         """The default policy with its mask learned from ``samples``."""
         return cls(information_mask(samples, bin_width=MASK_BIN_WIDTH))
 

@@ -18,8 +18,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.grid import Grid
 from ..core.progress import ProgressFn, no_progress
 from ..core.samples import UNKNOWN, Samples, SensorLimits
+from ..core.trainstats import LabelTable, TrainingStats, split_blocks
 from ..errors import InputError
 from .baselines import BaseRateModel, GaussianModel, HistogramModel, PriorModel
 from .conefit import fit_cone
@@ -27,7 +29,7 @@ from .fieldofview import in_beam_cells
 from .metrics import ScoreAccumulator
 from .modelfile import Predictor, TrainedModel
 from .network import Optimizer, RBFNetwork, time_split
-from .rangestats import stats_from_labels
+from .rangestats import InputAxis, RangeStats, stats_from_labels, stats_from_table
 from .rbf import DEFAULT_LEARNING_RATE
 from .support import FusionPolicy
 
@@ -98,7 +100,93 @@ def train_model(
         raise InputError(f"--test-fraction must be in [0, 1), got {test_fraction!r}")
     fitted, test = time_split(samples, test_fraction)
     _check_labels(fitted, "the samples before the test part")
-    network = RBFNetwork(
+    network = _network(
+        hidden,
+        optimizer=optimizer,
+        seed=seed,
+        learn_centres=learn_centres,
+        epochs=epochs,
+        learning_rate=learning_rate,
+        validation_fraction=validation_fraction,
+    ).fit(fitted, progress=progress)
+    train, val = time_split(fitted, validation_fraction)
+    stats = stats_from_labels(network.axis_, train.ranges, train.labels)
+    parts = {"training": train, "validation": val, "test": test}
+    fit = _Fit(network, stats, LabelTable.from_samples(train), samples.grid, samples.sensor)
+    meta: dict[str, Any] = {"seed": seed, "samples_sha256": samples_sha256}
+    meta["n_samples"] = len(samples)
+    meta |= {"n_labels": samples.n_labels, "test_fraction": test_fraction, "n_test": len(test)}
+    scores = {
+        k: evaluate_model(fit.model(), v)["models"] if v.n_labels else None
+        for k, v in parts.items()
+    }
+    return fit.finish(meta, scores)
+
+
+def train_model_stats(
+    stats: TrainingStats,
+    *,
+    hidden: int = 20,
+    seed: int = 0,
+    learn_centres: bool = False,
+    epochs: int | None = None,
+    validation_fraction: float = 0.2,
+    test_fraction: float = 0.2,
+    inputs: list[dict[str, str]] | None = None,
+    progress: ProgressFn = no_progress,
+) -> TrainedModel:
+    """:func:`train_model` (``fast`` optimiser) on statistics: the parts are whole blocks
+    (:func:`~sonarcal.core.trainstats.split_blocks`); ``inputs`` (path, sha256, kind) go to meta.
+
+    Raises:
+        InputError: no labelled cells before the test part, or invalid hyper-parameters.
+    """
+    if not 0.0 <= test_fraction < 1.0:
+        raise InputError(f"--test-fraction must be in [0, 1), got {test_fraction!r}")
+    blocks = split_blocks(stats, test_fraction, validation_fraction)
+    tables = {name: stats.table(pick) for name, pick in blocks.items()}
+    if tables["training"].n_labels == 0:
+        raise InputError(
+            "the training part of the statistics holds no labelled cells; nothing to learn"
+        )
+    axis = InputAxis(stats.sensor.min_range, stats.sensor.max_range, hidden)
+    train = stats_from_table(axis, tables["training"])
+    val_table = tables["validation"]
+    val = stats_from_table(axis, val_table) if val_table.n_samples else None
+    network = _network(
+        hidden,
+        optimizer="fast",
+        seed=seed,
+        learn_centres=learn_centres,
+        epochs=epochs,
+        learning_rate=None,
+        validation_fraction=validation_fraction,
+    )
+    counts = {"n_train": tables["training"].n_samples, "n_validation": val_table.n_samples}
+    network.fit_stats(train, val, **counts, grid=stats.grid, progress=progress)
+    fit = _Fit(network, train, tables["training"], stats.grid, stats.sensor)
+    n_labels = sum(t.n_labels for t in tables.values())
+    meta: dict[str, Any] = {"seed": seed, "inputs": inputs, "n_samples": stats.n_samples}
+    meta |= {"n_labels": n_labels, "test_fraction": test_fraction}
+    meta |= {"n_test": tables["test"].n_samples, "from_statistics": True}
+    model = fit.model()
+    scores = {
+        k: evaluate_table(model, t)["models"] if t.n_labels else None for k, t in tables.items()
+    }
+    return fit.finish(meta, scores)
+
+
+def _network(
+    hidden: int,
+    *,
+    optimizer: Optimizer,
+    seed: int,
+    learn_centres: bool,
+    epochs: int | None,
+    learning_rate: float | None,
+    validation_fraction: float,
+) -> RBFNetwork:
+    return RBFNetwork(
         hidden,
         optimizer=optimizer,
         learn_centres=learn_centres,
@@ -106,65 +194,75 @@ def train_model(
         epochs=epochs,
         validation_fraction=validation_fraction,
         seed=seed,
-    ).fit(fitted, progress=progress)
-    train, val = time_split(fitted, validation_fraction)
-    stats = stats_from_labels(network.axis_, train.ranges, train.labels)
-    gaussian = GaussianModel().fit_stats(stats, samples.grid, samples.sensor)
-    histogram = HistogramModel().fit_stats(stats, samples.grid, samples.sensor)
-    baselines: dict[str, Predictor] = {
-        "gaussian": gaussian,
-        "histogram": histogram,
-        "base_rate": BaseRateModel().fit_stats(stats, samples.grid, samples.sensor),
-        "prior": PriorModel().fit_stats(stats, samples.grid, samples.sensor),
-    }
-    model = TrainedModel(samples.grid, samples.sensor, network, baselines)
-    fusion = FusionPolicy.learned(train)
-    cone = fit_cone(train)
-    cone_fit = cone.pop("fit")
-    history = network.history_
-    finite_losses = [v for v in history["validation_loss"] if np.isfinite(v)]
-    meta = {
-        "seed": seed,
-        "samples_sha256": samples_sha256,
-        "n_samples": len(samples),
-        "n_labels": samples.n_labels,
-        "test_fraction": test_fraction,
-        "n_test": len(test),
-        "network": {
-            "hyper_parameters": network.hyper_parameters(),
-            "ridge": network.ridge_,
-            "n_train": network.n_train_,
-            "n_validation": network.n_validation_,
-            "steps": int(history["step"][-1]),
-            "best_validation_loss": min(finite_losses, default=None),
-        },
-        "training_curve": {key: history[key] for key in ("step", "train_loss", "validation_loss")},
-        "scores": {
-            "training": evaluate_model(model, train)["models"],
-            "validation": evaluate_model(model, val)["models"] if val.n_labels else None,
-            "test": evaluate_model(model, test)["models"] if test.n_labels else None,
-        },
-        "baselines": {
-            "gaussian": {**gaussian.params_.to_json(), "train_loss": gaussian.train_loss_},
-            "histogram": {
-                "rule": "equal-count bins of finite readings, >= min_count each; -inf, +inf "
-                "own bins; (hits + 0.5) / (labelled + 1)",
-                "min_count": histogram.min_count,
-                "max_bins": histogram.max_bins,
-                "n_bins": int(histogram.edges_.shape[0] - 1),
+    )
+
+
+class _Fit:
+    """The fitted network and what is fitted beside it on the same training part."""
+
+    def __init__(
+        self,
+        network: RBFNetwork,
+        stats: RangeStats,
+        table: LabelTable,
+        grid: Grid,
+        sensor: SensorLimits,
+    ) -> None:
+        self.network, self.grid, self.sensor = network, grid, sensor
+        self.gaussian = GaussianModel().fit_stats(stats, grid, sensor)
+        self.histogram = HistogramModel().fit_stats(stats, grid, sensor)
+        self.baselines: dict[str, Predictor] = {
+            "gaussian": self.gaussian,
+            "histogram": self.histogram,
+            "base_rate": BaseRateModel().fit_stats(stats, grid, sensor),
+            "prior": PriorModel().fit_stats(stats, grid, sensor),
+        }
+        self.fusion = FusionPolicy.learned(table)
+        self.cone = fit_cone(table)
+
+    def model(self) -> TrainedModel:
+        return TrainedModel(self.grid, self.sensor, self.network, self.baselines)
+
+    def finish(self, meta: dict[str, Any], scores: dict[str, Any]) -> TrainedModel:
+        """The model with its meta: ``meta``'s counts, the network's fit, ``scores`` per part."""
+        network, gaussian, histogram = self.network, self.gaussian, self.histogram
+        cone = dict(self.cone)
+        cone_fit = cone.pop("fit")
+        history = network.history_
+        finite_losses = [v for v in history["validation_loss"] if np.isfinite(v)]
+        meta = {
+            **meta,
+            "network": {
+                "hyper_parameters": network.hyper_parameters(),
+                "ridge": network.ridge_,
+                "n_train": network.n_train_,
+                "n_validation": network.n_validation_,
+                "steps": int(history["step"][-1]),
+                "best_validation_loss": min(finite_losses, default=None),
             },
-            "base_rate": {
-                "rule": "per cell over the training readings: (hits + 0.5) / (labelled + 1)"
+            "training_curve": {k: history[k] for k in ("step", "train_loss", "validation_loss")},
+            "scores": scores,
+            "baselines": {
+                "gaussian": {**gaussian.params_.to_json(), "train_loss": gaussian.train_loss_},
+                "histogram": {
+                    "rule": "equal-count bins of finite readings, >= min_count each; -inf, +inf "
+                    "own bins; (hits + 0.5) / (labelled + 1)",
+                    "min_count": histogram.min_count,
+                    "max_bins": histogram.max_bins,
+                    "n_bins": int(histogram.edges_.shape[0] - 1),
+                },
+                "base_rate": {
+                    "rule": "per cell over the training readings: (hits + 0.5) / (labelled + 1)"
+                },
+                "prior": {"probability": 0.5},
+                "tuned-cone": {
+                    "rule": "fitted to the training labels (sonarcal.models.conefit)",
+                    **cone_fit,
+                },
             },
-            "prior": {"probability": 0.5},
-            "tuned-cone": {
-                "rule": "fitted to the training labels (sonarcal.models.conefit)",
-                **cone_fit,
-            },
-        },
-        "tuned_cone": cone,
-    }
-    return TrainedModel(samples.grid, samples.sensor, network, baselines, meta, fusion)
+            "tuned_cone": cone,
+        }
+        return TrainedModel(self.grid, self.sensor, network, self.baselines, meta, self.fusion)
 
 
 def evaluate_model(model: TrainedModel, samples: Samples) -> dict[str, Any]:
@@ -186,25 +284,52 @@ def evaluate_model(model: TrainedModel, samples: Samples) -> dict[str, Any]:
             f"grid at {model.grid.resolution} m; extract with the model's --cells and --resolution"
         )
     _check_labels(samples, "the samples")
-    bins = range_bins(model.sensor)
-    scores, in_beam, sample_count = _accumulate(model, samples, len(bins))
+    return _report(
+        model, len(samples), samples.n_labels, _accumulate(model, samples, RANGE_BINS + 2)
+    )
+
+
+def evaluate_table(model: TrainedModel, table: LabelTable) -> dict[str, Any]:
+    """:func:`evaluate_model` on the samples a :class:`LabelTable` sums (equal up to rounding)."""
+    models = model.models()
+    n_bins = RANGE_BINS + 2
+    scores = {name: ScoreAccumulator(n_bins) for name in models}
+    in_beam = {name: ScoreAccumulator() for name in models}
+    beam = in_beam_cells(table.grid, table.sensor)[None]
+    groups = range_bin_index(table.ranges, model.sensor)
+    sample_count = np.bincount(groups, weights=table.samples, minlength=n_bins).astype(np.int64)
+    whole = np.zeros_like(groups)
+    for name, predictor in models.items():
+        probabilities = predictor.predict(table.ranges)
+        scores[name].add_counts(probabilities, table.labelled, table.hits, groups)
+        in_beam[name].add_counts(probabilities, table.labelled * beam, table.hits * beam, whole)
+    return _report(model, table.n_samples, table.n_labels, (scores, in_beam, sample_count))
+
+
+Accumulated = tuple[dict[str, ScoreAccumulator], dict[str, ScoreAccumulator], NDArray[np.int64]]
+
+
+def _report(
+    model: TrainedModel, n_samples: int, n_labels: int, sums: Accumulated
+) -> dict[str, Any]:
+    scores, in_beam, sample_count = sums
     per_bin = []
-    for k, info in enumerate(bins):
-        n_labels = scores["network"].score(k).n_labels
+    for k, info in enumerate(range_bins(model.sensor)):
+        labels = scores["network"].score(k).n_labels
         per_bin.append(
             {
                 **info,
                 "n_samples": int(sample_count[k]),
-                "n_labels": n_labels,
+                "n_labels": labels,
                 "models": {
-                    name: (acc.score(k).to_json() if n_labels else None)
+                    name: (acc.score(k).to_json() if labels else None)
                     for name, acc in scores.items()
                 },
             }
         )
     return {
-        "n_samples": len(samples),
-        "n_labels": samples.n_labels,
+        "n_samples": n_samples,
+        "n_labels": n_labels,
         "models": {
             name: {**acc.score().to_json(), "in_beam": in_beam[name].score().to_json(count=True)}
             for name, acc in scores.items()
@@ -213,9 +338,7 @@ def evaluate_model(model: TrainedModel, samples: Samples) -> dict[str, Any]:
     }
 
 
-def _accumulate(
-    model: TrainedModel, samples: Samples, n_bins: int
-) -> tuple[dict[str, ScoreAccumulator], dict[str, ScoreAccumulator], NDArray[np.int64]]:
+def _accumulate(model: TrainedModel, samples: Samples, n_bins: int) -> Accumulated:
     """Per model: score sums by range bin and in the beam; samples per range bin (n_bins,)."""
     models = model.models()
     scores = {name: ScoreAccumulator(n_bins) for name in models}

@@ -1,0 +1,346 @@
+"""Statistics files (``meta.kind = "stats"``): the additive training statistics of a samples set.
+
+Every model ``train`` fits, and every score it reports, depends on a sample only through its
+reading and its labels, so a set of samples is summarised without loss by, per distinct reading
+``u`` and cell ``c``: the labelled count ``N_uc``, the hit count ``K_uc`` and the samples per
+reading ``n_u`` (a :class:`LabelTable`). What does not add up is the time split (validation and
+test are the *last* samples by stamp), so a statistics file keeps its tables per **block** of
+consecutive samples of one recording, with the block's first and last stamp:
+
+- each recording's samples (in stamp order) are cut at the default split's edges (the last 20 % is
+  the test part, the last 20 % of the rest validation) and at every 5 % of the recording, so at most
+  22 blocks per recording;
+- ``train`` orders the blocks of every file by stamp and moves each split edge to the nearest block
+  edge: for one recording and the default fractions the split is the samples' exactly; otherwise a
+  part is off by at most half a block (2.5 % of one recording) and a part's samples are whole
+  blocks (blocks of different robots that overlap in time are ordered by their first stamp);
+- readings are rounded to :data:`RANGE_STEP_M` (1 mm): exact for sensors that report whole
+  millimetres or coarser (ROS Range drivers, the simulator); ``meta.max_shift_m`` records the
+  largest shift, else.
+
+Merging statistics files concatenates their blocks (exact: the tables hold integer counts).
+Arrays: ``ranges`` (U,) float32 metres (±inf kept), ``block_stamps`` (B, 2) float64 s,
+``block_samples`` (B,) int64, ``entries`` (E, 3) int64 ``[block, reading, cell]`` with
+``labelled`` and ``hits`` (E,) int64, ``reading_samples`` (R, 3) int64 ``[block, reading, n]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._version import __version__
+from ..errors import InputError
+from .grid import Grid
+from .npzfile import read_npz, write_npz
+from .samples import HIT, Samples, SensorLimits, file_sha256, load_samples
+
+FORMAT_VERSION = 1
+RANGE_STEP_M = 0.001
+BLOCKS_PER_RECORDING = 20
+DEFAULT_FRACTION = 0.2  # train's default test and validation fractions
+IntArray = NDArray[np.int64]
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class LabelTable:
+    """Per distinct reading: ``ranges`` (U,) metres, ``samples`` (U,), ``labelled`` and ``hits``
+    (U, cells, cells) counts (float64 holding integers: sums of them are exact)."""
+
+    ranges: FloatArray
+    samples: FloatArray
+    labelled: FloatArray
+    hits: FloatArray
+    grid: Grid
+    sensor: SensorLimits
+
+    @property
+    def n_samples(self) -> int:
+        return round(float(self.samples.sum()))
+
+    @property
+    def n_labels(self) -> int:
+        return round(float(self.labelled.sum()))
+
+    @classmethod
+    def from_samples(cls, samples: Samples) -> LabelTable:
+        """The table of ``samples`` (their readings exactly, not rounded)."""
+        ranges, inverse = np.unique(samples.ranges.astype(np.float64), return_inverse=True)
+        labels = samples.labels
+        shape = (ranges.shape[0], *labels.shape[1:])
+        labelled, hits = np.zeros(shape), np.zeros(shape)
+        np.add.at(labelled, inverse, labels >= 0)
+        np.add.at(hits, inverse, labels == HIT)
+        counts = np.bincount(inverse, minlength=ranges.shape[0]).astype(np.float64)
+        return cls(ranges, counts, labelled, hits, samples.grid, samples.sensor)
+
+
+def rounded(ranges: NDArray[np.floating]) -> NDArray[np.float32]:
+    """(n,) readings on the :data:`RANGE_STEP_M` lattice, float32 (±inf kept)."""
+    r = np.asarray(ranges, dtype=np.float64)
+    out = np.where(np.isfinite(r), np.round(r / RANGE_STEP_M) * RANGE_STEP_M, r)
+    return out.astype(np.float32)
+
+
+def block_edges(n: int) -> IntArray:
+    """Sample indices (ascending, from 0 to ``n``) where one recording's blocks begin and end."""
+    test = n - round(DEFAULT_FRACTION * n)
+    validation = test - round(DEFAULT_FRACTION * test)
+    even = np.round(np.linspace(0, n, BLOCKS_PER_RECORDING + 1)).astype(np.int64)
+    return np.unique(np.concatenate([even, [validation, test]])).astype(np.int64)
+
+
+@dataclass(frozen=True)
+class TrainingStats:
+    """Blocks of label tables (see the module docstring for the arrays)."""
+
+    ranges: NDArray[np.float32]
+    block_stamps: FloatArray
+    block_samples: IntArray
+    entries: IntArray
+    labelled: IntArray
+    hits: IntArray
+    reading_samples: IntArray
+    grid: Grid
+    sensor: SensorLimits
+    max_shift_m: float = 0.0
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.block_samples.sum())
+
+    @classmethod
+    def from_samples(cls, samples: Samples) -> TrainingStats:
+        """One recording's statistics: ``samples`` in stamp order cut into blocks."""
+        order = np.argsort(samples.stamps, kind="stable")
+        on_lattice = rounded(samples.ranges[order])
+        ranges, reading = np.unique(on_lattice, return_inverse=True)
+        edges = block_edges(len(samples))
+        block = np.searchsorted(edges, np.arange(len(samples)), side="right") - 1
+        stamps = samples.stamps[order]
+        first, last = edges[:-1], edges[1:] - 1
+        cells = samples.grid.cells**2
+        flat = samples.labels[order].reshape(len(samples), cells)
+        row, cell = np.nonzero(flat >= 0)
+        keys = (block[row] * ranges.shape[0] + reading[row]) * cells + cell
+        unique, inverse = np.unique(keys, return_inverse=True)
+        labelled = np.bincount(inverse).astype(np.int64)
+        hits = np.bincount(inverse, weights=flat[row, cell] == HIT).astype(np.int64)
+        per_reading, counts = np.unique(block * ranges.shape[0] + reading, return_counts=True)
+        finite = np.isfinite(on_lattice)
+        shift = np.abs(on_lattice[finite].astype(np.float64) - samples.ranges[order][finite])
+        return cls(
+            ranges,
+            np.stack([stamps[first], stamps[last]], axis=1),
+            np.diff(edges),
+            np.stack([*np.divmod(unique // cells, ranges.shape[0]), unique % cells], axis=1),
+            labelled,
+            hits,
+            np.stack([*np.divmod(per_reading, ranges.shape[0]), counts], axis=1),
+            samples.grid,
+            samples.sensor,
+            float(np.max(shift, initial=0.0)),
+        )
+
+    def table(self, blocks: NDArray[np.bool_]) -> LabelTable:
+        """The summed table of the blocks where ``blocks`` (B,) is True (readings without any
+        sample in them left out)."""
+        u, cells = self.ranges.shape[0], self.grid.cells
+        pick = blocks[self.entries[:, 0]]
+        key = self.entries[pick, 1] * cells * cells + self.entries[pick, 2]
+        size = u * cells * cells
+        labelled = np.bincount(key, weights=self.labelled[pick], minlength=size)
+        hits = np.bincount(key, weights=self.hits[pick], minlength=size)
+        rows = blocks[self.reading_samples[:, 0]]
+        samples = np.bincount(
+            self.reading_samples[rows, 1], weights=self.reading_samples[rows, 2], minlength=u
+        )
+        seen = samples > 0
+        shape = (u, cells, cells)
+        return LabelTable(
+            self.ranges.astype(np.float64)[seen],
+            samples[seen].astype(np.float64),
+            labelled.reshape(shape)[seen].astype(np.float64),
+            hits.reshape(shape)[seen].astype(np.float64),
+            self.grid,
+            self.sensor,
+        )
+
+
+def _nearest_edge(cumulative: IntArray, target: int) -> int:
+    """Index into ``cumulative`` (ascending block ends, from 0) nearest ``target`` (ties: lower)."""
+    return int(np.argmin(np.abs(cumulative - target)))
+
+
+def split_blocks(
+    stats: TrainingStats, test_fraction: float, validation_fraction: float
+) -> dict[str, NDArray[np.bool_]]:
+    """(B,) masks of the ``training``, ``validation`` and ``test`` blocks: blocks in stamp order,
+    each split edge (the samples' time split: the last ``round(f·n)``) moved to the nearest block
+    edge."""
+    order = np.lexsort((np.arange(stats.block_samples.shape[0]), *stats.block_stamps.T[::-1]))
+    cumulative = np.concatenate([[0], np.cumsum(stats.block_samples[order])])
+    n = int(cumulative[-1])
+    test_edge = _nearest_edge(cumulative, n - round(test_fraction * n))
+    fitted = int(cumulative[test_edge])
+    val_edge = _nearest_edge(
+        cumulative[: test_edge + 1], fitted - round(validation_fraction * fitted)
+    )
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.shape[0])
+    return {
+        "training": rank < val_edge,
+        "validation": (rank >= val_edge) & (rank < test_edge),
+        "test": rank >= test_edge,
+    }
+
+
+def merge_stats(parts: list[TrainingStats]) -> TrainingStats:
+    """The blocks of every part, in order; limits widened to cover all (field of view: the first's).
+
+    Raises:
+        InputError: the parts use different grids.
+    """
+    first = parts[0]
+    for part in parts[1:]:
+        if part.grid != first.grid:
+            raise InputError(
+                f"statistics of a {part.grid.cells}×{part.grid.cells} grid at "
+                f"{part.grid.resolution} m cannot merge with a {first.grid.cells}×"
+                f"{first.grid.cells} grid at {first.grid.resolution} m"
+            )
+    ranges, inverse = np.unique(np.concatenate([p.ranges for p in parts]), return_inverse=True)
+    offsets = np.cumsum([0, *(p.ranges.shape[0] for p in parts)])
+    blocks = np.cumsum([0, *(p.block_samples.shape[0] for p in parts)])
+
+    def renumber(rows: list[IntArray]) -> IntArray:
+        out = []
+        for i, r in enumerate(rows):
+            moved = r.copy()
+            moved[:, 0] += blocks[i]
+            moved[:, 1] = inverse[offsets[i] + r[:, 1]]
+            out.append(moved)
+        return np.concatenate(out).astype(np.int64)
+
+    sensor = SensorLimits(
+        min(p.sensor.min_range for p in parts),
+        max(p.sensor.max_range for p in parts),
+        first.sensor.field_of_view,
+    )
+    return TrainingStats(
+        ranges.astype(np.float32),
+        np.concatenate([p.block_stamps for p in parts]),
+        np.concatenate([p.block_samples for p in parts]),
+        renumber([p.entries for p in parts]),
+        np.concatenate([p.labelled for p in parts]),
+        np.concatenate([p.hits for p in parts]),
+        renumber([p.reading_samples for p in parts]),
+        first.grid,
+        sensor,
+        max(p.max_shift_m for p in parts),
+    )
+
+
+def save_stats(path: Path, stats: TrainingStats, *, meta: dict[str, Any], force: bool) -> None:
+    """Write ``stats`` to ``path`` atomically and deterministically; ``meta`` adds sources etc."""
+    full_meta = {
+        **meta,
+        "kind": "stats",
+        "format_version": FORMAT_VERSION,
+        "sonarcal_version": __version__,
+        "grid": stats.grid.to_json(),
+        "sensor": stats.sensor.to_json(),
+        "range_step_m": RANGE_STEP_M,
+        "max_shift_m": stats.max_shift_m,
+    }
+    arrays: dict[str, np.ndarray] = {
+        "ranges": stats.ranges,
+        "block_stamps": stats.block_stamps,
+        "block_samples": stats.block_samples,
+        "entries": stats.entries,
+        "labelled": stats.labelled,
+        "hits": stats.hits,
+        "reading_samples": stats.reading_samples,
+    }
+    write_npz(path, arrays, full_meta, force=force)
+
+
+def load_stats(path: Path) -> TrainingStats:
+    """Read and check a statistics file; anything malformed is an :class:`InputError`."""
+    arrays, meta = read_npz(path, kind="stats", max_version=FORMAT_VERSION)
+    shapes = {"ranges": 1, "block_stamps": 2, "block_samples": 1, "entries": 2, "labelled": 1}
+    shapes |= {"hits": 1, "reading_samples": 2}
+    for name, ndim in shapes.items():
+        if name not in arrays or arrays[name].ndim != ndim:
+            raise InputError(f"{path}: statistics file lacks a valid '{name}' array")
+    stats = TrainingStats(
+        arrays["ranges"].astype(np.float32),
+        arrays["block_stamps"].astype(np.float64),
+        arrays["block_samples"].astype(np.int64),
+        arrays["entries"].astype(np.int64),
+        arrays["labelled"].astype(np.int64),
+        arrays["hits"].astype(np.int64),
+        arrays["reading_samples"].astype(np.int64),
+        Grid.from_json(meta.get("grid")),
+        SensorLimits.from_json(meta.get("sensor")),
+        float(meta.get("max_shift_m", 0.0)),
+    )
+    _check(path, stats)
+    return stats
+
+
+def _check(path: Path, stats: TrainingStats) -> None:
+    b, u, c = stats.block_samples.shape[0], stats.ranges.shape[0], stats.grid.cells**2
+    e = stats.entries
+    ok = (
+        stats.block_stamps.shape == (b, 2)
+        and e.shape[1:] == (3,)
+        and stats.labelled.shape == stats.hits.shape == (e.shape[0],)
+        and stats.reading_samples.shape[1:] == (3,)
+        and bool(np.all((e >= 0) & (e < [b, u, c])))
+        and bool(
+            np.all((stats.reading_samples[:, :2] >= 0) & (stats.reading_samples[:, :2] < [b, u]))
+        )
+        and bool(np.all((stats.hits >= 0) & (stats.hits <= stats.labelled)))
+        and not np.isnan(stats.ranges).any()
+    )
+    if not ok:
+        raise InputError(f"{path}: statistics file's arrays are inconsistent")
+
+
+def file_kind(path: Path) -> str:
+    """``"samples"`` or ``"stats"``: what a sonarcal ``.npz`` says it is.
+
+    Raises:
+        InputError: not a readable sonarcal samples or statistics file.
+    """
+    try:
+        read_npz(path, kind="stats", max_version=FORMAT_VERSION)
+    except InputError as err:
+        if "kind='samples'" in str(err):
+            return "samples"
+        raise
+    return "stats"
+
+
+def load_training_stats(paths: list[Path]) -> tuple[TrainingStats, list[dict[str, str]]]:
+    """Samples and statistics files merged into one statistics (each samples file is one
+    recording), with each input's path, kind and sha256.
+
+    Raises:
+        InputError: an input is neither, or their grids differ.
+    """
+    parts, sources = [], []
+    for path in paths:
+        kind = file_kind(path)
+        stats = (
+            load_stats(path) if kind == "stats" else TrainingStats.from_samples(load_samples(path))
+        )
+        parts.append(stats)
+        sources.append({"path": str(path), "kind": kind, "sha256": file_sha256(path)})
+    return merge_stats(parts), sources
