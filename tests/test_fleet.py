@@ -151,3 +151,29 @@ def test_statistics_files_are_deterministic(fleet: list[Path], tmp_path: Path) -
     _extract([fleet[1], fleet[2]], tmp_path / "b.npz", "--stats", "--jobs", "2")
     assert_same_bytes(tmp_path / "b.npz", tmp_path / "a.npz")
     assert _model(tmp_path / "a.npz")[1]["kind"] == "stats"
+
+
+def test_a_dask_cluster_gives_the_serial_output(fleet: list[Path], tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    bad = tmp_path / "bad.mcap"
+    bad.write_text("not a log")
+    logs = [fleet[1], bad, fleet[2], fleet[3]]
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        for flags, name in (((), "samples"), (("--stats",), "stats")):
+            on_dask = _extract(
+                logs,
+                tmp_path / f"dask_{name}.npz",
+                "--scheduler",
+                cluster.scheduler_address,
+                *flags,
+            )
+            serial = _extract(logs, tmp_path / f"one_{name}.npz", "--jobs", "1", *flags)
+            assert on_dask == serial
+            assert_same_bytes(tmp_path / f"dask_{name}.npz", tmp_path / f"one_{name}.npz")
+        assert f"{bad} not extracted" in serial[1]
+    gone = run_sonarcal(
+        "extract", fleet[1], "-o", tmp_path / "x.npz", "--scheduler", "tcp://127.0.0.1:9"
+    )
+    assert "Dask scheduler" in assert_clean_error(gone)
