@@ -20,7 +20,7 @@ import numpy as np
 
 from sonarcal import __version__
 
-STAGES = ("simulate", "extract", "train", "convert", "demo", "maps")
+STAGES = ("simulate", "extract", "train", "convert", "demo", "maps", "fleet")
 ROOT = Path(__file__).resolve().parents[1]
 _THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 _CHILD = """
