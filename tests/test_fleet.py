@@ -1,0 +1,179 @@
+"""A fleet's logs (issue 16): extract in parallel gives the serial bytes; failures per log."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sonarcal.core.samples import load_samples
+from sonarcal.labels.workers import recordings
+from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
+from tests.test_extract import write_robot_bag
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """Three small simulated recordings and a damaged copy of the first (cut mid-file)."""
+    folder = tmp_path_factory.mktemp("fleet")
+    logs = []
+    for seed in (1, 2, 3):
+        log = folder / f"robot{seed}.mcap"
+        result = run_sonarcal("simulate", "-o", log, "--episodes", 60, "--seed", seed)
+        assert result.returncode == 0, result.stderr
+        logs.append(log)
+    cut = folder / "cut.mcap"
+    data = logs[0].read_bytes()
+    cut.write_bytes(data[: len(data) // 3])
+    return [*logs, cut]
+
+
+def _extract(logs: list[Path], out: Path, *flags: str) -> tuple[str, str]:
+    result = run_sonarcal("extract", *logs, "-o", out, "--json", *flags)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary.pop("output") == str(out)
+    return json.dumps(summary), result.stderr
+
+
+def test_jobs_give_the_serial_bytes_summary_and_warnings(fleet: list[Path], tmp_path: Path) -> None:
+    logs = [fleet[0], fleet[3], fleet[1], fleet[2]]
+    serial = _extract(logs, tmp_path / "one.npz", "--jobs", "1")
+    parallel = _extract(logs, tmp_path / "two.npz", "--jobs", "2")
+    assert_same_bytes(tmp_path / "two.npz", tmp_path / "one.npz")
+    assert parallel == serial
+    assert serial[1].count("damaged input:") == 1  # the damage report, once, the same
+    assert "cut.mcap: file ends at byte" in serial[1]
+    summary = json.loads(serial[0])
+    assert summary["failed"] == []
+    assert summary["samples"] > 180
+
+
+def test_an_unreadable_log_is_reported_and_the_rest_extracted(
+    fleet: list[Path], tmp_path: Path
+) -> None:
+    bad = tmp_path / "bad.mcap"
+    bad.write_text("not a log")
+    logs = [fleet[1], bad, fleet[2]]
+    summary, stderr = _extract(logs, tmp_path / "s.npz", "--jobs", "2")
+    failed = json.loads(summary)["failed"]
+    assert failed == [{"logs": str(bad), "error": failed[0]["error"]}]
+    assert "not an MCAP file" in failed[0]["error"]
+    assert f"warning: {bad} not extracted: " in stderr
+    alone, _ = _extract([fleet[1], fleet[2]], tmp_path / "good.npz", "--jobs", "1")
+    assert json.loads(summary)["samples"] == json.loads(alone)["samples"]
+    strict = run_sonarcal("extract", *logs, "-o", tmp_path / "strict.npz", "--strict")
+    assert "not an MCAP file" in assert_clean_error(strict)
+    assert not (tmp_path / "strict.npz").exists()
+
+
+def test_a_log_without_static_transforms_continues_the_recording_before(tmp_path: Path) -> None:
+    with_tf = write_robot_bag(tmp_path / "first")
+    without = write_robot_bag(
+        tmp_path / "second", edit=lambda messages, _t: [m for m in messages if m[0] != "/tf_static"]
+    )
+    other = tmp_path / "third"
+    shutil.copytree(with_tf, other)
+    bad = tmp_path / "bad.mcap"
+    bad.write_text("not a log")
+    groups = recordings([with_tf, without, other, bad, without])
+    assert groups == [[with_tf, without], [other], [bad], [without]]
+
+
+def test_bad_jobs_and_unreachable_scheduler_are_clean_errors(
+    fleet: list[Path], tmp_path: Path
+) -> None:
+    zero = run_sonarcal("extract", fleet[1], "-o", tmp_path / "s.npz", "--jobs", "0")
+    assert zero.returncode == 2
+    both = run_sonarcal(
+        "extract", fleet[1], "-o", tmp_path / "s.npz", "--jobs", "2", "--scheduler", "tcp://x:1"
+    )
+    assert both.returncode == 2
+
+
+def _model(path: Path) -> tuple[dict[str, np.ndarray], dict[str, object]]:
+    with np.load(path) as archive:
+        arrays = {k: archive[k] for k in archive.files if k != "meta"}
+        return arrays, json.loads(str(archive["meta"]))
+
+
+def test_statistics_train_the_samples_model_and_merge_exactly(
+    fleet: list[Path], tmp_path: Path
+) -> None:
+    log = fleet[1]
+    _extract([log], tmp_path / "s.npz")
+    summary, _ = _extract([log], tmp_path / "st.npz", "--stats")
+    assert json.loads(summary)["samples"] == len(load_samples(tmp_path / "s.npz"))
+    for source, model in (("s.npz", "m_samples.npz"), ("st.npz", "m_stats.npz")):
+        trained = run_sonarcal("train", tmp_path / source, "-o", tmp_path / model)
+        assert trained.returncode == 0, trained.stderr
+    samples_arrays, samples_meta = _model(tmp_path / "m_samples.npz")
+    stats_arrays, stats_meta = _model(tmp_path / "m_stats.npz")
+    assert samples_arrays.keys() == stats_arrays.keys()
+    for name, values in samples_arrays.items():
+        np.testing.assert_array_equal(stats_arrays[name], values, err_msg=name)
+    assert stats_meta["tuned_cone"] == samples_meta["tuned_cone"]
+    assert stats_meta["network"] == samples_meta["network"]
+    test_scores = stats_meta["scores"]["test"]["network"]  # type: ignore[index]
+    expected = samples_meta["scores"]["test"]["network"]  # type: ignore[index]
+    assert test_scores["brier"] == pytest.approx(expected["brier"], rel=1e-12)
+    assert test_scores["ece"] == pytest.approx(expected["ece"], rel=1e-12)
+    # two statistics files merge into the statistics of one run over both logs
+    _extract([fleet[2]], tmp_path / "st2.npz", "--stats")
+    _extract([log, fleet[2]], tmp_path / "both.npz", "--stats", "--jobs", "2")
+    for inputs, model in (
+        ([tmp_path / "st.npz", tmp_path / "st2.npz"], "merged.npz"),
+        ([tmp_path / "both.npz"], "both_model.npz"),
+        ([tmp_path / "s.npz", tmp_path / "st2.npz"], "mixed.npz"),
+    ):
+        trained = run_sonarcal("train", *inputs, "-o", tmp_path / model)
+        assert trained.returncode == 0, trained.stderr
+    merged, _ = _model(tmp_path / "merged.npz")
+    for other in ("both_model.npz", "mixed.npz"):
+        for name, values in _model(tmp_path / other)[0].items():
+            np.testing.assert_array_equal(merged[name], values, err_msg=f"{other}: {name}")
+
+
+def test_the_delta_rule_refuses_statistics(fleet: list[Path], tmp_path: Path) -> None:
+    _extract([fleet[1]], tmp_path / "st.npz", "--stats")
+    result = run_sonarcal(
+        "train", tmp_path / "st.npz", "-o", tmp_path / "m.npz", "--optimizer", "delta"
+    )
+    assert "delta rule" in assert_clean_error(result)
+    assert not (tmp_path / "m.npz").exists()
+
+
+def test_statistics_files_are_deterministic(fleet: list[Path], tmp_path: Path) -> None:
+    _extract([fleet[1], fleet[2]], tmp_path / "a.npz", "--stats", "--jobs", "1")
+    _extract([fleet[1], fleet[2]], tmp_path / "b.npz", "--stats", "--jobs", "2")
+    assert_same_bytes(tmp_path / "b.npz", tmp_path / "a.npz")
+    assert _model(tmp_path / "a.npz")[1]["kind"] == "stats"
+
+
+def test_a_dask_cluster_gives_the_serial_output(fleet: list[Path], tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    bad = tmp_path / "bad.mcap"
+    bad.write_text("not a log")
+    logs = [fleet[1], bad, fleet[2], fleet[3]]
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        for flags, name in (((), "samples"), (("--stats",), "stats")):
+            on_dask = _extract(
+                logs,
+                tmp_path / f"dask_{name}.npz",
+                "--scheduler",
+                cluster.scheduler_address,
+                *flags,
+            )
+            serial = _extract(logs, tmp_path / f"one_{name}.npz", "--jobs", "1", *flags)
+            assert on_dask == serial
+            assert_same_bytes(tmp_path / f"dask_{name}.npz", tmp_path / f"one_{name}.npz")
+        assert f"{bad} not extracted" in serial[1]
+    gone = run_sonarcal(
+        "extract", fleet[1], "-o", tmp_path / "x.npz", "--scheduler", "tcp://127.0.0.1:9"
+    )
+    assert "Dask scheduler" in assert_clean_error(gone)
