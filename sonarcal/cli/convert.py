@@ -15,7 +15,8 @@ from ..maps.mapfusion import AdaptSettings
 from ..models.modelfile import load_model, save_model
 from ._app import (
     OdomTopicOption,
-    RangeTopicOption,
+    RangeTopicsOption,
+    RingOption,
     app,
     friendly,
     print_json,
@@ -60,7 +61,8 @@ class PriorChoice(StrEnum):
 @friendly
 def convert_command(
     logs: Annotated[
-        list[Path], typer.Argument(help="MCAP files or rosbag2 folders of one recording, in order.")
+        list[Path],
+        typer.Argument(help="Logs (MCAP, rosbag2 folders, ROS 1 bags) of one recording, in order."),
     ],
     model_path: Annotated[
         Path,
@@ -71,7 +73,8 @@ def convert_command(
     output: Annotated[
         Path, typer.Option("-o", "--output", metavar="GRIDS.mcap", help="Grids file to write.")
     ],
-    range_topic: RangeTopicOption = RANGE_TOPIC,
+    range_topic: RangeTopicsOption = None,
+    ring: RingOption = None,
     odom_topic: OdomTopicOption = ODOM_TOPIC,
     sensor_model: Annotated[
         SensorModelChoice,
@@ -168,7 +171,8 @@ def convert_command(
     for path in outputs:
         check_output(path, force=force)
     options = ConvertOptions(
-        range_topic=range_topic,
+        range_topic=tuple(range_topic) if range_topic else RANGE_TOPIC,
+        ring=ring,
         odom_topic=odom_topic,
         sensor_model=sensor_model.value,
         map_cells=map_cells,
@@ -208,6 +212,7 @@ def _rows(summary: dict[str, Any]) -> list[tuple[str, Any]]:
     rows: list[tuple[str, Any]] = [
         ("range readings", summary["readings"]),
         ("readings converted", summary["converted"]),
+        ("sensors (transducers) fused", len(summary["sensors"])),
         ("no-echo readings (+inf)", summary["no_echo"]),
         ("too-close readings (-inf)", summary["too_close"]),
         ("dropped: NaN", dropped["nan"]),

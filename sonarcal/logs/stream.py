@@ -83,6 +83,15 @@ class SensorFrames:
         """Frames no static transform placed on the body."""
         return {f for f, m in zip(self.frames, self.mounts, strict=True) if m is None}
 
+    def untransformed(self, tree: StaticTree, body: str) -> dict[str, FloatArray]:
+        """Frames no transform of the log places, each with the mount (3,) used for it: its
+        ring transducer's pose, else the body origin (call after :meth:`resolve`)."""
+        return {
+            frame: np.zeros(3) if mount is None else mount
+            for frame, mount in zip(self.frames, self.mounts, strict=True)
+            if tree.pose(frame, body) is None
+        }
+
     def need_tf(self, tree: StaticTree) -> bool:
         """Whether ``/tf`` may still place or move a sensor: no frame yet, one unmounted, or one
         mounted through a ``/tf`` edge."""
@@ -289,7 +298,7 @@ def match_range_topics(log: LogFile, patterns: str | Sequence[str]) -> list[str]
             require_topics(log, {"range": pattern})
             found = [pattern]
         else:
-            found = sorted(fnmatch.filter(have, pattern), key=_natural)
+            found = sorted(fnmatch.filter(have, pattern), key=natural_key)
         if not found:
             raise LogError(
                 f"{log.path}: no topic matches {pattern!r}; it has: {log.describe_topics()}"
@@ -298,20 +307,25 @@ def match_range_topics(log: LogFile, patterns: str | Sequence[str]) -> list[str]
     return out
 
 
-def _natural(topic: str) -> tuple[str, int]:
-    """Sort key putting ``/sonar/2`` before ``/sonar/10``."""
-    head = topic.rstrip("0123456789")
-    return head, int(topic[len(head) :] or -1)
+def natural_key(name: str) -> tuple[str, int]:
+    """Sort key putting ``/sonar/2`` before ``/sonar/10`` (and ``sonar_2`` before ``sonar_10``)."""
+    head = name.rstrip("0123456789")
+    return head, int(name[len(head) :] or -1)
 
 
 @dataclass
 class StreamTotals:
-    """What the input streams delivered and lost, summed over the inputs."""
+    """What the input streams delivered and lost, summed over the inputs.
+
+    ``untransformed``: sensor frames no transform of their log placed, each with the mount (3,)
+    used (a ring transducer's pose, else the body origin), for a consumer to publish.
+    """
 
     readings: int = 0
     filters: list[RangeFilter] = field(default_factory=list)
     limits: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     unmounted: set[str] = field(default_factory=set)
+    untransformed: dict[str, FloatArray] = field(default_factory=dict)
     varying: set[str] = field(default_factory=set)
     moved: set[str] = field(default_factory=set)
     unplaced: set[str] = field(default_factory=set)
@@ -334,6 +348,9 @@ class StreamTotals:
         for name, value in stream.sensors.limits.items():
             self.limits.setdefault(name, value)
         self.unmounted |= stream.sensors.unmounted()
+        stream.mounts()
+        for frame, mount in stream.sensors.untransformed(stream.tree, stream.body).items():
+            self.untransformed.setdefault(frame, mount)
         self.moved |= stream.sensors.moved(stream.tree, stream.body)
         self.varying |= stream.tree.varying
         self.ring_defaulted |= stream.ring_defaulted

@@ -2,12 +2,14 @@
 
 The adapter between the logs and the pure core. Every input is streamed window by window
 (:mod:`sonarcal.logs.stream`, as extract does); each valid reading is placed at its odometry pose,
-interpolated at the reading's log time, with its sensor's mount from ``/tf_static``; the readings of
-a window are converted by the network in one batch (one at a time while adapting) and fused in
-order by :class:`~sonarcal.maps.mapfusion.MapFusion`; the grids, ``/tf`` and the copied
-``/tf_static`` and ground truth go to the output MCAP (:mod:`sonarcal.maps.gridswriter`). With the
-default ``reading_prior = "readings"`` a first pass over the inputs measures each model's base rate
-(:mod:`sonarcal.maps.evidence`).
+interpolated at the reading's log time, with its sensor's mount from ``/tf_static``, a constant
+``/tf`` or the ring geometry (``ring``: every transducer of a ring is a sensor of its own, fused
+into the same maps at its mount, its sensor grids in its frame); the readings of a window are
+converted by the network in one batch (one at a time while adapting) and fused in order by
+:class:`~sonarcal.maps.mapfusion.MapFusion`; the grids, ``/tf``, the copied ``/tf_static`` (plus
+the mounts no transform gave) and ground truth go to the output MCAP
+(:mod:`sonarcal.maps.gridswriter`). With the default ``reading_prior = "readings"`` a first pass
+over the inputs measures each model's base rate (:mod:`sonarcal.maps.evidence`).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from ..core.npzfile import write_npz
 from ..core.outputs import atomic_output, check_output
 from ..core.progress import ProgressFn, no_progress
 from ..core.records import Odometry, Readings
+from ..core.ring import Ring, load_ring
 from ..errors import InputError, LogError
 from ..logs.poses import PoseTrack
 from ..logs.rosio import LogFile
@@ -139,6 +142,7 @@ class _LogConversion:
             range_topic=o.range_topic,
             odom_topic=o.odom_topic,
             tree=run.tree,
+            ring=run.ring,
             max_is_no_echo=o.max_is_no_echo,
             optional=(TRUE_MAP_TOPIC, TRUE_POSE_TOPIC),
         )
@@ -235,8 +239,9 @@ class _LogConversion:
         grids, res = run.grids, grid.resolution
         for index in np.unique(sensor).tolist():
             frame = self.stream.sensors.frames[index]
-            run.first_reading.setdefault(frame, int(time_ns[sensor == index][0]))
             pick = sensor == index
+            run.first_reading.setdefault(frame, int(time_ns[pick][0]))
+            run.per_sensor[frame] = run.per_sensor.get(frame, 0) + int(np.count_nonzero(pick))
             corner = np.full(2, -grid.half_extent)
             grids.grids(
                 SENSOR_GRID_TOPIC,
@@ -285,7 +290,11 @@ def _learned(model: TrainedModel, name: str) -> Predictor:
 
 
 def _base_rates(
-    paths: list[Path], model: TrainedModel, options: ConvertOptions, progress: ProgressFn
+    paths: list[Path],
+    model: TrainedModel,
+    options: ConvertOptions,
+    ring: Ring | None,
+    progress: ProgressFn,
 ) -> dict[str, FloatArray | None]:
     """Each model's mean sensor grid over the inputs' valid readings (the first pass)."""
     names = [n for n in (options.sensor_model, *options.compare) if n not in CLASSICAL]
@@ -298,6 +307,7 @@ def _base_rates(
             range_topic=options.range_topic,
             odom_topic=options.odom_topic,
             tree=tree,
+            ring=ring,
             max_is_no_echo=options.max_is_no_echo,
             readings_only=True,
         )
@@ -324,6 +334,7 @@ def _start(
     options: ConvertOptions,
     writer: LogWriter,
     bases: dict[str, FloatArray | None],
+    ring: Ring | None,
 ) -> ConvertRun:
     policy = fusion_policy(model, options)
 
@@ -370,7 +381,15 @@ def _start(
             model.grid, model.sensor.cone_width(), policy.novelty_window
         )
     return ConvertRun(
-        model, options, GridsWriter(writer), fusion, network, compare, adaptation, novelty
+        model,
+        options,
+        GridsWriter(writer),
+        fusion,
+        network,
+        compare,
+        adaptation,
+        novelty,
+        ring=ring,
     )
 
 
@@ -387,7 +406,7 @@ def convert_logs(
     """Convert ``paths`` (one recording, in order) into the grids file ``output``.
 
     Args:
-        paths: logs (MCAP files or rosbag2 folders).
+        paths: logs (MCAP files, rosbag2 folders or ROS 1 bags).
         model: the trained model (not modified; ``adapt`` works on a copy).
         output: the grids MCAP to write (atomically).
         options: the flags.
@@ -398,6 +417,7 @@ def convert_logs(
     Raises:
         LogError: an input is not a log, lacks a topic, holds no valid reading, or (with
             ``strict``) is damaged.
+        ConfigError: ``options.ring`` is neither built in nor a valid ring file.
         OutputError: an output exists (without ``force``) or cannot be written.
     """
     check_output(output, force=force)
@@ -411,16 +431,17 @@ def convert_logs(
 
         return report
 
+    ring = load_ring(options.ring) if options.ring else None
     bases: dict[str, FloatArray | None] = {}
     if options.reading_prior == "readings":
-        bases = _base_rates(paths, model, options, phase(0, "base rates"))
+        bases = _base_rates(paths, model, options, ring, phase(0, "base rates"))
     with (
         atomic_output(output, force=force) as tmp,
         tmp.open("wb") as stream,
         LogWriter(stream) as writer,
     ):
         writer.metadata("sonarcal", grids_metadata(paths, model, options))
-        run = _start(model, options, writer, bases)
+        run = _start(model, options, writer, bases, ring)
 
         def convert(log: LogFile, report: ProgressFn) -> None:
             _LogConversion(log, run).convert(report)
@@ -434,8 +455,10 @@ def convert_logs(
         )
         if run.converted == 0:
             inputs = ", ".join(map(str, paths))
+            topics = options.range_topic
+            topics = topics if isinstance(topics, str) else ", ".join(topics)
             raise LogError(
-                f"no reading of {options.range_topic} could be converted in {inputs} "
+                f"no reading of {topics} could be converted in {inputs} "
                 "(no valid readings, or none with odometry)"
             )
         _finish(run)
@@ -447,12 +470,14 @@ def convert_logs(
 
 
 def _finish(run: ConvertRun) -> None:
-    """The odom map once more at the end; identity mounts for sensors /tf_static lacked."""
+    """The odom map once more at the end; on ``/tf_static`` the mount of every sensor frame no
+    transform of the inputs placed (a ring transducer's pose, else the identity), stamped at
+    its first reading, so that viewers place its sensor grids."""
     grids, res = run.grids, run.model.grid.resolution
     last = np.array([run.last_time_ns], dtype=np.int64)
     values, origin = run.fusion.map_values()
     grids.grids(MAP_TOPIC, run.frames[0], last, values[None], resolution=res, origin=origin)
-    for frame in sorted(run.totals.unmounted):
+    for frame, mount in sorted(run.totals.untransformed.items()):
         time_ns = np.array([run.first_reading.get(frame, run.last_time_ns)], dtype=np.int64)
-        grids.transforms(TF_STATIC_TOPIC, time_ns, np.zeros((1, 3)), run.frames[1], frame)
+        grids.transforms(TF_STATIC_TOPIC, time_ns, mount[None], run.frames[1], frame)
     grids.flush()

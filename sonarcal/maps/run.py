@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
+from ..core.ring import Ring
 from ..errors import InputError
 from ..logs.stream import StreamTotals
 from ..logs.tf import StaticTree
@@ -32,7 +33,8 @@ FUSIONS: tuple[Fusion, ...] = ("model", "plain")
 class ConvertOptions:
     """What ``sonarcal convert`` was asked to do (its flags); validated when built."""
 
-    range_topic: str = RANGE_TOPIC
+    range_topic: str | tuple[str, ...] = RANGE_TOPIC  # names or globs
+    ring: str | None = None  # --ring NAME|FILE.toml
     odom_topic: str = ODOM_TOPIC
     sensor_model: str = "network"
     map_cells: int = 64
@@ -92,6 +94,8 @@ class ConvertOptions:
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
         out["compare"] = list(self.compare)
+        if not isinstance(self.range_topic, str):
+            out["range_topic"] = list(self.range_topic)
         return out
 
 
@@ -112,6 +116,8 @@ class ConvertRun:
     totals: StreamTotals = field(default_factory=StreamTotals)
     converted: int = 0
     no_odometry: int = 0
+    ring: Ring | None = None
     first_reading: dict[str, int] = field(default_factory=dict)  # sensor frame → log time
+    per_sensor: dict[str, int] = field(default_factory=dict)  # sensor frame → readings fused
     last_time_ns: int | None = None
     frames: tuple[str, str] = ("odom", "base_link")

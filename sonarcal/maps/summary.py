@@ -15,6 +15,7 @@ import numpy as np
 
 from .._version import __version__
 from ..core.samples import file_sha256
+from ..logs.stream import natural_key
 from ..logs.topics import MAP_TOPIC
 from ..models.modelfile import TrainedModel
 from .mapscore import score_map
@@ -88,6 +89,7 @@ def run_summary(run: ConvertRun, output: Path) -> tuple[dict[str, Any], list[str
         "output": str(output),
         "readings": totals.readings,
         "converted": run.converted,
+        "sensors": dict(sorted(run.per_sensor.items(), key=lambda kv: natural_key(kv[0]))),
         "no_echo": counts["no_echo"],
         "too_close": counts["too_close"],
         "max_as_no_echo": counts["max_as_no_echo"],

@@ -1,0 +1,143 @@
+"""Converting a ring: every transducer's readings fused into the same maps, each at its own mount,
+its sensor grids in its own frame, and the mounts no transform gave published on ``/tf_static``."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sonarcal.core.npzfile import read_npz
+from sonarcal.core.ring import pioneer3dx
+from sonarcal.maps.convert import ConvertOptions, convert_logs
+from sonarcal.maps.fusion import LOGODDS_LIMIT
+from sonarcal.models.modelfile import TrainedModel
+from tests.conftest import assert_clean_error, run_sonarcal
+from tests.convert_support import known_grid_model, read_messages
+from tests.ring_logs import FRONT, READ_TIMES_S, write_ros2_ring, write_rosaria_bag
+
+BAG_TOPICS = ("--range-topic", "/RosAria/sonar", "--odom-topic", "/RosAria/pose")
+
+
+@pytest.fixture(scope="module")
+def ring(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The scripted front-ring drive as a ROS 2 log and a RosAria bag, and a model trained on
+    the ROS 2 log's samples."""
+    folder = tmp_path_factory.mktemp("ringmaps")
+    ros2 = write_ros2_ring(folder / "ros2")
+    samples, model = folder / "ring.npz", folder / "model.npz"
+    for args in (
+        ("extract", ros2, "-o", samples, "--range-topic", "/sonar/*", "--contact-topic", "/bumper"),
+        ("train", samples, "-o", model, "--hidden", "8"),
+    ):
+        result = run_sonarcal(*args)
+        assert result.returncode == 0, result.stderr
+    return {"ros2": ros2, "bag": write_rosaria_bag(folder / "pioneer.bag"), "model": model}
+
+
+def test_convert_of_a_rosaria_bag_fuses_every_transducer(
+    ring: dict[str, Path], tmp_path: Path
+) -> None:
+    out = tmp_path / "grids.mcap"
+    result = run_sonarcal(
+        "convert", ring["bag"], "--model", ring["model"], "-o", out, *BAG_TOPICS,
+        "--ring", "pioneer3dx", "--json",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    frames = [f"sonar_{i}" for i in range(FRONT)]
+    assert summary["sensors"] == {f: len(READ_TIMES_S) for f in frames}  # rear 8: no readings
+    assert summary["converted"] == FRONT * len(READ_TIMES_S)
+    messages = read_messages(out)
+    grids = messages["/sonarcal/sensor_grid"]
+    assert sorted({m.header.frame_id for _, m in grids}) == sorted(frames)
+    assert len(grids) == summary["converted"]
+    placed = {
+        t.child_frame_id: (t.header.frame_id, t.transform)
+        for _, msg in messages["/tf_static"]
+        for t in msg.transforms
+    }
+    assert set(placed) == set(frames)  # the ring's mounts, for Foxglove to place the grids
+    poses = pioneer3dx().poses
+    for i, frame in enumerate(frames):
+        parent, transform = placed[frame]
+        assert parent == "base_link"
+        heading = 2 * math.atan2(transform.rotation.z, transform.rotation.w)
+        np.testing.assert_allclose(
+            [transform.translation.x, transform.translation.y, heading], poses[i], atol=1e-9
+        )
+
+
+def _model(free: float = 0.35, occupied: float = 0.9) -> TrainedModel:
+    """A model of known grids: cells ahead of the sensor ``occupied``, the rest ``free``."""
+    grid = np.full((8, 8), free)
+    grid[3:5, 6:] = occupied
+    return known_grid_model(grid)[0]
+
+
+def _maps(paths: list[Path], model: TrainedModel, out: Path, **options: object) -> np.ndarray:
+    """The odom map's log-odds of converting ``paths``, on a lattice anchored at the world's
+    origin (rows, columns offset so maps of different extents compare)."""
+    convert_logs(
+        paths,
+        model,
+        out / "g.mcap",
+        ConvertOptions(**options),  # type: ignore[arg-type]
+        force=True,
+        npz=out / "m.npz",
+    )
+    arrays, _ = read_npz(out / "m.npz", kind="maps", max_version=1)
+    lo, origin = arrays["odom_logodds"], arrays["odom_origin"]
+    shift = np.round(origin / model.grid.resolution).astype(int) + 200
+    canvas = np.zeros((400, 400))
+    canvas[shift[1] : shift[1] + lo.shape[0], shift[0] : shift[0] + lo.shape[1]] = lo
+    return canvas
+
+
+def test_the_bag_maps_as_the_ros2_log_of_one_range_topic_per_transducer(
+    ring: dict[str, Path], tmp_path: Path
+) -> None:
+    model = _model()
+    from_tf = _maps([ring["ros2"]], model, tmp_path, range_topic="/sonar/*")
+    from_ring = _maps(
+        [ring["bag"]],
+        model,
+        tmp_path,
+        range_topic="/RosAria/sonar_pointcloud2",
+        odom_topic="/RosAria/pose",
+        ring="pioneer3dx-front",
+    )
+    assert np.count_nonzero(from_tf) > 100
+    np.testing.assert_allclose(from_ring, from_tf, atol=1e-4)  # float32 points
+
+
+def test_a_ring_map_is_the_sum_of_its_transducers_maps(
+    ring: dict[str, Path], tmp_path: Path
+) -> None:
+    """Plain fusion against 0.5 adds every reading's log-odds: the ring's map must be the sum of
+    the maps of its transducers converted one at a time (a weak model keeps the sums inside the
+    map's clamp, which would make the order matter)."""
+    model = _model(free=0.499, occupied=0.503)
+    plain = {"fusion": "plain", "reading_prior": "0.5"}
+    whole = _maps([ring["ros2"]], model, tmp_path, range_topic="/sonar/*", **plain)
+    parts = [
+        _maps([ring["ros2"]], model, tmp_path, range_topic=f"/sonar/{i}", **plain)
+        for i in range(FRONT)
+    ]
+    assert all(np.count_nonzero(p) > 10 for p in parts)  # each transducer maps something
+    assert np.abs(whole).max() < LOGODDS_LIMIT
+    np.testing.assert_allclose(whole, np.sum(parts, axis=0), atol=1e-6)
+
+
+def test_a_bad_ring_is_one_clean_error(ring: dict[str, Path], tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("field_of_view_deg = 30.0\nmin_range = 0.1\nmax_range = 5.0\n")
+    result = run_sonarcal(
+        "convert", ring["bag"], "--model", ring["model"], "-o", tmp_path / "g.mcap",
+        *BAG_TOPICS, "--ring", str(bad),
+    )  # fmt: skip
+    assert "missing key transducers" in assert_clean_error(result)
+    assert not (tmp_path / "g.mcap").exists()
