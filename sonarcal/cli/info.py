@@ -10,8 +10,9 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
+from ..core.ring import load_ring
 from ..report.info import describe
-from ._app import app, friendly, print_json, print_table, stdout, warn
+from ._app import RingOption, app, friendly, print_json, print_table, stdout, warn
 
 
 @app.command("info")
@@ -21,16 +22,17 @@ def info_command(
         Path,
         typer.Argument(
             metavar="FILE",
-            help="A log (.mcap, .db3, rosbag2 folder), samples, model or grids file.",
+            help="A log (.mcap, .db3, rosbag2 folder, ROS 1 .bag), samples, model or grids file.",
         ),
     ],
+    ring: RingOption = None,
     json_output: Annotated[
         bool, typer.Option("--json", help="Print everything as one JSON object.")
     ] = False,
 ) -> None:
-    """Say what a file holds: a log's topics, sensors and damage; samples' labels; a model's
-    hyper-parameters and scores; a grids file's maps."""
-    info = describe(path)
+    """Say what a file holds: a log's topics, sensors, transducers and damage; samples' labels; a
+    model's hyper-parameters and scores; a grids file's maps."""
+    info = describe(path, ring=load_ring(ring) if ring else None)
     if json_output:
         print_json(info)
         return
@@ -47,9 +49,9 @@ def _table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) ->
     table = Table(title=escape(title), title_justify="left")
     for i, name in enumerate(columns):
         if i == 0:
-            table.add_column(name, style="bold", no_wrap=True)
+            table.add_column(escape(name), style="bold", no_wrap=True)
         else:
-            table.add_column(name, justify="right")
+            table.add_column(escape(name), justify="right")
     for row in rows:
         table.add_row(*(escape(_cell(v)) for v in row))
     stdout.print(table)
@@ -131,6 +133,7 @@ def _print_streams(info: Mapping[str, Any]) -> None:
                 for s in info["sensors"]
             ],
         )
+    _print_transducers(info)
     if info["odometry"] or info["contacts"]:
         _table(
             "odometry and bumpers",
@@ -153,6 +156,38 @@ def _print_streams(info: Mapping[str, Any]) -> None:
             ("child", "parent", "x [m]", "y [m]", "yaw [rad]"),
             [(t["child"], t["parent"], t["x"], t["y"], t["yaw"]) for t in info["tf_constant"]],
         )
+
+
+def _print_transducers(info: Mapping[str, Any]) -> None:
+    """Each range source's transducers: pose, rate, no-echo share, empty readings."""
+    rows = []
+    for t in info["transducers"]:
+        pose = t["pose"]
+        placed = "–" if pose is None else f"{pose['x']:.3f}, {pose['y']:.3f}"
+        heading = None if pose is None else round(pose["heading"] * 57.29577951308232, 1)
+        share = t["no_echo_share"]
+        rows.append(
+            (
+                t["topic"],
+                t["frame_id"],
+                placed,
+                heading,
+                t["pose_from"] or "nothing (body origin)",
+                t["readings"],
+                t["rate_hz"],
+                None if share is None else f"{100 * share:.0f}%",
+                t["empty_readings"],
+            )
+        )
+    if rows:
+        _table(
+            "transducers",
+            ("topic", "frame", "x, y [m]", "heading [°]", "placed by", "readings", "rate [Hz]",
+             "no echo", "empty"),
+            rows,
+        )  # fmt: skip
+    for topic, count in info["empty_ring_messages"].items():
+        stdout.print(f"{topic}: {count:,} message(s) without ranges (no reading)", markup=False)
 
 
 def _print_maps(info: Mapping[str, Any]) -> None:

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core import se2
+from ..core.ring import Ring
 from ..core.samples import FREE, HIT, UNKNOWN, load_samples
 from ..errors import InputError
 from ..logs.contacts import SUPPORTED as CONTACT_TYPES
@@ -39,6 +40,7 @@ from ..logs.topics import (
 )
 from ..models.modelfile import load_model
 from ..models.training import range_bin_index, range_bins
+from .transducers import TransducerTable
 from .views import GridTopicSummary, simulator_config
 
 Kind = Literal["log", "grids", "samples", "model"]
@@ -102,8 +104,9 @@ def _is_grids(log: LogFile) -> bool:
     )
 
 
-def describe(path: Path) -> dict[str, Any]:
-    """A summary of any sonarcal input or output (see ``docs/formats.md`` for the keys).
+def describe(path: Path, *, ring: Ring | None = None) -> dict[str, Any]:
+    """A summary of any sonarcal input or output (see ``docs/formats.md`` for the keys);
+    ``ring`` places a log's transducer frames that no transform places.
 
     Raises:
         InputError, LogError: the file is not one of the four kinds, or is unreadable.
@@ -114,7 +117,7 @@ def describe(path: Path) -> dict[str, Any]:
         return describe_samples(path)
     if kind == "model":
         return describe_model(path)
-    return describe_log(path)
+    return describe_log(path, ring=ring)
 
 
 # ----------------------------------------------------------------------------- logs
@@ -184,10 +187,12 @@ def _iso(time_ns: int) -> str:
     return stamp.isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
-def describe_log(path: Path) -> dict[str, Any]:
-    """Topics, types, counts, duration, sensors, static frames, maps and damage of a log."""
+def describe_log(path: Path, *, ring: Ring | None = None) -> dict[str, Any]:
+    """Topics, types, counts, duration, sensors, transducers, static frames, maps and damage of
+    a log (``ring``: see :class:`~sonarcal.report.transducers.TransducerTable`)."""
     with open_log(path) as log:
         topics = log.topics()
+        transducers = TransducerTable(log, ring)
         grids = _is_grids(log)
         ranges = {
             t: _RangeTopic(t, i.msgtype) for t, i in topics.items() if i.msgtype == RANGE_TYPE
@@ -199,6 +204,8 @@ def describe_log(path: Path) -> dict[str, Any]:
         readable = [t for t, i in topics.items() if i.message_encoding == "cdr"]
         for window in log.iter_windows(readable):
             for topic, batch in window.items():
+                if topic in transducers.sources:
+                    transducers.add(batch)
                 if topic in ranges:
                     ranges[topic].add(batch)
                 elif topic in maps:
@@ -207,10 +214,15 @@ def describe_log(path: Path) -> dict[str, Any]:
                     odometry[topic] = _first_frames(batch, log.typestore_for(topic))
                 elif topic == TF_STATIC_TOPIC:
                     decode = log.decoder(topic)
-                    _add_static(statics, [decode(p) for p in batch.payloads()])
+                    messages = [decode(p) for p in batch.payloads()]
+                    _add_static(statics, messages)
+                    transducers.add_transforms(messages, on_tf=False)
                 elif topic == TF_TOPIC:
                     decode = log.decoder(topic)
-                    _add_tf(on_tf, [decode(p) for p in batch.payloads()])
+                    messages = [decode(p) for p in batch.payloads()]
+                    _add_tf(on_tf, messages)
+                    transducers.add_transforms(messages, on_tf=True)
+        body = next(iter(odometry.values()), ("", "base_link"))[1].lstrip("/") or "base_link"
         span = log.time_range()
         damage = log.damage
         duration = 0.0 if span is None else (span[1] - span[0]) / 1e9
@@ -233,6 +245,8 @@ def describe_log(path: Path) -> dict[str, Any]:
                 for t, i in topics.items()
             ],
             "sensors": [e for t, r in ranges.items() for e in r.sensors(log.typestore_for(t))],
+            "transducers": transducers.entries(body),
+            "empty_ring_messages": transducers.empty_messages(),
             "odometry": [
                 {"topic": t, "frame_id": f[0], "child_frame_id": f[1], "count": topics[t].count}
                 for t, f in odometry.items()
