@@ -9,7 +9,10 @@ work). Measured in the same run, each the median of several repeats after a warm
   (the default base-rate pass, per-reading sensor grids, local maps, the odom map once a second,
   ``/tf``, copied ground truth), from the log file to the grids file;
 - **fused, one pass**: the same with ``reading_prior = "0.5"`` (no base-rate pass);
-- **per-reading conversion**: ``model.predict`` of the same readings in one batch.
+- **per-reading conversion**: ``model.predict`` of the same readings in one batch;
+- **ring**: the fused rate on the same drive ranged by the Pioneer's front ring instead
+  (:func:`~sonarcal.core.ring.pioneer3dx_front`: the same number of readings, transducer *j* mod 8
+  at odometry sample *j*, eight ``/sonar/<i>`` topics, eight mounts), against the single sonar's.
 """
 
 from __future__ import annotations
@@ -22,10 +25,12 @@ from typing import Any
 import numpy as np
 
 from benchmarks._timing import median_seconds
+from sonarcal.core.ring import pioneer3dx_front
 from sonarcal.core.samples import SensorLimits
 from sonarcal.logs.decode import RangeFilter, decode_ranges
 from sonarcal.logs.ranginglog import write_ranging_log
 from sonarcal.logs.rosio import open_log
+from sonarcal.logs.topics import RING_RANGE_GLOB
 from sonarcal.maps.convert import ConvertOptions, convert_logs
 from sonarcal.models.synthetic import synthetic_samples
 from sonarcal.models.training import train_model
@@ -61,10 +66,18 @@ def run(quick: bool = False) -> dict[str, Any]:
         size = log.stat().st_size
         out = Path(folder) / "grids.mcap"
 
-        def fused(prior: str) -> Any:
-            options = ConvertOptions(map_cells=64, reading_prior=prior)  # type: ignore[arg-type]
-            return convert_logs([log], model, out, options, force=True)
+        ring_log = Path(folder) / "ring.mcap"
+        write_ranging_log(ring_log, config, episodes=episodes, seed=1, ring=pioneer3dx_front())
 
+        def fused(prior: str, path: Path = log, topic: str = "/sonar/range") -> Any:
+            options = ConvertOptions(
+                range_topic=topic,
+                map_cells=64,
+                reading_prior=prior,  # type: ignore[arg-type]
+            )
+            return convert_logs([path], model, out, options, force=True)
+
+        ring_s, ring = median_seconds(lambda: fused("readings", ring_log, RING_RANGE_GLOB), repeats)
         fused_s, result = median_seconds(lambda: fused("readings"), repeats)
         single_s, _ = median_seconds(lambda: fused("0.5"), repeats)
         ranges = _ranges(log)
@@ -81,6 +94,13 @@ def run(quick: bool = False) -> dict[str, Any]:
             "readings_per_s": per_reading,
         },
         "ratio": fused_rate / per_reading,
+        "ring": {
+            "name": "the same drive ranged by pioneer3dx-front (8 topics, 8 mounts), fused",
+            "readings_per_s": ring.summary["converted"] / ring_s,
+            "converted": ring.summary["converted"],
+            "transducers": len(ring.summary["sensors"]),
+            "ratio_to_single": ring.summary["converted"] / ring_s / fused_rate,
+        },
         "input": {
             "episodes": episodes,
             "readings": readings,

@@ -11,14 +11,19 @@ import numpy as np
 import pytest
 
 from sonarcal.core.npzfile import read_npz
-from sonarcal.core.ring import pioneer3dx
+from sonarcal.core.ring import pioneer3dx, pioneer3dx_front
+from sonarcal.logs.ranginglog import write_ranging_log
+from sonarcal.logs.topics import RING_RANGE_GLOB
 from sonarcal.maps.convert import ConvertOptions, convert_logs
 from sonarcal.maps.fusion import LOGODDS_LIMIT
 from sonarcal.models.modelfile import TrainedModel
+from sonarcal.report.info import describe
+from sonarcal.sim import load_config
 from tests.conftest import assert_clean_error, run_sonarcal
 from tests.convert_support import known_grid_model, read_messages
 from tests.ring_logs import FRONT, READ_TIMES_S, write_ros2_ring, write_rosaria_bag
 
+TEST_DRIVE = Path(__file__).resolve().parents[1] / "sonarcal" / "data" / "test_drive.toml"
 BAG_TOPICS = ("--range-topic", "/RosAria/sonar", "--odom-topic", "/RosAria/pose")
 
 
@@ -141,3 +146,26 @@ def test_a_bad_ring_is_one_clean_error(ring: dict[str, Path], tmp_path: Path) ->
     )  # fmt: skip
     assert "missing key transducers" in assert_clean_error(result)
     assert not (tmp_path / "g.mcap").exists()
+
+
+def test_a_simulated_ring_ranging_log_maps_with_every_transducer(tmp_path: Path) -> None:
+    """The ranging log of the convert benchmark, ranged by the front ring in turn: as many
+    readings as the single sonar's, every transducer at its mount, every one fused."""
+    config = load_config(TEST_DRIVE)
+    single = write_ranging_log(tmp_path / "single.mcap", config, episodes=4, seed=1)
+    log = tmp_path / "ring.mcap"
+    readings = write_ranging_log(log, config, episodes=4, seed=1, ring=pioneer3dx_front())
+    assert readings == single
+    info = describe(log)
+    placed = {t["frame_id"]: t for t in info["transducers"]}
+    assert sorted(placed) == sorted(f"sonar_{i}" for i in range(FRONT))
+    for i in range(FRONT):
+        t = placed[f"sonar_{i}"]
+        assert t["topic"] == f"/sonar/{i}"
+        assert t["pose_from"] == "tf"
+        np.testing.assert_allclose(list(t["pose"].values()), pioneer3dx().poses[i], atol=1e-12)
+        assert abs(t["readings"] - readings / FRONT) <= 1  # fired in turn
+    options = ConvertOptions(range_topic=RING_RANGE_GLOB, fusion="plain")
+    summary = convert_logs([log], _model(), tmp_path / "g.mcap", options, force=False).summary
+    assert summary["sensors"] == {f: placed[f]["readings"] for f in placed}
+    assert summary["converted"] == readings

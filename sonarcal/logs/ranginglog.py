@@ -7,6 +7,11 @@ sonar simulated at the true sensor pose, and writes the topics of SPEC §3 as ``
 (``/sonar/range``, ``/odom``, ``/tf``, ``/tf_static``, ``/ground_truth/pose`` and ``/map``, no
 bumper). Tests and the convert benchmark use it; with ``sonarcal/data/test_drive.toml`` it is a
 continuous drive through one room.
+
+With a ``ring`` the readings come from the ring's transducers in turn (odometry sample *j* fires
+transducer *j* mod *t*, as ARIA cycles its ring one transducer at a time), each simulated at its
+own mount and published as ``sensor_msgs/msg/Range`` on ``/sonar/<i>`` in frame ``sonar_<i>``, its
+mount on ``/tf_static``: a ring log with as many readings as the single sonar's.
 """
 
 from __future__ import annotations
@@ -16,15 +21,70 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core import se2
 from ..core.outputs import atomic_output
+from ..core.ring import Ring, transducer_frame
 from ..sim import SimConfig, World, read_ranges, run_simulation
-from ..sim.motion import compose
-from .rosio.encode import ros_stamp, transform_values, yaw_quaternion
+from .rosio.encode import (
+    BatchEncoder,
+    ros_stamp,
+    transform_encoder,
+    transform_values,
+    yaw_quaternion,
+)
 from .rosio.writer import LogWriter
 from .simlog import _EpisodeEncoder, _ns, simulation_metadata
+from .topics import RANGE_TYPE, TF_STATIC_TOPIC, TF_TYPE, ring_range_topic
 
 FloatArray = NDArray[np.float64]
 _BATCH = 2048  # samples encoded and written at a time
+
+
+class _RingRanges:
+    """The Range channel and encoder of each transducer of a ring, and its mount."""
+
+    def __init__(self, writer: LogWriter, config: SimConfig, ring: Ring) -> None:
+        store, sonar = writer.typestore, config.sonar
+        self.ring = ring
+        self.channels = np.array(
+            [writer.channel(ring_range_topic(int(i)), RANGE_TYPE) for i in ring.ids]
+        )
+        self.encoders = [
+            BatchEncoder(
+                store,
+                RANGE_TYPE,
+                strings={"header.frame_id": transducer_frame(int(i))},
+                constants={
+                    "radiation_type": 0,  # ULTRASOUND
+                    "field_of_view": sonar.field_of_view,
+                    "min_range": sonar.min_range,
+                    "max_range": sonar.max_range,
+                },
+            )
+            for i in ring.ids
+        ]
+
+    def write_mounts(self, writer: LogWriter) -> None:
+        """Each transducer's mount ``base_link`` → ``sonar_<i>`` on ``/tf_static``, at the start."""
+        channel = writer.channel(TF_STATIC_TOPIC, TF_TYPE, latched=True)
+        time_ns = _ns(np.zeros(1))
+        for i, pose in zip(self.ring.ids.tolist(), self.ring.poses, strict=True):
+            encoder = transform_encoder(writer.typestore, "base_link", transducer_frame(i))
+            writer.write(channel, time_ns, encoder.encode(1, transform_values(time_ns, pose[None])))
+
+    def encode(
+        self, header: dict[str, NDArray[np.int64]], ranges: FloatArray, fire: NDArray[np.int64]
+    ) -> tuple[NDArray[np.int64], list[bytes]]:
+        """Channels (k,) and payloads of readings ``ranges`` (k,) m by transducers ``fire`` (k,)
+        (row indices into the ring)."""
+        payloads: list[bytes] = [b""] * ranges.shape[0]
+        for index in np.unique(fire).tolist():
+            rows = np.flatnonzero(fire == index)
+            values = {key: value[rows] for key, value in header.items()}
+            encoded = self.encoders[index].encode(rows.size, {**values, "range": ranges[rows]})
+            for row, payload in zip(rows.tolist(), encoded, strict=True):
+                payloads[row] = payload
+        return self.channels[fire], payloads
 
 
 def _write_samples(
@@ -35,14 +95,21 @@ def _write_samples(
     ranges: FloatArray,
     pose_odom: FloatArray,
     pose_true: FloatArray,
+    ring: tuple[_RingRanges, NDArray[np.int64]] | None = None,
 ) -> None:
+    """One batch of samples (k,): a reading (by the transducers ``ring`` fires, else the sonar),
+    odometry, ``/tf`` and the true pose at each."""
     k = time_s.shape[0]
     time_ns = _ns(time_s)
     stamp = ros_stamp(time_ns)
     header = {"header.stamp.sec": stamp["sec"], "header.stamp.nanosec": stamp["nanosec"]}
     odom_qz, odom_qw = yaw_quaternion(pose_odom[:, 2])
     true_qz, true_qw = yaw_quaternion(pose_true[:, 2])
-    payloads = encoder.range.encode(k, {**header, "range": ranges})
+    if ring is None:
+        range_channels = np.full(k, encoder.ch_range)
+        payloads = encoder.range.encode(k, {**header, "range": ranges})
+    else:
+        range_channels, payloads = ring[0].encode(header, ranges, ring[1])
     payloads += encoder.odom.encode(
         k,
         {
@@ -64,16 +131,23 @@ def _write_samples(
             "pose.orientation.w": true_qw,
         },
     )
-    channels = np.repeat(
-        np.array([encoder.ch_range, encoder.ch_odom, encoder.ch_tf, encoder.ch_pose]), k
+    others = np.repeat(np.array([encoder.ch_odom, encoder.ch_tf, encoder.ch_pose]), k)
+    writer.write_interleaved(
+        np.concatenate([range_channels, others]), np.tile(time_ns, 4), payloads
     )
-    writer.write_interleaved(channels, np.tile(time_ns, 4), payloads)
 
 
 def write_ranging_log(
-    path: Path, config: SimConfig, *, episodes: int, seed: int = 0, force: bool = False
+    path: Path,
+    config: SimConfig,
+    *,
+    episodes: int,
+    seed: int = 0,
+    force: bool = False,
+    ring: Ring | None = None,
 ) -> int:
-    """Simulate ``episodes`` of driving and write a reading at every odometry sample.
+    """Simulate ``episodes`` of driving and write a reading at every odometry sample, by the
+    sonar at ``config.sonar.mount`` or by the transducers of ``ring`` in turn.
 
     Returns:
         The number of readings written.
@@ -89,7 +163,11 @@ def write_ranging_log(
         meta = simulation_metadata(config, seed=seed, episodes=episodes)
         writer.metadata("sonarcal", {**meta, "command": "ranging-log"})
         encoder = _EpisodeEncoder(writer, config)
-        writer.write(*encoder.static_transform())
+        rings = None if ring is None else _RingRanges(writer, config, ring)
+        if rings is None:
+            writer.write(*encoder.static_transform())
+        else:
+            rings.write_mounts(writer)
         world: World | None = None
         for episode in run_simulation(config, episodes=episodes, seed=seed):
             if episode.world is not None:
@@ -101,7 +179,10 @@ def write_ranging_log(
             assert world is not None  # the first episode always carries its world
             for start in range(0, episode.motion_time.shape[0], _BATCH):
                 part = slice(start, start + _BATCH)
-                sensor = compose(episode.pose_true[part], mount)
+                k = episode.pose_true[part].shape[0]
+                fire = (readings + np.arange(k)) % (1 if ring is None else len(ring))
+                mounts = mount[None] if ring is None else ring.poses[fire]
+                sensor = se2.compose(episode.pose_true[part], mounts)
                 ranges = read_ranges(world, sensor, config.sonar, rng=rng)
                 _write_samples(
                     writer,
@@ -110,6 +191,7 @@ def write_ranging_log(
                     ranges=ranges,
                     pose_odom=episode.pose_odom[part],
                     pose_true=episode.pose_true[part],
+                    ring=None if rings is None else (rings, fire),
                 )
                 readings += ranges.shape[0]
     return readings

@@ -14,6 +14,13 @@ TF_TOPIC = "/tf"
 TF_STATIC_TOPIC = "/tf_static"
 TRUE_POSE_TOPIC = "/ground_truth/pose"
 TRUE_MAP_TOPIC = "/ground_truth/map"
+RING_RANGE_GLOB = "/sonar/*"  # a simulated ring: transducer i publishes on /sonar/<i>
+
+
+def ring_range_topic(transducer: int) -> str:
+    """The Range topic of a simulated ring's transducer ``transducer``: ``/sonar/<i>``."""
+    return f"/sonar/{transducer}"
+
 
 # a grids file: what convert writes besides /tf, /tf_static and the copied ground truth
 GRIDS_PREFIX = "/sonarcal/"
