@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from ..core.outputs import check_output
+from ..core.ring import load_ring
 from ..logs.simlog import write_simulation_log
 from ..sim.config import default_config, load_config, with_overrides
 from ._app import app, friendly, print_json, print_table, progress_bar
@@ -45,6 +46,15 @@ def simulate_command(
             "(mapping.duration; --episodes is ignored).",
         ),
     ] = None,
+    ring: Annotated[
+        str | None,
+        typer.Option(
+            "--ring",
+            help="Mount a sonar ring instead of the one sonar: pioneer3dx, pioneer3dx-front or a "
+            "ring FILE.toml; transducer i publishes Range on /sonar/<i> in frame sonar_<i> "
+            "(docs/simulator.md#sonar-rings).",
+        ),
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
@@ -59,9 +69,10 @@ def simulate_command(
         "mapping.duration": mapping,
     }
     cfg = with_overrides(cfg, **{k: v for k, v in overrides.items() if v is not None})
+    geometry = load_ring(ring) if ring else None
     with progress_bar("simulating", enabled=not as_json) as progress:
         stats, messages = write_simulation_log(
-            output, cfg, episodes=episodes, seed=seed, force=force, progress=progress
+            output, cfg, episodes=episodes, seed=seed, force=force, progress=progress, ring=geometry
         )
     result = {"output": str(output), **stats.to_dict(), "messages": messages}
     if as_json:

@@ -23,68 +23,18 @@ from numpy.typing import NDArray
 
 from ..core import se2
 from ..core.outputs import atomic_output
-from ..core.ring import Ring, transducer_frame
+from ..core.ring import Ring
 from ..sim import SimConfig, World, read_ranges, run_simulation
 from .rosio.encode import (
-    BatchEncoder,
     ros_stamp,
-    transform_encoder,
     transform_values,
     yaw_quaternion,
 )
 from .rosio.writer import LogWriter
-from .simlog import _EpisodeEncoder, _ns, simulation_metadata
-from .topics import RANGE_TYPE, TF_STATIC_TOPIC, TF_TYPE, ring_range_topic
+from .simlog import RingRangeEncoder, _EpisodeEncoder, _ns, simulation_metadata
 
 FloatArray = NDArray[np.float64]
 _BATCH = 2048  # samples encoded and written at a time
-
-
-class _RingRanges:
-    """The Range channel and encoder of each transducer of a ring, and its mount."""
-
-    def __init__(self, writer: LogWriter, config: SimConfig, ring: Ring) -> None:
-        store, sonar = writer.typestore, config.sonar
-        self.ring = ring
-        self.channels = np.array(
-            [writer.channel(ring_range_topic(int(i)), RANGE_TYPE) for i in ring.ids]
-        )
-        self.encoders = [
-            BatchEncoder(
-                store,
-                RANGE_TYPE,
-                strings={"header.frame_id": transducer_frame(int(i))},
-                constants={
-                    "radiation_type": 0,  # ULTRASOUND
-                    "field_of_view": sonar.field_of_view,
-                    "min_range": sonar.min_range,
-                    "max_range": sonar.max_range,
-                },
-            )
-            for i in ring.ids
-        ]
-
-    def write_mounts(self, writer: LogWriter) -> None:
-        """Each transducer's mount ``base_link`` → ``sonar_<i>`` on ``/tf_static``, at the start."""
-        channel = writer.channel(TF_STATIC_TOPIC, TF_TYPE, latched=True)
-        time_ns = _ns(np.zeros(1))
-        for i, pose in zip(self.ring.ids.tolist(), self.ring.poses, strict=True):
-            encoder = transform_encoder(writer.typestore, "base_link", transducer_frame(i))
-            writer.write(channel, time_ns, encoder.encode(1, transform_values(time_ns, pose[None])))
-
-    def encode(
-        self, header: dict[str, NDArray[np.int64]], ranges: FloatArray, fire: NDArray[np.int64]
-    ) -> tuple[NDArray[np.int64], list[bytes]]:
-        """Channels (k,) and payloads of readings ``ranges`` (k,) m by transducers ``fire`` (k,)
-        (row indices into the ring)."""
-        payloads: list[bytes] = [b""] * ranges.shape[0]
-        for index in np.unique(fire).tolist():
-            rows = np.flatnonzero(fire == index)
-            values = {key: value[rows] for key, value in header.items()}
-            encoded = self.encoders[index].encode(rows.size, {**values, "range": ranges[rows]})
-            for row, payload in zip(rows.tolist(), encoded, strict=True):
-                payloads[row] = payload
-        return self.channels[fire], payloads
 
 
 def _write_samples(
@@ -95,7 +45,7 @@ def _write_samples(
     ranges: FloatArray,
     pose_odom: FloatArray,
     pose_true: FloatArray,
-    ring: tuple[_RingRanges, NDArray[np.int64]] | None = None,
+    ring: tuple[RingRangeEncoder, NDArray[np.int64]] | None = None,
 ) -> None:
     """One batch of samples (k,): a reading (by the transducers ``ring`` fires, else the sonar),
     odometry, ``/tf`` and the true pose at each."""
@@ -162,12 +112,9 @@ def write_ranging_log(
     ):
         meta = simulation_metadata(config, seed=seed, episodes=episodes)
         writer.metadata("sonarcal", {**meta, "command": "ranging-log"})
-        encoder = _EpisodeEncoder(writer, config)
-        rings = None if ring is None else _RingRanges(writer, config, ring)
-        if rings is None:
-            writer.write(*encoder.static_transform())
-        else:
-            rings.write_mounts(writer)
+        encoder = _EpisodeEncoder(writer, config, ring)
+        encoder.write_mounts()
+        rings = encoder.ring
         world: World | None = None
         for episode in run_simulation(config, episodes=episodes, seed=seed):
             if episode.world is not None:

@@ -16,6 +16,8 @@ from numpy.typing import NDArray
 from .._version import __version__
 from ..core.outputs import atomic_output
 from ..core.progress import ProgressFn, no_progress
+from ..core.ring import Ring, transducer_frame
+from ..errors import InputError
 from ..sim.config import SimConfig, config_to_dict
 from ..sim.mapping import mapping_readings, run_mapping_drive
 from ..sim.simulator import Episode, SimulationStats, run_simulation
@@ -42,26 +44,76 @@ from .topics import (
     TF_TYPE,
     TRUE_MAP_TOPIC,
     TRUE_POSE_TOPIC,
+    ring_range_topic,
 )
 
 START_TIME_NS = 1_767_225_600 * 10**9  # 2026-01-01T00:00:00Z: simulated logs look like recordings
 FLUSH_EVERY_NS = 10 * 10**9  # close a chunk every 10 s of log time: a killed run keeps the rest
 
 SONAR_FRAME = "sonar"
+FloatArray = NDArray[np.float64]
 
 
 def _ns(seconds: NDArray[np.float64] | float) -> NDArray[np.int64]:
     return START_TIME_NS + np.round(np.asarray(seconds, dtype=np.float64) * 1e9).astype(np.int64)
 
 
+class RingRangeEncoder:
+    """The Range channel and encoder of each transducer of a ring, and its mount."""
+
+    def __init__(self, writer: LogWriter, config: SimConfig, ring: Ring) -> None:
+        store, sonar = writer.typestore, config.sonar
+        self.ring = ring
+        self.channels = np.array(
+            [writer.channel(ring_range_topic(int(i)), RANGE_TYPE) for i in ring.ids]
+        )
+        self.encoders = [
+            BatchEncoder(
+                store,
+                RANGE_TYPE,
+                strings={"header.frame_id": transducer_frame(int(i))},
+                constants={
+                    "radiation_type": 0,  # ULTRASOUND
+                    "field_of_view": sonar.field_of_view,
+                    "min_range": sonar.min_range,
+                    "max_range": sonar.max_range,
+                },
+            )
+            for i in ring.ids
+        ]
+
+    def write_mounts(self, writer: LogWriter) -> None:
+        """Each transducer's mount ``base_link`` → ``sonar_<i>`` on ``/tf_static``, at the start."""
+        channel = writer.channel(TF_STATIC_TOPIC, TF_TYPE, latched=True)
+        time_ns = _ns(np.zeros(1))
+        for i, pose in zip(self.ring.ids.tolist(), self.ring.poses, strict=True):
+            encoder = transform_encoder(writer.typestore, "base_link", transducer_frame(i))
+            writer.write(channel, time_ns, encoder.encode(1, transform_values(time_ns, pose[None])))
+
+    def encode(
+        self, header: dict[str, NDArray[np.int64]], ranges: FloatArray, fire: NDArray[np.int64]
+    ) -> tuple[NDArray[np.int64], list[bytes]]:
+        """Channels (k,) and payloads of readings ``ranges`` (k,) m by transducers ``fire`` (k,)
+        (row indices into the ring)."""
+        payloads: list[bytes] = [b""] * ranges.shape[0]
+        for index in np.unique(fire).tolist():
+            rows = np.flatnonzero(fire == index)
+            values = {key: value[rows] for key, value in header.items()}
+            encoded = self.encoders[index].encode(rows.size, {**values, "range": ranges[rows]})
+            for row, payload in zip(rows.tolist(), encoded, strict=True):
+                payloads[row] = payload
+        return self.channels[fire], payloads
+
+
 class _EpisodeEncoder:
     """Turns an :class:`Episode` into (channel ids, log times, payloads) for the writer."""
 
-    def __init__(self, writer: LogWriter, config: SimConfig):
+    def __init__(self, writer: LogWriter, config: SimConfig, ring: Ring | None = None):
         store = writer.typestore
         self.config = config
         self.writer = writer
-        self.ch_range = writer.channel(RANGE_TOPIC, RANGE_TYPE)
+        self.ring = None if ring is None else RingRangeEncoder(writer, config, ring)
+        self.ch_range = writer.channel(RANGE_TOPIC, RANGE_TYPE) if ring is None else -1
         self.ch_odom = writer.channel(ODOM_TOPIC, ODOM_TYPE)
         self.ch_contact = writer.channel(CONTACT_TOPIC, POINT_TYPE)
         self.ch_tf = writer.channel(TF_TOPIC, TF_TYPE)
@@ -90,6 +142,14 @@ class _EpisodeEncoder:
         self.tf_static = transform_encoder(store, "base_link", SONAR_FRAME)
         self.pose = BatchEncoder(store, POSE_TYPE, strings={"header.frame_id": "map"})
         self.contact = BatchEncoder(store, POINT_TYPE, strings={"header.frame_id": "base_link"})
+
+    def write_mounts(self) -> None:
+        """The sonar's mount (``base_link`` → ``sonar``), or every ring transducer's, at the
+        start of the log."""
+        if self.ring is not None:
+            self.ring.write_mounts(self.writer)
+        else:
+            self.writer.write(*self.static_transform())
 
     def static_transform(self) -> tuple[int, NDArray[np.int64], list[bytes]]:
         """The ``base_link`` → ``sonar`` mount, once at the start of the log."""
@@ -127,47 +187,55 @@ class _EpisodeEncoder:
         }
         return encoder.encode(1, values)[0]
 
+    def _readings(
+        self, ep: Episode
+    ) -> tuple[list[NDArray[np.int64]], list[NDArray[np.int64]], list[bytes]]:
+        """The episode's Range messages: the sonar's one, or the ring's in firing order."""
+        if self.ring is None or ep.ring_ranges is None or ep.ring_times is None:
+            ranges, time_ns = np.array([ep.reading_range]), _ns(np.array([ep.reading_time]))
+        else:
+            ranges, time_ns = ep.ring_ranges, _ns(ep.ring_times)
+        stamp = ros_stamp(time_ns)
+        header = {"header.stamp.sec": stamp["sec"], "header.stamp.nanosec": stamp["nanosec"]}
+        if self.ring is None:
+            payloads = self.range.encode(1, {**header, "range": ranges})
+            return [np.full(1, self.ch_range)], [time_ns], payloads
+        fire = np.arange(len(self.ring.ring), dtype=np.int64)
+        ring_channels, payloads = self.ring.encode(header, ranges, fire)
+        return [ring_channels], [time_ns], payloads
+
     def episode(self, ep: Episode) -> tuple[NDArray[np.int64], NDArray[np.int64], list[bytes]]:
         """All messages of one episode: (channel ids, log times ns, payloads)."""
-        k = ep.motion_time.shape[0]
-        motion_ns = _ns(ep.motion_time)
+        motion_time, pose_odom, twist, pose_true = _motion(ep)
+        k = motion_time.shape[0]
+        motion_ns = _ns(motion_time)
         stamp = ros_stamp(motion_ns)
-        odom_qz, odom_qw = yaw_quaternion(ep.pose_odom[:, 2])
-        true_qz, true_qw = yaw_quaternion(ep.pose_true[:, 2])
+        odom_qz, odom_qw = yaw_quaternion(pose_odom[:, 2])
+        true_qz, true_qw = yaw_quaternion(pose_true[:, 2])
         reading_ns = _ns(np.array([ep.reading_time]))
-        reading_stamp = ros_stamp(reading_ns)
-        payloads = self.range.encode(
-            1,
-            {
-                "header.stamp.sec": reading_stamp["sec"],
-                "header.stamp.nanosec": reading_stamp["nanosec"],
-                "range": ep.reading_range,
-            },
-        )
-        channels = [np.full(1, self.ch_range)]
-        times = [reading_ns]
+        channels, times, payloads = self._readings(ep)
         payloads += self.odom.encode(
             k,
             {
                 "header.stamp.sec": stamp["sec"],
                 "header.stamp.nanosec": stamp["nanosec"],
-                "pose.pose.position.x": ep.pose_odom[:, 0],
-                "pose.pose.position.y": ep.pose_odom[:, 1],
+                "pose.pose.position.x": pose_odom[:, 0],
+                "pose.pose.position.y": pose_odom[:, 1],
                 "pose.pose.orientation.z": odom_qz,
                 "pose.pose.orientation.w": odom_qw,
-                "twist.twist.linear.x": ep.twist_base[:, 0],
-                "twist.twist.linear.y": ep.twist_base[:, 1],
-                "twist.twist.angular.z": ep.twist_base[:, 2],
+                "twist.twist.linear.x": twist[:, 0],
+                "twist.twist.linear.y": twist[:, 1],
+                "twist.twist.angular.z": twist[:, 2],
             },
         )
-        payloads += self.tf.encode(k, transform_values(motion_ns, ep.pose_odom))
+        payloads += self.tf.encode(k, transform_values(motion_ns, pose_odom))
         payloads += self.pose.encode(
             k,
             {
                 "header.stamp.sec": stamp["sec"],
                 "header.stamp.nanosec": stamp["nanosec"],
-                "pose.position.x": ep.pose_true[:, 0],
-                "pose.position.y": ep.pose_true[:, 1],
+                "pose.position.x": pose_true[:, 0],
+                "pose.position.y": pose_true[:, 1],
                 "pose.orientation.z": true_qz,
                 "pose.orientation.w": true_qw,
             },
@@ -195,16 +263,44 @@ class _EpisodeEncoder:
         return np.concatenate(channels), np.concatenate(times), payloads
 
 
-def simulation_metadata(config: SimConfig, *, seed: int, episodes: int) -> dict[str, str]:
-    """The MCAP metadata record ``sonarcal``: everything needed to reproduce the log."""
+def _motion(ep: Episode) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The episode's odometry samples (time, odometry pose, twist, true pose); with a ring, one
+    more at its first transducer's firing (at rest at the reading pose), so that every reading
+    of the ring has odometry at or before it, the log's first episode's too."""
+    arrays = (ep.motion_time, ep.pose_odom, ep.twist_base, ep.pose_true)
+    if ep.ring_times is None:
+        return arrays
+    first = (np.array([ep.ring_times[0]]), ep.pose_odom[:1], np.zeros((1, 3)), ep.pose_true[:1])
+    t, odom, twist, true = (np.concatenate([a, b]) for a, b in zip(first, arrays, strict=True))
+    return t, odom, twist, true
+
+
+def simulation_metadata(
+    config: SimConfig, *, seed: int, episodes: int, ring: Ring | None = None
+) -> dict[str, str]:
+    """The MCAP metadata record ``sonarcal``: everything needed to reproduce the log (with a
+    ring: its name, transducer poses, cone and limits under ``ring``)."""
     entropy = np.random.SeedSequence(seed).entropy
+    extra = {} if ring is None else {"ring": json.dumps(_ring_json(ring), sort_keys=True)}
     return {
+        **extra,
         "sonarcal_version": __version__,
         "command": "simulate",
         "episodes": str(episodes),
         "seed": str(seed),
         "seed_entropy": str(entropy),
         "config": json.dumps(config_to_dict(config), sort_keys=True),
+    }
+
+
+def _ring_json(ring: Ring) -> dict[str, object]:
+    return {
+        "name": ring.name,
+        "ids": ring.ids.tolist(),
+        "poses": ring.poses.tolist(),
+        "field_of_view": ring.field_of_view,
+        "min_range": ring.min_range,
+        "max_range": ring.max_range,
     }
 
 
@@ -216,16 +312,24 @@ def write_simulation_log(
     seed: int = 0,
     force: bool = False,
     progress: ProgressFn = no_progress,
+    ring: Ring | None = None,
 ) -> tuple[SimulationStats, int]:
     """Run sense-and-drive for ``episodes`` and write the log to ``path`` atomically; with
     ``config.mapping.duration > 0`` a mapping drive of that many seconds instead (``episodes``
-    is then ignored: one episode per reading).
+    is then ignored: one episode per reading). With a ``ring`` every transducer reads at each
+    episode's start (:mod:`sonarcal.sim.firing`) and publishes on ``/sonar/<i>`` in frame
+    ``sonar_<i>``, its mount on ``/tf_static``.
+
+    Raises:
+        InputError: a ring with a mapping drive (not simulated yet).
 
     Returns:
         ``(stats, messages)``: the simulation's counters and the number of messages written.
     """
     stats = SimulationStats()
     mapping = config.mapping.duration > 0
+    if mapping and ring is not None:
+        raise InputError("--ring takes sense-and-drive runs only; a mapping drive has one sonar")
     if mapping:
         episodes = mapping_readings(config)
     with (
@@ -233,14 +337,17 @@ def write_simulation_log(
         tmp.open("wb") as stream,
         LogWriter(stream) as writer,
     ):
-        writer.metadata("sonarcal", simulation_metadata(config, seed=seed, episodes=episodes))
-        encoder = _EpisodeEncoder(writer, config)
-        writer.write(*encoder.static_transform())
+        meta = simulation_metadata(config, seed=seed, episodes=episodes, ring=ring)
+        writer.metadata("sonarcal", meta)
+        encoder = _EpisodeEncoder(writer, config, ring)
+        encoder.write_mounts()
         next_flush = START_TIME_NS + FLUSH_EVERY_NS
         run = (
             run_mapping_drive(config, seed=seed)
             if mapping
-            else run_simulation(config, episodes=episodes, seed=seed)
+            else run_simulation(
+                config, episodes=episodes, seed=seed, ring=None if ring is None else ring.poses
+            )
         )
         for episode in run:
             channels, times, payloads = encoder.episode(episode)

@@ -1,6 +1,7 @@
 """Sense-and-drive (SPEC "simulate"): a reading, then random turns and straight drives until a bump.
 
-Each episode: the robot rests ``drive.pause`` s, takes one sonar reading at rest, then drives up to
+Each episode: the robot rests ``drive.pause`` s, takes one sonar reading at rest (or, with a ring,
+the whole ring's: :mod:`sonarcal.sim.firing`), then drives up to
 ``drive.segments`` segments, each a turn in place by a uniformly random angle in [-π, π) followed
 by a straight drive of uniformly random length, and stops at the first collision. After a
 collision, ``drive.after_collision = "relocate"`` carries the robot to a random free pose (the true
@@ -32,6 +33,7 @@ from numpy.typing import NDArray
 from ..errors import InputError
 from . import geometry, motion, sonar
 from .config import SimConfig
+from .firing import fire_ring, ring_pause
 from .world import World, load_world, random_world, sample_free_pose, sample_free_poses
 
 FloatArray = NDArray[np.float64]
@@ -56,6 +58,9 @@ class Episode:
     In ``reverse`` mode a colliding episode's arrays go on after ``contact_time`` with the back-off
     (so ``contact_time`` is then not the last sample). ``twist_base[k]`` is the mean velocity the
     odometry measured over ``(motion_time[k-1], motion_time[k]]`` (0 at the reading, at rest).
+    With a ring (:mod:`sonarcal.sim.firing`), ``ring_ranges`` (t,) m and ``ring_times`` (t,) s are
+    every transducer's reading in firing order, and ``reading_range`` and ``sensor_pose_true`` are
+    the first transducer's.
     """
 
     index: int
@@ -71,6 +76,8 @@ class Episode:
     sensor_pose_true: FloatArray
     segments: int
     contact_map: FloatArray | None = None
+    ring_ranges: FloatArray | None = None
+    ring_times: FloatArray | None = None
 
 
 @dataclass
@@ -91,8 +98,11 @@ class SimulationStats:
         self.episodes += 1
         self.worlds += episode.world is not None
         self.collisions += episode.contact_time is not None
-        self.no_echo += episode.reading_range == math.inf
-        self.too_close += episode.reading_range == -math.inf
+        ranges = np.atleast_1d(
+            episode.reading_range if episode.ring_ranges is None else episode.ring_ranges
+        )
+        self.no_echo += int(np.count_nonzero(ranges == math.inf))
+        self.too_close += int(np.count_nonzero(ranges == -math.inf))
         self.segments += episode.segments
         self.odometry_samples += int(episode.motion_time.shape[0])
         self.duration = float(episode.motion_time[-1])
@@ -137,6 +147,7 @@ def run_simulation(
     episodes: int,
     seed: int | np.random.SeedSequence | None = 0,
     world: World | None = None,
+    ring: FloatArray | None = None,
 ) -> Iterator[Episode]:
     """Simulate ``episodes`` sense-and-drive episodes, yielding them in time order.
 
@@ -147,6 +158,9 @@ def run_simulation(
             ``ss = SeedSequence()`` yourself and pass ``ss.entropy``: that reproduces it.
         world: a fixed world for every episode; default: ``config.world.file`` if set, else a new
             random world every ``config.world.world_every`` episodes.
+        ring: (t, 3) a ring's transducer mounts in firing order (a ``Ring``'s ``poses``): read
+            the whole ring at every episode's start instead of the one sonar
+            (:mod:`sonarcal.sim.firing`); the sonar noise stream then draws for every transducer.
 
     Raises:
         InputError: a negative episode count, an unreadable world file, or a world without room
@@ -180,6 +194,7 @@ def run_simulation(
                 new_world=c_start == w_start,
                 sonar_rng=sonar_rng,
                 odom_rng=odom_rng,
+                ring=ring,
             )
 
 
@@ -387,6 +402,7 @@ def _time_chunk(
     new_world: bool,
     sonar_rng: np.random.Generator,
     odom_rng: np.random.Generator,
+    ring: FloatArray | None = None,
 ) -> Iterator[Episode]:
     """Times, odometry samples, odometry errors and readings of a planned chunk, all vectorised."""
     count = plan.readings.shape[0]
@@ -398,7 +414,7 @@ def _time_chunk(
     is_phase[reading_pos] = False
     phase_pos = np.flatnonzero(is_phase)
     durations = np.empty(n_events.sum())
-    durations[reading_pos] = cfg.drive.pause
+    durations[reading_pos] = cfg.drive.pause if ring is None else ring_pause(cfg.drive.pause, ring)
     durations[phase_pos] = phases[:, 8]
     times = state.time + np.cumsum(durations)
     reading_time = times[reading_pos]
@@ -445,8 +461,16 @@ def _time_chunk(
     twist[~is_reading, 2] = dyaw_odom[~is_reading] / dt[~is_reading]
 
     # the readings, all at once
-    sensor_true = motion.compose(readings, np.asarray(cfg.sonar.mount))
-    ranges = sonar.read_ranges(world, sensor_true, cfg.sonar, rng=sonar_rng)
+    ring_ranges = ring_times = None
+    if ring is None:
+        sensor_true = motion.compose(readings, np.asarray(cfg.sonar.mount))
+        ranges = sonar.read_ranges(world, sensor_true, cfg.sonar, rng=sonar_rng)
+    else:
+        sensor_true = motion.compose(readings, ring[0])
+        ring_ranges, ring_times = fire_ring(
+            world, readings, reading_time, ring, cfg.sonar, rng=sonar_rng
+        )
+        ranges = ring_ranges[:, 0]
 
     for arr in (t, pose_odom, twist, pose_true, sensor_true):
         arr.setflags(write=False)
@@ -470,4 +494,6 @@ def _time_chunk(
             sensor_pose_true=sensor_true[e],
             segments=int(plan.segments[e]),
             contact_map=plan.contact_map[e] if ce >= 0 else None,
+            ring_ranges=None if ring_ranges is None else ring_ranges[e],
+            ring_times=None if ring_times is None else ring_times[e],
         )

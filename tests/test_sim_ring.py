@@ -1,0 +1,123 @@
+"""``simulate --ring``: every transducer at its mount, firing in the ring's order 40 ms apart at the
+start of each episode; extract labels each transducer in its own frame as an independent
+labelling of the simulator's own episodes does, and convert fuses every transducer."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from sonarcal.core import se2
+from sonarcal.core.ring import pioneer3dx_front
+from sonarcal.labels.extract import ExtractOptions, extract_samples
+from sonarcal.labels.labelling import label_path
+from sonarcal.logs.simlog import START_TIME_NS
+from sonarcal.sim import default_config, run_simulation
+from sonarcal.sim.firing import FIRING_PERIOD_S
+from tests.conftest import assert_clean_error, run_sonarcal
+from tests.convert_support import read_messages
+
+EPISODES = 30
+FRONT = 8
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("simring") / "ring.mcap"
+    result = run_sonarcal(
+        "simulate", "-o", path, "--episodes", EPISODES, "--seed", 3, "--ring", "pioneer3dx-front"
+    )
+    assert result.returncode == 0, result.stderr
+    return path
+
+
+def test_each_transducer_publishes_on_its_topic_in_its_frame_in_firing_order(log: Path) -> None:
+    messages = read_messages(log)
+    ring = pioneer3dx_front()
+    times = []
+    for i in range(FRONT):
+        readings = messages[f"/sonar/{i}"]
+        assert len(readings) == EPISODES
+        assert {m.header.frame_id for _, m in readings} == {f"sonar_{i}"}
+        times.append([t for t, _ in readings])
+    gaps = np.diff(np.array(times), axis=0) / 1e9  # (7, episodes): transducer i+1 after i
+    np.testing.assert_allclose(gaps, FIRING_PERIOD_S, atol=2e-9)
+    mounts = {
+        tf.child_frame_id: tf.transform for _, m in messages["/tf_static"] for tf in m.transforms
+    }
+    for i in range(FRONT):
+        t = mounts[f"sonar_{i}"]
+        yaw = float(se2.yaw_from_quaternion(0.0, 0.0, t.rotation.z, t.rotation.w))
+        np.testing.assert_allclose([t.translation.x, t.translation.y, yaw], ring.poses[i])
+    assert "/sonar/range" not in messages
+
+
+def _independent(episodes: list[Any], e: int, j: int, grid: Any) -> np.ndarray:
+    """Transducer ``j``'s labels of episode ``e`` from the simulator's episode itself: the
+    odometry path from the reading to the contact or to the episode's end (where the robot rests
+    until the transducer's next reading), in the transducer's frame at the reading."""
+    ep = episodes[e]
+    path = ep.pose_odom
+    contact = None
+    if ep.contact_time is not None:
+        at = int(np.searchsorted(ep.motion_time, ep.contact_time))
+        path = path[: at + 1]
+        contact = se2.transform_points(path[-1], ep.contact_base)
+    to_sensor = se2.invert(se2.compose(path[0], pioneer3dx_front().poses[j]))
+    return label_path(
+        se2.transform_points(to_sensor, path[:, :2]),
+        None if contact is None else se2.transform_points(to_sensor, contact),
+        grid,
+    )
+
+
+def test_extract_labels_each_transducer_as_the_simulators_episodes_do(log: Path) -> None:
+    options = ExtractOptions(range_topic="/sonar/*")
+    samples = extract_samples([log], options).samples
+    episodes = list(
+        run_simulation(default_config(), episodes=EPISODES, seed=3, ring=pioneer3dx_front().poses)
+    )
+    assert samples.transducer is not None
+    assert len(samples) == EPISODES * FRONT
+    starts = np.array([ep.motion_time[0] for ep in episodes])
+    mismatched = hits = 0
+    for k, index in enumerate(samples.transducer.tolist()):
+        j = int(samples.transducers[index].number or 0)
+        time_s = (round(float(samples.stamps[k]) * 1e9) - START_TIME_NS) / 1e9
+        e = int(np.searchsorted(starts, time_s - 1e-6))  # the reading ends the pause it is in
+        assert episodes[e].ring_times is not None
+        assert time_s == pytest.approx(episodes[e].ring_times[j], abs=1e-6)
+        want = _independent(episodes, e, j, samples.grid)
+        mismatched += not np.array_equal(samples.labels[k], want)
+        hits += bool((want == 1).any())
+    assert hits > EPISODES  # several transducers' samples end in each bump
+    assert mismatched == 0
+
+
+def test_convert_fuses_every_simulated_transducer(log: Path, tmp_path: Path) -> None:
+    samples, model = tmp_path / "s.npz", tmp_path / "m.npz"
+    for args in (
+        ("extract", log, "-o", samples, "--range-topic", "/sonar/*"),
+        ("train", samples, "-o", model, "--hidden", "8"),
+    ):
+        result = run_sonarcal(*args)
+        assert result.returncode == 0, result.stderr
+    result = run_sonarcal(
+        "convert", log, "--model", model, "-o", tmp_path / "g.mcap", "--range-topic", "/sonar/*",
+        "--json",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary["sensors"] == {f"sonar_{i}": EPISODES for i in range(FRONT)}
+
+
+def test_a_ring_takes_sense_and_drive_only(tmp_path: Path) -> None:
+    result = run_sonarcal(
+        "simulate", "-o", tmp_path / "x.mcap", "--mapping", "5", "--ring", "pioneer3dx"
+    )
+    assert "sense-and-drive runs only" in assert_clean_error(result)
+    assert not (tmp_path / "x.mcap").exists()
