@@ -10,7 +10,8 @@ transducer in the samples file's table (:class:`~sonarcal.core.samples.Transduce
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +23,7 @@ from ..core.progress import ProgressFn, no_progress
 from ..core.records import Contacts, Odometry, Readings
 from ..core.ring import Ring, load_ring
 from ..core.samples import Samples, SensorLimits, Transducer, file_sha256
+from ..core.trainstats import TrainingStats, merge_stats
 from ..errors import LogError
 from ..logs.contacts import ContactInterpreter, check_contact_type
 from ..logs.rosio import LogFile
@@ -30,6 +32,7 @@ from ..logs.tf import StaticTree
 from ..logs.topics import CONTACT_TOPIC, ODOM_TOPIC, RANGE_TOPIC
 from .labelling import Footprint
 from .segmentation import BuiltSamples, SampleBuilder
+from .workers import LocalRunner, Outcome, Runner, recordings
 
 
 @dataclass(frozen=True)
@@ -66,30 +69,50 @@ class ExtractResult:
 
 
 @dataclass
-class _Totals:
-    """What every input contributed, summed over the inputs."""
+class RecordingTotals:
+    """What the inputs of one recording (or of several, merged) contributed; picklable."""
 
     parts: list[BuiltSamples] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
     streams: StreamTotals = field(default_factory=StreamTotals)
     transducers: list[Transducer] = field(default_factory=list)
     contact_events: int = 0
+    stats: list[TrainingStats] = field(default_factory=list)
 
     def add_run(self, run: _LogExtraction, parts: list[BuiltSamples]) -> None:
         """Count one input; its samples' sensor indices become indices into :attr:`transducers`."""
-        for key, value in asdict(run.builder.counts).items():
-            self.counts[key] = self.counts.get(key, 0) + value
+        self._add_counts(asdict(run.builder.counts))
         self.streams.add_stream(run.stream)
         self.contact_events += run.contact_events
         sensors = run.stream.sensors
         mounts = run.stream.mounts()
-        table = np.zeros(len(sensors.frames), np.int64)
-        for i, frame in enumerate(sensors.frames):
-            known = [j for j, t in enumerate(self.transducers) if t.frame == frame]
+        table = [
+            Transducer(f, sensors.transducer(i), mounts[i]) for i, f in enumerate(sensors.frames)
+        ]
+        self._add_parts(table, parts)
+
+    def merge(self, other: RecordingTotals) -> None:
+        """Add a later recording's totals (read elsewhere) as if its inputs had been read here."""
+        self._add_counts(other.counts)
+        self.streams.merge(other.streams)
+        self.contact_events += other.contact_events
+        self._add_parts(other.transducers, other.parts)
+        self.stats += other.stats
+
+    def _add_counts(self, counts: dict[str, int]) -> None:
+        for key, value in counts.items():
+            self.counts[key] = self.counts.get(key, 0) + value
+
+    def _add_parts(self, table: list[Transducer], parts: list[BuiltSamples]) -> None:
+        """``parts`` whose sensor indices index ``table``, re-indexed into :attr:`transducers`
+        (a frame already known keeps its first entry)."""
+        index = np.zeros(len(table), np.int64)
+        for i, transducer in enumerate(table):
+            known = [j for j, t in enumerate(self.transducers) if t.frame == transducer.frame]
             if not known:
-                self.transducers.append(Transducer(frame, sensors.transducer(i), mounts[i]))
-            table[i] = known[0] if known else len(self.transducers) - 1
-        self.parts += [BuiltSamples(p.time_ns, p.range_m, table[p.sensor], p.labels) for p in parts]
+                self.transducers.append(transducer)
+            index[i] = known[0] if known else len(self.transducers) - 1
+        self.parts += [BuiltSamples(p.time_ns, p.range_m, index[p.sensor], p.labels) for p in parts]
 
 
 def _empty_contacts() -> Contacts:
@@ -155,26 +178,128 @@ def _sources(path: Path) -> list[dict[str, str]]:
     return [{"path": str(p), "sha256": file_sha256(p)} for p in files]
 
 
-def extract_samples(
-    paths: list[Path], options: ExtractOptions, *, progress: ProgressFn = no_progress
-) -> ExtractResult:
-    """Extract samples from ``paths`` (appended in order).
+def extract_recording(
+    options: ExtractOptions,
+    paths: list[Path],
+    progress: ProgressFn = no_progress,
+    *,
+    stats: bool = False,
+) -> RecordingTotals:
+    """The samples and counts of one recording's inputs, read in order with one transform tree;
+    with ``stats``, their training statistics instead of the samples.
 
     Raises:
         LogError: an input is not a log, lacks a topic, has an unsupported contact type or range
-            source, holds readings but no contact event, or (with ``strict``) is damaged.
+            source, or (with ``strict``) is damaged.
         ConfigError: a ``ring`` that is neither built in nor a valid ring file.
     """
     ring = load_ring(options.ring) if options.ring else None
     tree = StaticTree()
-    totals = _Totals()
+    totals = RecordingTotals()
 
     def run(log: LogFile, report: ProgressFn) -> None:
         extraction = _LogExtraction(log, options, tree, ring)
         totals.add_run(extraction, extraction.run(report))
 
     read_logs(paths, run, strict=options.strict, totals=totals.streams, progress=progress)
-    return _result(paths, options, totals)
+    if stats and totals.parts:
+        limits = _sensor_limits(totals.streams, [])
+        totals.stats = [TrainingStats.from_samples(_samples(totals, options.grid, limits))]
+        totals.parts = []
+    return totals
+
+
+def extract_samples(
+    paths: list[Path],
+    options: ExtractOptions,
+    *,
+    progress: ProgressFn = no_progress,
+    runner: Runner | None = None,
+) -> ExtractResult:
+    """Extract samples from ``paths`` (appended in order), recording by recording on ``runner``
+    (default: this process); the result is the same for any runner.
+
+    Raises:
+        LogError: every recording failed (the first one's reason), or one did under ``strict``;
+            or no input holds valid readings, or they hold readings but no contact event.
+        ConfigError: a ``ring`` that is neither built in nor a valid ring file.
+    """
+    totals, failures = _run(paths, options, runner, progress, stats=False)
+    summary, warnings, limits = _summary(totals, sum(p.time_ns.shape[0] for p in totals.parts))
+    samples = _samples(totals, options.grid, limits)
+    return ExtractResult(samples, *_failures(summary, warnings, failures))
+
+
+@dataclass
+class StatsResult:
+    """The training statistics and what a user needs to know about how they were made."""
+
+    stats: TrainingStats
+    summary: dict[str, Any]
+    warnings: list[str]
+
+
+def extract_stats(
+    paths: list[Path],
+    options: ExtractOptions,
+    *,
+    progress: ProgressFn = no_progress,
+    runner: Runner | None = None,
+) -> StatsResult:
+    """:func:`extract_samples`, keeping only the training statistics: each recording's samples
+    become statistics where they were made (:mod:`sonarcal.core.trainstats`), so memory holds
+    one recording's samples per worker. Raises as :func:`extract_samples`."""
+    totals, failures = _run(paths, options, runner, progress, stats=True)
+    summary, warnings, limits = _summary(totals, sum(s.n_samples for s in totals.stats))
+    if not totals.stats:
+        raise LogError(f"{', '.join(map(str, paths))} gave no samples to summarise")
+    merged = merge_stats(totals.stats)
+    stats = replace(merged, sensor=limits)
+    return StatsResult(stats, *_failures(summary, warnings, failures))
+
+
+def _run(
+    paths: list[Path],
+    options: ExtractOptions,
+    runner: Runner | None,
+    progress: ProgressFn,
+    *,
+    stats: bool,
+) -> tuple[RecordingTotals, list[dict[str, str]]]:
+    if options.ring:
+        load_ring(options.ring)  # a bad ring is the run's error, not every recording's
+    task = partial(extract_recording, options, stats=stats)
+    outcomes = (runner or LocalRunner()).run(task, recordings(paths), progress)
+    totals, failures = merge_outcomes(outcomes, strict=options.strict)
+    _checked(paths, options, totals)
+    return totals, failures
+
+
+def _failures(
+    summary: dict[str, Any], warnings: list[str], failures: list[dict[str, str]]
+) -> tuple[dict[str, Any], list[str]]:
+    summary["failed"] = failures
+    return summary, [f"{f['logs']} not extracted: {f['error']}" for f in failures] + warnings
+
+
+def merge_outcomes(
+    outcomes: list[Outcome[RecordingTotals]], *, strict: bool
+) -> tuple[RecordingTotals, list[dict[str, str]]]:
+    """The recordings' totals merged in order, and the failed ones (``{"logs", "error"}``).
+
+    Raises:
+        LogError: every recording failed, or (``strict``) any did.
+    """
+    totals = RecordingTotals()
+    failures = []
+    for outcome in outcomes:
+        if outcome.value is not None:
+            totals.merge(outcome.value)
+            continue
+        failures.append({"logs": ", ".join(map(str, outcome.paths)), "error": str(outcome.error)})
+        if strict or len(failures) == len(outcomes):
+            raise LogError(str(outcome.error))
+    return totals, failures
 
 
 def _sensor_limits(streams: StreamTotals, warnings: list[str]) -> SensorLimits:
@@ -200,7 +325,7 @@ def _transducers(sensor: NDArray[np.int64], table: list[Transducer]) -> dict[str
     return {"transducer": sensor, "transducers": tuple(table)}
 
 
-def _result(paths: list[Path], options: ExtractOptions, totals: _Totals) -> ExtractResult:
+def _checked(paths: list[Path], options: ExtractOptions, totals: RecordingTotals) -> None:
     streams = totals.streams
     if not streams.limits:
         inputs = ", ".join(map(str, paths))
@@ -215,27 +340,37 @@ def _result(paths: list[Path], options: ExtractOptions, totals: _Totals) -> Extr
             f"event on {options.contact_topic}; extract labels a reading by the collision that "
             "ends its path, so it needs a log of driving into things (sense-and-drive)"
         )
-    cells = options.grid.cells
+
+
+def _samples(totals: RecordingTotals, grid: Grid, limits: SensorLimits) -> Samples:
+    """The recordings' samples, appended in order (limits: the sensors', see _sensor_limits)."""
     parts = totals.parts
     time_ns = np.concatenate([p.time_ns for p in parts])
     ranges = np.concatenate([p.range_m for p in parts])
     sensor = np.concatenate([p.sensor for p in parts])
-    labels = np.concatenate([p.labels for p in parts]).reshape(-1, cells, cells)
+    labels = np.concatenate([p.labels for p in parts]).reshape(-1, grid.cells, grid.cells)
+    return Samples(
+        ranges.astype(np.float32),
+        labels,
+        time_ns.astype(np.float64) / 1e9,
+        grid,
+        limits,
+        **_transducers(sensor, totals.transducers),
+    )
+
+
+def _summary(
+    totals: RecordingTotals, n_samples: int
+) -> tuple[dict[str, Any], list[str], SensorLimits]:
+    """The summary, the warnings and the sensor limits of the merged recordings."""
+    streams = totals.streams
     warnings = streams.warnings("every complete sample was kept")
     limits = _sensor_limits(streams, warnings)
     warnings += streams.frame_warnings()
     counts = totals.counts
     readings = streams.reading_counts()
-    samples = Samples(
-        ranges.astype(np.float32),
-        labels,
-        time_ns.astype(np.float64) / 1e9,
-        options.grid,
-        limits,
-        **_transducers(sensor, totals.transducers),
-    )
     summary = {
-        "samples": len(samples),
+        "samples": n_samples,
         "hits": counts.get("hits", 0),
         "free_labels": counts.get("free_labels", 0),
         "hit_labels": counts.get("hit_labels", 0),
@@ -254,20 +389,23 @@ def _result(paths: list[Path], options: ExtractOptions, totals: _Totals) -> Extr
         "paths_cut_by_gaps": counts.get("paths_cut_by_gaps", 0),
         "damage": streams.damage_summary(),
     }
-    return ExtractResult(samples, summary, warnings)
+    return summary, warnings, limits
 
 
 def samples_meta(
-    paths: list[Path], options: ExtractOptions, result: ExtractResult
+    paths: list[Path], options: ExtractOptions, result: ExtractResult | StatsResult
 ) -> dict[str, Any]:
-    """The ``meta`` of the samples file: sources with sha256, options, counts."""
+    """The ``meta`` of the samples (or statistics) file: sources with sha256, options, counts
+    (the ring's only for several transducers, as the samples record them)."""
     return {
         "sources": [source for path in paths for source in _sources(path)],
         "options": options.to_json(),
         "counts": {
             k: v
             for k, v in result.summary.items()
-            if k != "damage" and (k not in RING_COUNTS or result.samples.transducer is not None)
+            if k not in ("damage", "failed")
+            and (k not in RING_COUNTS or result.summary["transducers"] >= 2)
         },
         "damage": result.summary["damage"],
+        **({"failed": result.summary["failed"]} if result.summary.get("failed") else {}),
     }
