@@ -14,7 +14,10 @@ work). Measured in the same run, each the median of several repeats after a warm
   the footprint's cells (each sensor-grid cell's centre placed by the reading's sensor pose) — no
   base rate, no local map, no output, the poses given (decoded and interpolated outside the
   timing), so the baseline does less than convert;
-- **per-reading conversion**: ``model.predict`` of the same readings in one batch (for scale).
+- **per-reading conversion**: ``model.predict`` of the same readings in one batch (for scale);
+- **ring**: the fused rate on the same drive ranged by the Pioneer's front ring instead
+  (:func:`~sonarcal.core.ring.pioneer3dx_front`: the same number of readings, transducer *j* mod 8
+  at odometry sample *j*, eight ``/sonar/<i>`` topics, eight mounts), against the single sonar's.
 
 Ratio = convert's fused readings/s over the plain loop's.
 """
@@ -31,11 +34,12 @@ import numpy as np
 
 from benchmarks._timing import median_seconds
 from sonarcal.core import se2
+from sonarcal.core.ring import pioneer3dx_front
 from sonarcal.core.samples import SensorLimits
 from sonarcal.logs.decode import RangeFilter, decode_ranges
 from sonarcal.logs.ranginglog import write_ranging_log
 from sonarcal.logs.rosio import open_log
-from sonarcal.logs.topics import ODOM_TOPIC, RANGE_TOPIC
+from sonarcal.logs.topics import ODOM_TOPIC, RANGE_TOPIC, RING_RANGE_GLOB
 from sonarcal.maps.convert import ConvertOptions, convert_logs
 from sonarcal.models.synthetic import synthetic_samples
 from sonarcal.models.training import train_model
@@ -104,10 +108,18 @@ def run(quick: bool = False) -> dict[str, Any]:
         size = log.stat().st_size
         out = Path(folder) / "grids.mcap"
 
-        def fused(prior: str) -> Any:
-            options = ConvertOptions(map_cells=64, reading_prior=prior)  # type: ignore[arg-type]
-            return convert_logs([log], model, out, options, force=True)
+        ring_log = Path(folder) / "ring.mcap"
+        write_ranging_log(ring_log, config, episodes=episodes, seed=1, ring=pioneer3dx_front())
 
+        def fused(prior: str, path: Path = log, topic: str = RANGE_TOPIC) -> Any:
+            options = ConvertOptions(
+                range_topic=topic,
+                map_cells=64,
+                reading_prior=prior,  # type: ignore[arg-type]
+            )
+            return convert_logs([path], model, out, options, force=True)
+
+        ring_s, ring = median_seconds(lambda: fused("readings", ring_log, RING_RANGE_GLOB), repeats)
         fused_s, result = median_seconds(lambda: fused("readings"), repeats)
         single_s, _ = median_seconds(lambda: fused("0.5"), repeats)
         _, ranges = _reading_times(log)
@@ -130,6 +142,13 @@ def run(quick: bool = False) -> dict[str, Any]:
         "conversion_alone": {
             "name": "model.predict of the same readings, one batch",
             "readings_per_s": per_reading,
+        },
+        "ring": {
+            "name": "the same drive ranged by pioneer3dx-front (8 topics, 8 mounts), fused",
+            "readings_per_s": ring.summary["converted"] / ring_s,
+            "converted": ring.summary["converted"],
+            "transducers": len(ring.summary["sensors"]),
+            "ratio_to_single": ring.summary["converted"] / ring_s / fused_rate,
         },
         "input": {
             "episodes": episodes,
