@@ -18,11 +18,12 @@ DEMO_COMMAND = "python3 -m venv .venv && . .venv/bin/activate && pip install -e 
 
 def _modulo_typer_rendering(text: str) -> str:
     """The reference without what typer versions render differently: the value part of an option
-    (``<int range>`` / ``INTEGER RANGE``) and the case and braces of the usage line's arguments."""
+    (``<int range>`` / ``INTEGER RANGE``) and the case, braces and ellipses (``SAMPLES.npz...`` /
+    ``SAMPLES.NPZ......``) of the usage line's arguments."""
     text = re.sub(r"^\| `((?:-{1,2}[\w-]+(?:, )?)+) [^`]*`", r"| `\1`", text, flags=re.M)
     return re.sub(
         r"^sonarcal \w+ \[OPTIONS\].*$",
-        lambda m: re.sub(r"[{}]", "", m[0]).upper(),
+        lambda m: re.sub(r"\.{3,}", "...", re.sub(r"[{}]", "", m[0])).upper(),
         text,
         flags=re.M,
     )

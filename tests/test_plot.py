@@ -87,7 +87,8 @@ def test_figure_4_is_hot_at_the_echo_and_below_the_prior_in_front(
     for s in (1.0, 1.5):
         label = f"network s={s:.2f}"
         predicted = model.predict(np.array([s]))[0]
-        points = {"hot": (s + 0.06, 0.06), "free": (s - 0.6, 0.06), "behind": (-s, 0.06)}
+        # points inside a cell, away from its edges (an older matplotlib blends across them)
+        points = {"hot": (s + 0.06, 0.06), "free": (s - 0.6, 0.06), "behind": (-s - 0.125, 0.06)}
         seen = {}
         for name, xy in points.items():
             row, col, _ = grid.cell_index(np.array(xy))
