@@ -24,7 +24,6 @@ Ratio = convert's fused readings/s over the plain loop's.
 
 from __future__ import annotations
 
-import math
 import os
 import tempfile
 from pathlib import Path
@@ -36,7 +35,7 @@ from benchmarks._timing import median_seconds
 from sonarcal.core import se2
 from sonarcal.core.ring import pioneer3dx_front
 from sonarcal.core.samples import SensorLimits
-from sonarcal.logs.decode import RangeFilter, decode_ranges
+from sonarcal.logs.decode import RangeFilter, decode_odometry, decode_ranges
 from sonarcal.logs.ranginglog import write_ranging_log
 from sonarcal.logs.rosio import open_log
 from sonarcal.logs.topics import ODOM_TOPIC, RANGE_TOPIC, RING_RANGE_GLOB
@@ -53,17 +52,10 @@ def _sensor_poses(path: Path, mount: np.ndarray) -> tuple[np.ndarray, np.ndarray
     """Valid readings (n,) m and their sensor poses (n, 3) in odom: the odometry sample at each
     reading's log time (the ranging log reads at every odometry sample), composed with ``mount``."""
     with open_log(path) as log:
-        decode = log.decoder(ODOM_TOPIC)
-        times, poses = [], []
-        for window in log.iter_windows([ODOM_TOPIC]):
-            batch = window[ODOM_TOPIC]
-            for i in range(len(batch)):
-                pose = decode(batch.payload(i)).pose.pose
-                q = pose.orientation
-                yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y**2 + q.z**2))
-                poses.append((pose.position.x, pose.position.y, yaw))
-            times.append(batch.log_time)
-    odom_t, odom = np.concatenate(times), np.array(poses)
+        store = log.typestore_for(ODOM_TOPIC)
+        batches = [decode_odometry(w[ODOM_TOPIC], store) for w in log.iter_windows([ODOM_TOPIC])]
+    odom_t = np.concatenate([b.time_ns for b in batches])
+    odom = np.concatenate([b.pose for b in batches])
     reading_t, ranges = _reading_times(path)
     index = np.clip(np.searchsorted(odom_t, reading_t), 0, odom_t.shape[0] - 1)
     return ranges, se2.compose(odom[index], mount)
