@@ -95,9 +95,8 @@ def evidence_of(predictor: Predictor, drive: Drive, grid: Grid, fusing: Fusing) 
     p = predict(predictor, drive.ranges)
     base = p.mean(axis=0) if fusing.base_rate and p.shape[0] else None  # BaseRate's mean
     lo = Evidence(predictor, base, fusing.policy).of_probabilities(p, drive.ranges)
-    policy = fusing.policy
-    if policy is not None and policy.novelty_window > 0:
-        novelty = ReadingNovelty.for_sensor(grid, drive.cone_width, policy.novelty_window)
+    novelty = ReadingNovelty.of_policy(fusing.policy, grid, drive.cone_width)
+    if novelty is not None:
         lo *= novelty.weights(drive.sensor_odom)[:, None, None]
     return lo
 

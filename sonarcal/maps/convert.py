@@ -199,12 +199,11 @@ class _LogConversion:
     ) -> None:
         run, grid = self.run, self.run.model.grid
         mounts = self.stream.mounts()[sensor]
-        weights = None
+        novelty = None
         if run.novelty is not None:
-            weights = run.novelty.weights(se2.compose(poses, mounts))
-        compare = [(odom, _weighted(ev, ranges, weights)) for ev, odom in run.compare.values()]
-        if run.network.policy is None:  # a classical sensor model: plain sums
-            weights = None
+            novelty = run.novelty.weights(se2.compose(poses, mounts))
+        compare = [(odom, _weighted(ev, ranges, novelty)) for ev, odom in run.compare.values()]
+        weights = _weights_of(run.network, novelty)
         if run.adaptation is None:
             probabilities = run.network.predictor.predict(ranges)
             batch = run.fusion.fuse(
@@ -273,12 +272,16 @@ class _LogConversion:
         run.last_time_ns = int(time_ns[-1])
 
 
-def _weighted(evidence: Evidence, ranges: FloatArray, weights: FloatArray | None) -> FloatArray:
+def _weights_of(evidence: Evidence, novelty: FloatArray | None) -> FloatArray | None:
+    """The novelty weights (k,) for a model fused by the policy; None for a classical one."""
+    return None if evidence.policy is None else novelty
+
+
+def _weighted(evidence: Evidence, ranges: FloatArray, novelty: FloatArray | None) -> FloatArray:
     """A compared model's evidence (k, c, c), novelty-weighted when it is fused by the policy."""
     lo = evidence(ranges)
-    if weights is None or evidence.policy is None:
-        return lo
-    return lo * weights[:, None, None]
+    weights = _weights_of(evidence, novelty)
+    return lo if weights is None else lo * weights[:, None, None]
 
 
 def _learned(model: TrainedModel, name: str) -> Predictor:
@@ -375,11 +378,7 @@ def _start(
         max_odom_cells=options.max_map_cells,
         map_period_ns=round(options.map_period_s * 1e9),
     )
-    novelty = None
-    if policy is not None and policy.novelty_window > 0:
-        novelty = ReadingNovelty.for_sensor(
-            model.grid, model.sensor.cone_width(), policy.novelty_window
-        )
+    novelty = ReadingNovelty.of_policy(policy, model.grid, model.sensor.cone_width())
     return ConvertRun(
         model,
         options,

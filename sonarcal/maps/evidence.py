@@ -68,7 +68,6 @@ class Evidence:
         self.predictor = predictor
         self.base_logodds = None if base is None else logodds(base)
         self.policy = policy
-        self.weights = None if policy is None else policy.weights()
 
     def __call__(self, ranges: FloatArray) -> FloatArray:
         """(n, cells, cells) log-odds evidence of readings (n,) metres."""
@@ -79,8 +78,8 @@ class Evidence:
         lo = logodds(probabilities)
         if self.base_logodds is not None:
             lo -= self.base_logodds
-        if self.policy is not None and self.weights is not None:
-            lo *= self.weights
+        if self.policy is not None:
+            lo *= self.policy.weights()
             if not self.policy.no_echo:
                 lo[np.isposinf(ranges)] = 0.0
         return lo

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.grid import Grid
+from ..models.support import FusionPolicy
 
 FloatArray = NDArray[np.float64]
 
@@ -41,9 +42,14 @@ class ReadingNovelty:
         self._recent = np.zeros((0, 3))
 
     @classmethod
-    def for_sensor(cls, grid: Grid, cone_width: float, window: int) -> ReadingNovelty:
-        """Same place = within one cell of the sensor grid, same view = within half the cone."""
-        return cls(grid.resolution, cone_width / 2.0, window)
+    def of_policy(
+        cls, policy: FusionPolicy | None, grid: Grid, cone_width: float
+    ) -> ReadingNovelty | None:
+        """The novelty weights ``policy`` asks for (None: no policy, or a window of 0): same place
+        = within one cell of the sensor grid, same view = within half the cone (rad)."""
+        if policy is None or policy.novelty_window == 0:
+            return None
+        return cls(grid.resolution, cone_width / 2.0, policy.novelty_window)
 
     def weights(self, sensor_poses: FloatArray) -> FloatArray:
         """(k,) weights in (0, 1] of the next k readings at sensor poses (k, 3) (x, y, yaw)."""
