@@ -172,7 +172,7 @@ def tune_learned_fusion(
     weights) and the no-echo choice by the best mean ``AUC − Brier`` on the calibration mapping
     drives (as the map-tuned cone), never the test drives."""
     trail: list[dict[str, Any]] = []
-    best, best_value, best_width = Fusing(), -math.inf, BIN_WIDTHS[0]
+    best, best_value = Fusing(), -math.inf
     for width in BIN_WIDTHS:
         mask = information_mask(samples, bin_width=width)
         for no_echo in (True, False):
@@ -181,13 +181,10 @@ def tune_learned_fusion(
                 fusing = Fusing(policy=policy)
                 scores = [map_score(d, model.network, model.grid, fusing) for d in drives]
                 value = _objective(scores)
-                trail.append(
-                    {"bin_width": width, "temper": temper, "no_echo": no_echo, "objective": value}
-                )
+                trail.append({**policy.to_json(), "objective": value})
                 if value > best_value:
                     best, best_value = fusing, value
-                    best_width = width
-    return best, [*trail, {"chosen_bin_width": best_width}]
+    return best, trail
 
 
 def _models(
@@ -298,11 +295,8 @@ def run(quick: bool = False, sizes: Sizes | None = None) -> dict[str, Any]:
         "tuning_evaluations": len(trail),
         "beam_fusion": {
             "stored": _policy_json(Fusing(policy=beam_model.fusion)),
-            "calibration_choice": {
-                "chosen_bin_width": beam_trail[-1]["chosen_bin_width"],
-                **_policy_json(beam_choice),
-            },
-            "trail": beam_trail[:-1],
+            "calibration_choice": _policy_json(beam_choice),
+            "trail": beam_trail,
         },
         "sizes": asdict(sizes),
         "seconds": time.perf_counter() - start,
