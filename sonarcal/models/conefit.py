@@ -8,8 +8,9 @@ fuse a cone gets one calibrated on their own sensor (issue 11's fallback; docs/m
 - ``half_angle``: half the Range's ``field_of_view`` (the labels do not separate the beam from the
   walls that extend sideways beyond it: hits at the echo's range stay frequent out to ±25° on the
   simulator's 30° sonar), the arc one cell (``arc = 1``);
-- with cell centres at range ``ρ`` and bearing ``β`` from the sensor, over cells with
-  ``|β| ≤ half_angle``: ``f_free`` the hit frequency of labelled cells with ``ρ < s − res/2``,
+- with cell centres at range ``ρ`` and bearing ``β`` from the sensor, over the cells with
+  ``|β| ≤ half_angle`` and ``ρ ≤ max_range`` (:func:`~sonarcal.models.fieldofview.in_beam_cells`):
+  ``f_free`` the hit frequency of labelled cells with ``ρ < s − res/2``,
   ``f_occ`` of those with ``|ρ − s| ≤ res/2`` (finite readings), ``f_none`` of all cells of
   no-echo readings; ``π`` the hit frequency of every labelled cell; each smoothed
   ``(k + ½) / (n + 1)``;
