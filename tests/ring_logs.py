@@ -242,3 +242,12 @@ def write_rosaria_bag(path: Path, *, empty_arrays: bool = True, contact: bool = 
                     connections[topic] = writer.add_connection(topic, msgtype, typestore=store)
             writer.write(connections[topic], time_ns, bytes(store.serialize_ros1(msg, msgtype)))
     return path
+
+
+def write_ring_logs(folder: Path) -> dict[str, Path]:
+    """The drive both ways in ``folder``: ``ros2`` (:func:`write_ros2_ring`) and ``bag``
+    (:func:`write_rosaria_bag`)."""
+    return {
+        "ros2": write_ros2_ring(folder / "ros2"),
+        "bag": write_rosaria_bag(folder / "pioneer.bag"),
+    }

@@ -12,18 +12,14 @@ import pytest
 from sonarcal.core.ring import pioneer3dx
 from sonarcal.report.info import describe
 from tests.conftest import assert_clean_error, run_sonarcal
-from tests.ring_logs import FRONT, READ_TIMES_S, range_of, write_ros2_ring, write_rosaria_bag
+from tests.ring_logs import FRONT, READ_TIMES_S, range_of, write_ring_logs
 
 STEPS = len(READ_TIMES_S)
 
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    folder = tmp_path_factory.mktemp("ringinfo")
-    return {
-        "ros2": write_ros2_ring(folder / "ros2"),
-        "bag": write_rosaria_bag(folder / "pioneer.bag"),
-    }
+    return write_ring_logs(tmp_path_factory.mktemp("ringinfo"))
 
 
 def _no_echo_share(transducer: int) -> float:

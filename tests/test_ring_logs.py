@@ -27,7 +27,7 @@ from tests.ring_logs import (
     READ_TIMES_S,
     T0,
     range_of,
-    write_ros2_ring,
+    write_ring_logs,
     write_rosaria_bag,
 )
 from tests.test_extract import _pose_at
@@ -38,11 +38,7 @@ RING_TOPICS = ["/RosAria/sonar", "/RosAria/sonar_pointcloud2", "/sonar"]
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    folder = tmp_path_factory.mktemp("rings")
-    return {
-        "ros2": write_ros2_ring(folder / "ros2"),
-        "bag": write_rosaria_bag(folder / "pioneer.bag"),
-    }
+    return write_ring_logs(tmp_path_factory.mktemp("rings"))
 
 
 def _stream(path: Path, topic: str | list[str], odom: str, ring: str | None = None) -> Any:
