@@ -65,30 +65,36 @@ class RawBatch:
 
     def compact(self) -> RawBatch:
         """The same batch with a buffer of its own payloads only."""
-        total = int(self.lengths.sum())
-        starts = np.zeros(len(self), np.int64)
-        np.cumsum(self.lengths[:-1], out=starts[1:])
-        index = np.repeat(self.offsets - starts, self.lengths) + np.arange(total, dtype=np.int64)
-        return RawBatch(
-            self.topic, self.msgtype, self.log_time, self.buffer[index], starts, self.lengths.copy()
-        )
+        return RawBatch._gathered([self])
 
     @staticmethod
     def concat(batches: Sequence[RawBatch]) -> RawBatch:
         """One batch of the messages of ``batches`` (one topic), sorted by log time (stable)."""
-        if len(batches) == 1:
-            return batches[0]
-        parts = [batch.compact() for batch in batches]
-        shifts = np.cumsum([0] + [part.buffer.size for part in parts[:-1]])
-        log_time = np.concatenate([part.log_time for part in parts])
-        offsets = np.concatenate(
-            [part.offsets + shift for part, shift in zip(parts, shifts, strict=True)]
-        )
-        lengths = np.concatenate([part.lengths for part in parts])
+        return batches[0] if len(batches) == 1 else RawBatch._gathered(batches)
+
+    @staticmethod
+    def _gathered(batches: Sequence[RawBatch]) -> RawBatch:
+        """The messages of ``batches`` in a buffer of their payloads only, sorted by log time.
+
+        The buffer is gathered one slice per message: a per-byte gather index would cost 8 bytes
+        per payload byte, and allocating it per batch is slow under Dask's allocator settings
+        (docs/fleet.md).
+        """
+        pieces = [
+            batch.buffer[o:e]
+            for batch in batches
+            for o, e in zip(
+                batch.offsets.tolist(), (batch.offsets + batch.lengths).tolist(), strict=True
+            )
+        ]
+        buffer = np.concatenate(pieces) if pieces else np.zeros(0, np.uint8)
+        log_time = np.concatenate([batch.log_time for batch in batches])
+        lengths = np.concatenate([batch.lengths for batch in batches]).astype(np.int64)
+        offsets = np.zeros(lengths.size, np.int64)
+        np.cumsum(lengths[:-1], out=offsets[1:])
         if log_time.size > 1 and np.any(log_time[1:] < log_time[:-1]):
             order = np.argsort(log_time, kind="stable")
             log_time, offsets, lengths = log_time[order], offsets[order], lengths[order]
-        buffer = np.concatenate([part.buffer for part in parts])
         first = batches[0]
         return RawBatch(first.topic, first.msgtype, log_time, buffer, offsets, lengths)
 
