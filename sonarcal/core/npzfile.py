@@ -42,12 +42,13 @@ def write_npz(
 
 
 def read_npz(
-    path: Path, *, kind: str, max_version: int
+    path: Path, *, kind: str, max_version: int, meta_only: bool = False
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Read a sonarcal ``.npz`` of ``kind`` ("samples" or "model").
+    """Read a sonarcal ``.npz`` of ``kind`` ("samples", "stats" or "model").
 
     Returns:
-        ``(arrays, meta)``: every entry but ``meta`` as an array, and ``meta`` parsed.
+        ``(arrays, meta)``: every entry but ``meta`` as an array (none with ``meta_only``: only
+        the small ``meta`` entry is decompressed), and ``meta`` parsed.
 
     Raises:
         InputError: not a readable npz, an object array, no valid ``meta``, another kind, or a
@@ -60,7 +61,8 @@ def read_npz(
         raise InputError(f"{path} is not a readable .npz file (not a zip archive)")
     try:
         with np.load(path, allow_pickle=False) as archive:
-            arrays = {name: archive[name] for name in archive.files}
+            names = ["meta"] if meta_only and "meta" in archive.files else archive.files
+            arrays = {name: archive[name] for name in names}
     except ValueError as err:
         if "pickle" in str(err).lower():
             raise InputError(f"{path} holds an object array; refusing to unpickle it") from err

@@ -207,6 +207,8 @@ def merge_stats(parts: list[TrainingStats]) -> TrainingStats:
         InputError: the parts use different grids.
     """
     first = parts[0]
+    if len(parts) == 1:
+        return first
     for part in parts[1:]:
         if part.grid != first.grid:
             raise InputError(
@@ -279,13 +281,13 @@ def load_stats(path: Path) -> TrainingStats:
         if name not in arrays or arrays[name].ndim != ndim:
             raise InputError(f"{path}: statistics file lacks a valid '{name}' array")
     stats = TrainingStats(
-        arrays["ranges"].astype(np.float32),
-        arrays["block_stamps"].astype(np.float64),
-        arrays["block_samples"].astype(np.int64),
-        arrays["entries"].astype(np.int64),
-        arrays["labelled"].astype(np.int64),
-        arrays["hits"].astype(np.int64),
-        arrays["reading_samples"].astype(np.int64),
+        arrays["ranges"].astype(np.float32, copy=False),
+        arrays["block_stamps"].astype(np.float64, copy=False),
+        arrays["block_samples"].astype(np.int64, copy=False),
+        arrays["entries"].astype(np.int64, copy=False),
+        arrays["labelled"].astype(np.int64, copy=False),
+        arrays["hits"].astype(np.int64, copy=False),
+        arrays["reading_samples"].astype(np.int64, copy=False),
         Grid.from_json(meta.get("grid")),
         SensorLimits.from_json(meta.get("sensor")),
         float(meta.get("max_shift_m", 0.0)),
@@ -320,7 +322,7 @@ def file_kind(path: Path) -> str:
         InputError: not a readable sonarcal samples or statistics file.
     """
     try:
-        read_npz(path, kind="stats", max_version=FORMAT_VERSION)
+        read_npz(path, kind="stats", max_version=FORMAT_VERSION, meta_only=True)
     except InputError as err:
         if "kind='samples'" in str(err):
             return "samples"
