@@ -1,9 +1,11 @@
 """Fleet stage (issue 16): extract over 8 logs serially, on 2 worker processes, on a 2-worker Dask
-``LocalCluster``; peak memory of ``extract --stats`` over 8 logs against one log."""
+``LocalCluster``; peak memory of ``extract --stats`` over 8 logs against one log; ``train`` from
+the statistics of 10 million samples against ``train`` from the 8 logs' own."""
 
 from __future__ import annotations
 
-import resource
+import json
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -11,7 +13,23 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 LOGS = 8
+_MEASURED = """
+import time
+start = time.perf_counter()
+import json, sys
+from benchmarks._timing import peak_rss_mb
+from sonarcal.cli import main
+sys.argv[0] = "sonarcal"
+try:
+    main()
+except SystemExit as done:
+    assert not done.code, done.code
+seconds = time.perf_counter() - start
+print("MEASURED " + json.dumps({"seconds": seconds, "peak_rss_mb": peak_rss_mb()}))
+"""
 
 
 def _sonarcal(*args: str | Path) -> float:
@@ -23,48 +41,105 @@ def _sonarcal(*args: str | Path) -> float:
     return time.perf_counter() - start
 
 
-def _children_peak_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+_FLEET_STATS = """
+import sys
+from pathlib import Path
+from benchmarks.fleet import fleet_stats
+fleet_stats(Path(sys.argv[1]), Path(sys.argv[2]), int(sys.argv[3]))
+"""
+
+
+def _measured(*args: str | Path) -> dict[str, float]:
+    """Seconds (from the interpreter's start, imports included) and peak RSS (MiB) of one
+    command (it must succeed) in a fresh process."""
+    child = subprocess.run(
+        [sys.executable, "-c", _MEASURED, *map(str, args)],
+        check=True,
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).resolve().parents[1],
+    )
+    line = next(x for x in child.stdout.splitlines() if x.startswith("MEASURED "))
+    return dict(json.loads(line.removeprefix("MEASURED ")))
+
+
+def fleet_stats(samples_path: Path, out: Path, total: int) -> None:
+    """Statistics of ``total`` samples: ``LOGS`` recordings, each drawn with replacement from the
+    extracted samples (so the readings are the logs' own), stamped one per 2 s after the other."""
+    from sonarcal.core.samples import Samples, load_samples  # noqa: PLC0415
+    from sonarcal.core.trainstats import TrainingStats, merge_stats, save_stats  # noqa: PLC0415
+
+    pool = load_samples(samples_path)
+    draw = np.random.default_rng(16)
+    per_recording = total // LOGS
+    parts = []
+    for recording in range(LOGS):
+        pick = draw.integers(0, pool.ranges.shape[0], per_recording)
+        stamps = recording * 4.0 * per_recording + 2.0 * np.arange(per_recording)
+        resampled = Samples(pool.ranges[pick], pool.labels[pick], stamps, pool.grid, pool.sensor)
+        parts.append(TrainingStats.from_samples(resampled))
+    save_stats(out, merge_stats(parts), meta={}, force=True)
 
 
 def run(quick: bool) -> dict[str, Any]:
-    """``speedup_jobs2``, ``speedup_dask2`` (seconds of ``--jobs 1`` over theirs) and memory."""
+    """``speedup_jobs2``, ``speedup_dask2`` (median seconds of ``--jobs 1`` over theirs), the
+    memory of ``--stats`` and ``train_from_stats``."""
     from distributed import LocalCluster  # noqa: PLC0415  (the optional extra)
 
     episodes = "150" if quick else "1000"
+    samples = 1_000_000 if quick else 10_000_000
+    repeats = 1 if quick else 5
     with tempfile.TemporaryDirectory() as folder:
         work = Path(folder)
         logs = [work / f"robot{i}.mcap" for i in range(LOGS)]
         for i, log in enumerate(logs):
             _sonarcal("simulate", "-o", log, "--episodes", episodes, "--seed", str(i))
-        out = work / "out.npz"
-        one_log = _sonarcal("extract", logs[0], "-o", out, "--stats", "--jobs", "1", "--force")
-        one_peak = _children_peak_mb()
-        serial = _sonarcal("extract", *logs, "-o", out, "--stats", "--jobs", "1", "--force")
-        eight_peak = _children_peak_mb()
-        jobs2 = _sonarcal("extract", *logs, "-o", out, "--jobs", "2", "--force")
-        serial_samples = _sonarcal("extract", *logs, "-o", out, "--jobs", "1", "--force")
-        with LocalCluster(
+        out, own_stats, fleet_stats = work / "out.npz", work / "own.npz", work / "fleet.npz"
+        one_log = _measured("extract", logs[0], "-o", work / "one.npz", "--stats", "--jobs", "1")
+        serial = _measured("extract", *logs, "-o", own_stats, "--stats", "--jobs", "1")
+        _sonarcal("extract", *logs, "-o", out, "--jobs", "1")
+        subprocess.run(  # in a process of its own: its gigabytes would slow what follows
+            [sys.executable, "-c", _FLEET_STATS, str(out), str(fleet_stats), str(samples)],
+            check=True,
+            cwd=Path(__file__).resolve().parents[1],
+        )
+        own = _measured("train", own_stats, "-o", work / "own-model.npz")
+        fleet = _measured("train", fleet_stats, "-o", work / "fleet-model.npz")
+        extract = ("extract", *logs, "-o", out, "--force")
+        times: dict[str, list[float]] = {"jobs1": [], "jobs2": [], "dask2": []}
+        for _ in range(repeats):  # interleaved, so a slow spell of the machine hits both
+            times["jobs1"].append(_sonarcal(*extract, "--jobs", "1"))
+            times["jobs2"].append(_sonarcal(*extract, "--jobs", "2"))
+        with LocalCluster(  # started after: its idle processes would slow the local runs
             n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None
         ) as cluster:
-            address = cluster.scheduler_address
-            dask2 = _sonarcal("extract", *logs, "-o", out, "--scheduler", address, "--force")
+            for _ in range(repeats):
+                times["dask2"].append(_sonarcal(*extract, "--scheduler", cluster.scheduler_address))
+    median = {name: statistics.median(t) for name, t in times.items()}
     return {
         "logs": LOGS,
         "episodes_per_log": int(episodes),
-        "seconds": jobs2,
+        "seconds": median["jobs2"],
+        "repeats": repeats,
+        "runs_s": times,
         "timings_s": {
-            "jobs1": serial_samples,
-            "jobs2": jobs2,
-            "dask2": dask2,
-            "stats_one_log": one_log,
-            "stats_jobs1": serial,
+            **median,
+            "stats_one_log": one_log["seconds"],
+            "stats_jobs1": serial["seconds"],
         },
-        "speedup_jobs2": serial_samples / jobs2,
-        "speedup_dask2": serial_samples / dask2,
+        "speedup_jobs2": median["jobs1"] / median["jobs2"],
+        "speedup_dask2": median["jobs1"] / median["dask2"],
         "memory": {
-            "stats_peak_rss_mb_one_log": one_peak,
-            "stats_peak_rss_mb_all_logs": eight_peak,
-            "ratio": eight_peak / one_peak,
+            "stats_peak_rss_mb_one_log": one_log["peak_rss_mb"],
+            "stats_peak_rss_mb_all_logs": serial["peak_rss_mb"],
+            "ratio": serial["peak_rss_mb"] / one_log["peak_rss_mb"],
+        },
+        "train_from_stats": {
+            "samples": samples,
+            "seconds": fleet["seconds"],
+            "peak_rss_mb": fleet["peak_rss_mb"],
+            "baseline": {"name": f"train from the {LOGS} logs' own statistics", **own},
+            "time_ratio": fleet["seconds"] / own["seconds"],
+            "memory_ratio": fleet["peak_rss_mb"] / own["peak_rss_mb"],
         },
     }

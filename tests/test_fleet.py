@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import signal
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from sonarcal.core.progress import no_progress
 from sonarcal.core.samples import load_samples
-from sonarcal.labels.workers import recordings
+from sonarcal.labels.workers import DaskRunner, LocalRunner, recordings
 from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
 from tests.test_extract import write_robot_bag
 
@@ -177,3 +180,35 @@ def test_a_dask_cluster_gives_the_serial_output(fleet: list[Path], tmp_path: Pat
         "extract", fleet[1], "-o", tmp_path / "x.npz", "--scheduler", "tcp://127.0.0.1:9"
     )
     assert "Dask scheduler" in assert_clean_error(gone)
+
+
+def _dies_on_doomed(paths: list[Path], _progress: object) -> str:
+    """A task whose process is killed (SIGKILL, as the out-of-memory killer does) on doomed.mcap."""
+    if paths[0].name == "doomed.mcap":
+        os.kill(os.getpid(), signal.SIGKILL)
+    return paths[0].name
+
+
+def test_a_killed_worker_process_fails_its_recording_only(tmp_path: Path) -> None:
+    names = ["a.mcap", "doomed.mcap", "b.mcap", "c.mcap"]
+    groups = [[tmp_path / name] for name in names]
+    outcomes = LocalRunner(jobs=2).run(_dies_on_doomed, groups, no_progress)
+    assert [o.value for o in outcomes] == ["a.mcap", None, "b.mcap", "c.mcap"]
+    assert outcomes[1].error == "its worker process died (killed or out of memory)"
+    assert [o.paths for o in outcomes] == [tuple(g) for g in groups]
+
+
+def test_a_killed_dask_worker_fails_its_recording_only(tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    dask = pytest.importorskip("dask")
+
+    groups = [[tmp_path / name] for name in ("a.mcap", "doomed.mcap", "b.mcap")]
+    with (
+        dask.config.set({"distributed.scheduler.allowed-failures": 0}),
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None
+        ) as cluster,
+    ):
+        outcomes = DaskRunner(cluster.scheduler_address).run(_dies_on_doomed, groups, no_progress)
+    assert [o.value for o in outcomes] == ["a.mcap", None, "b.mcap"]
+    assert outcomes[1].error == "its Dask worker died (killed or out of memory)"
