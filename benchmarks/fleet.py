@@ -75,7 +75,7 @@ def fleet_stats(samples_path: Path, out: Path, total: int) -> None:
     parts = []
     for recording in range(LOGS):
         pick = draw.integers(0, pool.ranges.shape[0], per_recording)
-        stamps = recording * 4.0 * per_recording + 2.0 * np.arange(per_recording)
+        stamps = recording * 4.0 * per_recording + 2.0 * np.arange(per_recording, dtype=np.float64)
         resampled = Samples(pool.ranges[pick], pool.labels[pick], stamps, pool.grid, pool.sensor)
         parts.append(TrainingStats.from_samples(resampled))
     save_stats(out, merge_stats(parts), meta={}, force=True)
@@ -105,7 +105,7 @@ def run(quick: bool) -> dict[str, Any]:
         )
         own = _measured("train", own_stats, "-o", work / "own-model.npz")
         fleet = _measured("train", fleet_stats, "-o", work / "fleet-model.npz")
-        extract = ("extract", *logs, "-o", out, "--force")
+        extract: tuple[str | Path, ...] = ("extract", *logs, "-o", out, "--force")
         times: dict[str, list[float]] = {"jobs1": [], "jobs2": [], "dask2": []}
         for _ in range(repeats):  # interleaved, so a slow spell of the machine hits both
             times["jobs1"].append(_sonarcal(*extract, "--jobs", "1"))

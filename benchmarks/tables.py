@@ -1,8 +1,14 @@
-"""Docs tables rendered from a benchmark's JSON, so that the docs cannot disagree with a run.
+"""Docs tables rendered from the benchmarks' JSON, so that the docs cannot disagree with a run.
 
-``python -m benchmarks.tables`` rewrites the tables of docs/performance.md between their markers
-``<!-- NAME:begin -->`` and ``<!-- NAME:end -->`` from the JSON files in ``benchmarks/results/``
-(written by ``python -m benchmarks --only maps --json benchmarks/results/maps.json``);
+``python -m benchmarks.tables`` rewrites every table of :data:`TABLES` between its markers
+``<!-- NAME:begin -->`` and ``<!-- NAME:end -->`` in its doc, from the JSON files in
+``benchmarks/results/``, written by
+
+- ``python -m benchmarks --only simulate,extract,train,convert,demo --json
+  benchmarks/results/stages.json``,
+- ``python -m benchmarks --only maps --json benchmarks/results/maps.json``,
+- ``python -m benchmarks --only fleet --json benchmarks/results/fleet.json``;
+
 ``tests/test_docs.py`` checks that the committed tables are what the committed JSON renders.
 """
 
@@ -16,7 +22,7 @@ from typing import Any
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
-PERFORMANCE = HERE.parent / "docs" / "performance.md"
+DOCS = HERE.parent / "docs"
 LEARNED = ("network-plain", "network", "network-beam", "tuned-cone")
 BASELINES = ("gaussian", "cone", "range-sensor-layer", "map-tuned-cone")
 
@@ -54,26 +60,166 @@ def wins_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-TABLES: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
-    "maps-table": ("maps.json", maps_table),
-    "maps-wins": ("maps.json", wins_table),
+STAGE_TARGETS = {
+    "simulate": "≥ 200 episodes/s, ratio ≥ 0.5",
+    "extract": "ratio ≥ 2 (issue 14)",
+    "train": "≤ 1 s, ≥ 20× to the same loss",
+    "convert": "≥ 5 000 readings/s, ratio ≥ 2 (issue 14)",
+    "demo": "≤ 60 s",
 }
 
 
-def render(text: str) -> str:
-    """``text`` with every marked table rendered from its JSON."""
-    for name, (source, table) in TABLES.items():
+def _rate(entry: dict[str, Any], unit: str | None = None) -> str:
+    """An entry's ``UNIT_per_s`` figure (default: its shortest-named, the headline) with its unit,
+    else its seconds."""
+    rates = sorted(
+        (k for k, v in entry.items() if k.endswith("_per_s") and isinstance(v, int | float)),
+        key=lambda k: (len(k), k),
+    )
+    if not rates:
+        return f"{entry['seconds']:.3g} s"
+    key = f"{unit}_per_s" if f"{unit}_per_s" in rates else rates[0]
+    return f"{entry[key]:,.0f} {key.removesuffix('_per_s').replace('_', ' ')}/s"
+
+
+def _unit(entry: dict[str, Any]) -> str | None:
+    """The unit of an entry's first rate (``messages`` of ``messages_per_s``)."""
+    return next((k.removesuffix("_per_s") for k in entry if k.endswith("_per_s")), None)
+
+
+def stages_table(result: dict[str, Any]) -> str:
+    """One row per stage: the measured rate, the same run's baseline, their ratio, peak RSS."""
+    lines = [
+        "| stage | measured | baseline (same run) | ratio | target | peak RSS |",
+        "|---|---|---|---|---|---|",
+    ]
+    for stage, target in STAGE_TARGETS.items():
+        entry = result[stage]
+        baseline = entry["baseline"]
+        measured = _rate(entry)
+        if _rate(entry, _unit(baseline)) != measured:  # also in the baseline's unit
+            measured += f" ({_rate(entry, _unit(baseline))})"
+        if stage == "train":
+            fast = entry["fast"]
+            measured = (
+                f"`fast` to a loss every optimiser reaches: {fast['seconds_to_target']:.3g} s "
+                f"({fast['seconds_total']:.3g} s in all, {entry['n_samples']:,} samples)"
+            )
+        lines.append(
+            f"| {stage} | {measured} | {baseline['name']}: {_rate(baseline)} | "
+            f"{entry['ratio']:.3g} | {target} | {entry['peak_rss_mb']:.0f} MB |"
+        )
+    return "\n".join(lines)
+
+
+_OPTIMISERS = {
+    "fast": "`fast`",
+    "delta_default": "delta rule, γ = 0.002 (default)",
+    "delta_tuned": "delta rule, γ tuned",
+    "minibatch_tuned": "mini-batch delta rule (numpy), γ tuned",
+}
+
+
+def train_table(result: dict[str, Any]) -> str:
+    """Each optimiser's time to the common loss and its held-out scores; the two references."""
+    train = result["train"]
+    lines = [
+        "| optimiser | γ (quality / soonest) | total fit | to the common validation loss "
+        "| test Brier | MSE to the true P |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, label in _OPTIMISERS.items():
+        fit, test = train[name], train["test"][name]
+        kind = name.removesuffix("_tuned")
+        gamma = (
+            f"{train['gamma_chosen'][kind]} / {fit['gamma_soonest_to_target']}"
+            if name.endswith("_tuned")
+            else ("0.002" if name == "delta_default" else "—")
+        )
+        soon = fit["seconds_to_target"]
+        lines.append(
+            f"| {label} | {gamma} | {fit['seconds_total']:.3g} s | "
+            f"{'never' if soon is None else f'{soon:.3g} s'} | {test['brier']:.6f} | "
+            f"{test['mse_to_truth']:.6f} |"
+        )
+    for name, label in (
+        ("least_squares_at_fast_fit", "exact ridge least squares at `fast`'s widths"),
+        ("true_model", "the true model (the floor)"),
+    ):
+        test = train["test"][name]
+        lines.append(f"| {label} | | | | {test['brier']:.6f} | {test['mse_to_truth']:.6f} |")
+    return "\n".join(lines)
+
+
+def fleet_table(result: dict[str, Any]) -> str:
+    """issue 16's figures against their targets."""
+    fleet = result["fleet"]
+    t, runs, mem = fleet["timings_s"], fleet["runs_s"], fleet["memory"]
+    stats = fleet["train_from_stats"]
+
+    def spread(name: str) -> str:
+        return f"{t[name]:.2f} s ({min(runs[name]):.1f}–{max(runs[name]):.1f} s)"
+
+    def met(ok: bool) -> str:
+        return "met" if ok else "not met"
+
+    rows = [
+        ("`extract`, 8 logs, `--jobs 1`", spread("jobs1"), ""),
+        (
+            "`--jobs 2` (`speedup_jobs2`)",
+            f"{spread('jobs2')}: **{fleet['speedup_jobs2']:.2f}×**",
+            f"≥ 1.8× — {met(fleet['speedup_jobs2'] >= 1.8)}",
+        ),
+        (
+            "2-worker `LocalCluster` (`speedup_dask2`)",
+            f"{spread('dask2')}: **{fleet['speedup_dask2']:.2f}×**",
+            f"≥ 1.6× — {met(fleet['speedup_dask2'] >= 1.6)}",
+        ),
+        (
+            "peak RSS of `extract --stats`, 8 logs / 1 log",
+            f"{mem['stats_peak_rss_mb_all_logs']:.1f} / {mem['stats_peak_rss_mb_one_log']:.1f} "
+            f"MiB: **{mem['ratio']:.2f}×**",
+            f"≤ 1.2× — {met(mem['ratio'] <= 1.2)}",
+        ),
+        (
+            f"`train` from {stats['samples'] / 1e6:.0f} M samples' statistics",
+            f"**{stats['seconds']:.2f} s**, **{stats['peak_rss_mb']:.0f} MiB** (the 8 logs' own: "
+            f"{stats['baseline']['seconds']:.2f} s, {stats['baseline']['peak_rss_mb']:.0f} MiB)",
+            f"≤ 2 s — {met(stats['seconds'] <= 2.0)}; ≤ 1 GB — {met(stats['peak_rss_mb'] <= 1024)}",
+        ),
+    ]
+    lines = ["| figure | measured | target (issue 16) |", "|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    return "\n".join(lines)
+
+
+TABLES: dict[str, tuple[str, str, Callable[[dict[str, Any]], str]]] = {
+    "stages-table": ("performance.md", "stages.json", stages_table),
+    "maps-table": ("performance.md", "maps.json", maps_table),
+    "maps-wins": ("performance.md", "maps.json", wins_table),
+    "train-table": ("models.md", "stages.json", train_table),
+    "fleet-table": ("fleet.md", "fleet.json", fleet_table),
+}
+
+
+def render(text: str, doc: str) -> str:
+    """``text`` (the doc ``doc``, e.g. "performance.md") with its marked tables rendered."""
+    for name, (home, source, table) in TABLES.items():
+        if home != doc:
+            continue
         result = json.loads((RESULTS / source).read_text(encoding="utf-8"))
         pattern = re.compile(rf"(<!-- {name}:begin -->\n)(?:.*?\n)?(<!-- {name}:end -->)", re.S)
         if not pattern.search(text):
-            raise ValueError(f"docs/performance.md lacks the markers of {name}")
+            raise ValueError(f"docs/{doc} lacks the markers of {name}")
         rendered = table(result).replace("\\", "\\\\")  # literal in the replacement
         text = pattern.sub(rf"\g<1>{rendered}\n\g<2>", text)
     return text
 
 
 def main() -> None:
-    PERFORMANCE.write_text(render(PERFORMANCE.read_text(encoding="utf-8")), encoding="utf-8")
+    for doc in sorted({home for home, _, _ in TABLES.values()}):
+        path = DOCS / doc
+        path.write_text(render(path.read_text(encoding="utf-8"), doc), encoding="utf-8")
 
 
 if __name__ == "__main__":

@@ -81,8 +81,17 @@ def test_readme_starts_with_the_demo_and_shows_its_figure() -> None:
     assert all((REPO / image).is_file() for image in images)
 
 
-def test_the_performance_tables_are_what_the_benchmark_json_renders() -> None:
-    committed = (DOCS / "performance.md").read_text(encoding="utf-8")
-    stale = "docs/performance.md is stale: run `python -m benchmarks.tables`"
-    assert render(committed) == committed, stale
-    assert "| `tuned-cone` |" in committed  # the win table was rendered
+@pytest.mark.parametrize(
+    ("doc", "rendered_row"),
+    [
+        ("performance.md", "| `tuned-cone` |"),  # the map benchmark's win table
+        ("performance.md", "| train | `fast` to a loss every optimiser reaches"),
+        ("models.md", "| mini-batch delta rule (numpy), γ tuned |"),
+        ("fleet.md", "| `--jobs 2` (`speedup_jobs2`) |"),
+    ],
+)
+def test_the_docs_tables_are_what_the_benchmark_json_renders(doc: str, rendered_row: str) -> None:
+    committed = (DOCS / doc).read_text(encoding="utf-8")
+    stale = f"docs/{doc} is stale: run `python -m benchmarks.tables`"
+    assert render(committed, doc) == committed, stale
+    assert rendered_row in committed
