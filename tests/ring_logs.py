@@ -7,7 +7,8 @@
   ``sonar`` (no transform anywhere), the rear 8 always (0, 0, 0), no echo at 5 m;
   ``/RosAria/sonar_pointcloud2`` the same points; ``/sonar`` as p2os ``SonarArray``
   (definition only in the bag); ``/RosAria/pose`` Odometry; ``/RosAria/bumper_state`` of the
-  custom ``rosaria_phi/BumperState``; ``/bumper`` PointStamped.
+  custom ``rosaria_phi/BumperState`` (front segment 2 pressed for 0.2 s from the bump);
+  ``/bumper`` PointStamped.
 
 The robot is that of :func:`tests.test_extract._pose_at` (1 m forward, bump at 3.5 s, turn left,
 0.5 m); transducer *i* of 0–7 reads :func:`range_of` at 10 Hz, +inf for no echo.
@@ -33,6 +34,7 @@ FRONT = 8
 READ_TIMES_S = [round(0.5 + 0.1 * k, 1) for k in range(66)]  # 0.5 … 7.0 s
 ODOM_TIMES_S = [round(0.5 + 0.05 * k, 2) for k in range(131)]
 CONTACT_S = 3.5
+PRESSED_SEGMENT = 2  # of the 5 front bumpers, pressed from CONTACT_S on /RosAria/bumper_state
 BUMPER_TYPE = "rosaria_phi/msg/BumperState"
 BUMPER_DEF = "std_msgs/Header header\nbool[] front_bumpers\nbool[] rear_bumpers\n"
 SONAR_ARRAY_TYPE = "p2os_msgs/msg/SonarArray"
@@ -208,10 +210,10 @@ def _ros1_messages(
                 header=m.header(time_ns + S // 20, "sonar"), ranges_count=0, ranges=np.zeros(0)
             )
             out.append(("/sonar", SONAR_ARRAY_TYPE, time_ns + S // 20, empty))
+        front = np.zeros(5, dtype=bool)
+        front[PRESSED_SEGMENT] = CONTACT_S <= time_s <= CONTACT_S + 0.2  # held for 3 readings
         bumpers = t[BUMPER_TYPE](
-            header=m.header(time_ns, ""),
-            front_bumpers=np.zeros(5, dtype=bool),
-            rear_bumpers=np.zeros(5, dtype=bool),
+            header=m.header(time_ns, ""), front_bumpers=front, rear_bumpers=np.zeros(5, dtype=bool)
         )
         out.append(("/RosAria/bumper_state", BUMPER_TYPE, time_ns, bumpers))
     if contact:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rosbags.typesys import get_types_from_msg
 
 from sonarcal.errors import LogError
 from sonarcal.logs.contacts import ContactInterpreter, check_contact_type
@@ -137,3 +138,28 @@ def test_an_unsupported_type_is_refused_with_the_supported_list() -> None:
         LogError, match=r"sensor_msgs/msg/Imu.*supported types: geometry_msgs/msg/PointStamped"
     ):
         check_contact_type("/imu", "sensor_msgs/msg/Imu")
+
+
+def test_a_bumper_ring_is_placed_by_the_ring_file_segments() -> None:
+    """RosAria's BumperState: one event per press, at the mean bearing of the pressed segments."""
+    custom = "std_msgs/Header header\nbool[] front_bumpers\nbool[] rear_bumpers\n"
+    store = robot_typestore()
+    store.register(get_types_from_msg(custom, "rosaria_phi/msg/BumperState"))
+    state = store.types["rosaria_phi/msg/BumperState"]
+
+    def message(front: list[int], rear: list[int] | None = None) -> object:
+        return state(
+            header=_header(""),
+            front_bumpers=np.array([i in front for i in range(5)]),
+            rear_bumpers=np.array([i in (rear or []) for i in range(5)]),
+        )
+
+    segments = {"front_bumpers": np.radians([60.0, 30.0, 0.0, -30.0, -60.0])}
+    placed = ContactInterpreter("rosaria_phi/msg/BumperState", _resolver({}), segments)
+    messages = [message([]), message([0, 1]), message([0, 1, 2]), message([]), message([], [3])]
+    events = placed.events(list(range(5)), messages)
+    assert events.time_ns.tolist() == [1, 4]  # the press held over 2 messages is one event
+    assert np.degrees(events.bearing[0]) == pytest.approx(45.0)
+    assert np.isnan(events.bearing[1])  # the ring file places no rear segment
+    unplaced = ContactInterpreter("rosaria/msg/BumperState", _resolver({}))
+    assert np.isnan(unplaced.events([0], [message([2])]).bearing).all()  # direction of motion

@@ -47,8 +47,12 @@ def test_a_ring_file_gives_its_transducers(tmp_path: Path) -> None:
     path.write_text(
         "field_of_view_deg = 20.0\nmin_range = 0.2\nmax_range = 4.0\nno_echo_range = 6.0\n"
         "transducers = [[0.1, 0.0, 0.0], [0.0, 0.1, 90]]\n"
+        "[bumpers]\nfront_bumpers = [45, 0, -45]\n"
     )
     ring = load_ring(str(path))
+    assert list(ring.bumpers) == ["front_bumpers"]
+    np.testing.assert_allclose(ring.bumpers["front_bumpers"], np.radians([45, 0, -45]))
+    assert load_ring("pioneer3dx").bumpers == {}  # ARIA gives no bearings: not guessed
     np.testing.assert_allclose(ring.poses, [[0.1, 0.0, 0.0], [0.0, 0.1, math.pi / 2]])
     assert (ring.min_range, ring.max_range, ring.no_echo_range) == (0.2, 4.0, 6.0)
     assert ring.field_of_view == pytest.approx(math.radians(20))
@@ -72,6 +76,16 @@ def test_a_ring_file_gives_its_transducers(tmp_path: Path) -> None:
             "field_of_view_deg must be a finite number",
         ),
         ("transducers = [\n", "not valid TOML"),
+        (
+            "field_of_view_deg = 30\nmin_range = 0\nmax_range = 5\ntransducers = [[0,0,0]]\n"
+            "[bumpers]\nside_bumpers = [90]\n",
+            "unknown [bumpers] field side_bumpers",
+        ),
+        (
+            "field_of_view_deg = 30\nmin_range = 0\nmax_range = 5\ntransducers = [[0,0,0]]\n"
+            "[bumpers]\nfront_bumpers = []\n",
+            "segment bearings in degrees",
+        ),
     ],
 )
 def test_a_bad_ring_file_is_one_error_line(tmp_path: Path, text: str, says: str) -> None:

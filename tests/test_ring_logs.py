@@ -13,7 +13,7 @@ import pytest
 
 from sonarcal.core import se2
 from sonarcal.core.grid import Grid
-from sonarcal.core.ring import load_ring
+from sonarcal.core.ring import PIONEER3DX_MM_DEG, load_ring
 from sonarcal.core.samples import load_samples
 from sonarcal.labels.extract import ExtractOptions, extract_samples
 from sonarcal.labels.labelling import label_path
@@ -215,3 +215,39 @@ def test_a_topic_of_another_type_names_the_range_sources(logs: dict[str, Path]) 
     error = assert_clean_error(result)
     assert "not a range source" in error
     assert "p2os_msgs/msg/SonarArray" in error
+
+
+def _pioneer_ring_file(path: Path, front_bumpers_deg: list[float]) -> Path:
+    """ARIA's Pioneer 3-DX ring as a ring file, with ``[bumpers]`` placing the front segments."""
+    rows = ", ".join(f"[{x / 1000}, {y / 1000}, {h}]" for x, y, h in PIONEER3DX_MM_DEG)
+    path.write_text(
+        "field_of_view_deg = 30.0\nmin_range = 0.1\nmax_range = 5.0\n"
+        f"transducers = [{rows}]\n[bumpers]\nfront_bumpers = {front_bumpers_deg}\n"
+    )
+    return path
+
+
+def test_rosaria_bumper_state_is_a_contact_placed_by_the_ring_file(
+    logs: dict[str, Path], tmp_path: Path
+) -> None:
+    """The pressed centre segment at 0° hits the cell the /bumper point (0.25, 0) m hits; placed at
+    90° it hits another; without [bumpers] the bump lies in the direction of motion (ahead)."""
+
+    def labels(contact: str, ring: str) -> np.ndarray:
+        options = ExtractOptions(
+            range_topic="/RosAria/sonar",
+            odom_topic="/RosAria/pose",
+            contact_topic=contact,
+            ring=ring,
+        )
+        return extract_samples([logs["bag"]], options).samples.labels
+
+    ahead = _pioneer_ring_file(tmp_path / "ahead.toml", [60.0, 30.0, 0.0, -30.0, -60.0])
+    left = _pioneer_ring_file(tmp_path / "left.toml", [60.0, 30.0, 90.0, -30.0, -60.0])
+    by_point = labels("/bumper", str(ahead))
+    assert (by_point == 1).sum() > 0
+    np.testing.assert_array_equal(labels("/RosAria/bumper_state", str(ahead)), by_point)
+    np.testing.assert_array_equal(labels("/RosAria/bumper_state", "pioneer3dx"), by_point)
+    to_the_left = labels("/RosAria/bumper_state", str(left))
+    assert to_the_left.shape == by_point.shape
+    assert not np.array_equal(to_the_left == 1, by_point == 1)

@@ -15,6 +15,13 @@ A :class:`Ring` is pure data: ``poses`` (t, 3) of transducers ``0 … t-1`` in t
       ...
     ]
 
+    [bumpers]                    # optional: bumper segments, by the contact message's bool array
+    front_bumpers = [60.0, 30.0, 0.0, -30.0, -60.0]   # bearing of segment i, degrees
+    rear_bumpers = [120.0, 150.0, 180.0, -150.0, -120.0]
+
+The built-in rings place no bumper: ARIA's tables give the segments' count, not their bearings, so
+a RosAria bump without a ring file's ``[bumpers]`` is placed in the direction of motion.
+
 Transducer ``i``'s frame is ``sonar_<i>`` (:func:`transducer_frame`), the name a simulated ring
 publishes and the frame a ring topic's readings are given.
 """
@@ -25,7 +32,7 @@ import math
 import re
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -56,7 +63,8 @@ PIONEER3DX_MM_DEG = (
     (-203, 119, 130),
     (-157, 136, 90),
 )
-_KEYS = {"field_of_view_deg", "min_range", "max_range", "no_echo_range", "transducers"}
+BUMPER_FIELDS = ("front_bumpers", "rear_bumpers")  # RosAria's BumperState bool arrays
+_KEYS = {"field_of_view_deg", "min_range", "max_range", "no_echo_range", "transducers", "bumpers"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,7 +72,8 @@ class Ring:
     """A sonar ring (see the module docstring).
 
     ``poses`` (t, 3) x, y (m), heading (rad) in the body frame; ``ids`` (t,) each transducer's
-    number; ``field_of_view`` rad; ``min_range``, ``max_range`` and ``no_echo_range`` m.
+    number; ``field_of_view`` rad; ``min_range``, ``max_range`` and ``no_echo_range`` m;
+    ``bumpers``: per bool-array field of the contact message, each segment's bearing (rad).
     """
 
     name: str
@@ -74,6 +83,7 @@ class Ring:
     min_range: float
     max_range: float
     no_echo_range: float
+    bumpers: Mapping[str, FloatArray] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.poses.shape[0])
@@ -172,7 +182,7 @@ def ring_from_dict(data: Mapping[str, Any], name: str) -> Ring:
         raise ConfigError(
             f"{name}: unknown key {sorted(unknown)[0]}; valid keys: {', '.join(sorted(_KEYS))}"
         )
-    missing = sorted(_KEYS - {"no_echo_range"} - set(data))
+    missing = sorted(_KEYS - {"no_echo_range", "bumpers"} - set(data))
     if missing:
         raise ConfigError(f"{name}: missing key {missing[0]}")
     fov = _number(data, "field_of_view_deg", name)
@@ -186,7 +196,29 @@ def ring_from_dict(data: Mapping[str, Any], name: str) -> Ring:
             f"{no_echo:g}"
         )
     poses = _poses(data["transducers"], name)
-    return Ring(name, poses, np.arange(len(poses)), math.radians(fov), lo, hi, no_echo)
+    bumpers = _bumpers(data.get("bumpers", {}), name)
+    return Ring(name, poses, np.arange(len(poses)), math.radians(fov), lo, hi, no_echo, bumpers)
+
+
+def _bumpers(value: Any, where: str) -> dict[str, FloatArray]:
+    """Per message field, the segments' bearings (rad) from ``[bumpers]`` rows of degrees."""
+    unknown = sorted(set(value) - set(BUMPER_FIELDS)) if isinstance(value, Mapping) else []
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown [bumpers] field {unknown[0]}; valid: {', '.join(BUMPER_FIELDS)}"
+        )
+    if not isinstance(value, Mapping) or not all(
+        isinstance(row, list)
+        and row
+        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in row)
+        and all(math.isfinite(v) for v in row)
+        for row in value.values()
+    ):
+        raise ConfigError(
+            f"{where}: [bumpers] must map each bool-array field of the contact message to a "
+            f"non-empty list of segment bearings in degrees, got {value!r}"
+        )
+    return {str(name): np.radians(np.asarray(row, dtype=np.float64)) for name, row in value.items()}
 
 
 def load_ring(spec: str) -> Ring:

@@ -140,7 +140,9 @@ class _LogExtraction:
         contact_type = self.stream.topics["contact"].msgtype
         check_contact_type(options.contact_topic, contact_type)
         self.contacts = ContactInterpreter(
-            contact_type, lambda frame: tree.pose(frame, self.stream.body)
+            contact_type,
+            lambda frame: tree.pose(frame, self.stream.body),
+            ring.bumpers if ring else None,
         )
         self.builder = SampleBuilder(
             options.grid,

@@ -9,7 +9,11 @@ Recognised by schema name (SPEC "extract"); each decoded message becomes zero or
   zone names);
 - ``kobuki_ros_interfaces/msg/BumperEvent``: ``state == PRESSED``; LEFT +45°, CENTER 0°, RIGHT −45°;
 - ``gazebo_msgs/msg/ContactsState``: the rising edge of non-empty ``states``; the first contact
-  position when its frame is known, else the direction of motion.
+  position when its frame is known, else the direction of motion;
+- ``rosaria_phi/msg/BumperState``, ``rosaria/msg/BumperState`` (RosAria: ``bool[] front_bumpers``,
+  ``bool[] rear_bumpers``): the rising edge of any segment pressed; the mean bearing of the pressed
+  segments that the ring file's ``[bumpers]`` places (:class:`~sonarcal.core.ring.Ring`), else the
+  direction of motion.
 
 Events without a point are placed on the perimeter by
 :class:`~sonarcal.labels.segmentation.SampleBuilder`.
@@ -17,13 +21,14 @@ Events without a point are placed on the perimeter by
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..core.records import Contacts
+from ..core.ring import BUMPER_FIELDS
 from ..errors import LogError
 from .topics import POINT_TYPE
 
@@ -40,12 +45,15 @@ CREATE3_BEARINGS = {  # iRobot Create 3 bump zones when /tf_static lacks their f
     "bump_front_right": np.deg2rad(-30.0),
 }
 
+SEGMENT_TYPES = ("rosaria_phi/msg/BumperState", "rosaria/msg/BumperState")
+
 SUPPORTED = (
     POINT_TYPE,
     "std_msgs/msg/Bool",
     "irobot_create_msgs/msg/HazardDetectionVector",
     "kobuki_ros_interfaces/msg/BumperEvent",
     "gazebo_msgs/msg/ContactsState",
+    *SEGMENT_TYPES,
 )
 
 
@@ -67,6 +75,14 @@ def _bearing_of(frame: str, resolve: FrameResolver) -> float:
     return float("nan")
 
 
+def _mean_bearing(angles: NDArray[np.float64]) -> float:
+    """Circular mean (rad) of ``angles``; NaN when there are none."""
+    angles = angles[np.isfinite(angles)]
+    if angles.size == 0:
+        return float("nan")
+    return float(np.arctan2(np.sin(angles).mean(), np.cos(angles).mean()))
+
+
 def _point_in_body(frame: str, x: float, y: float, resolve: FrameResolver) -> NDArray[np.float64]:
     pose = resolve(frame)
     if pose is None:
@@ -81,11 +97,19 @@ class ContactInterpreter:
     Args:
         msgtype: the topic's schema name (one of :data:`SUPPORTED`).
         resolve: pose of a frame in the body frame (None if unknown).
+        segments: per bool-array field of a segment type, each segment's bearing (rad): the
+            ring's ``bumpers``.
     """
 
-    def __init__(self, msgtype: str, resolve: FrameResolver):
+    def __init__(
+        self,
+        msgtype: str,
+        resolve: FrameResolver,
+        segments: Mapping[str, NDArray[np.float64]] | None = None,
+    ):
         self.msgtype = msgtype
         self.resolve = resolve
+        self.segments = dict(segments or {})
         self._pressed = False  # for rising-edge types
         self.unknown_frames: set[str] = set()
 
@@ -126,10 +150,7 @@ class ContactInterpreter:
             if not self._rising(bool(bumps)):
                 return None
             angles = np.array([_bearing_of(d.header.frame_id, self.resolve) for d in bumps])
-            angles = angles[np.isfinite(angles)]
-            if angles.size == 0:
-                return nowhere, float("nan")
-            return nowhere, float(np.arctan2(np.sin(angles).mean(), np.cos(angles).mean()))
+            return nowhere, _mean_bearing(angles)
         if kind == "kobuki_ros_interfaces/msg/BumperEvent":
             if int(msg.state) != KOBUKI_PRESSED:
                 return None
@@ -145,4 +166,19 @@ class ContactInterpreter:
                 )
                 return point, float("nan")
             return nowhere, float("nan")
+        if kind in SEGMENT_TYPES:
+            return self._segment_event(msg)
         raise LogError(f"unsupported contact type {kind}")  # check_contact_type guards this
+
+    def _segment_event(self, msg: Any) -> tuple[NDArray[np.float64], float] | None:
+        """A bumper ring's rising edge, at the mean bearing of the pressed segments it places."""
+        angles: list[float] = []
+        pressed_any = False
+        for name in BUMPER_FIELDS:
+            pressed = np.flatnonzero(np.asarray(getattr(msg, name), dtype=bool))
+            pressed_any |= pressed.size > 0
+            bearings = self.segments.get(name, np.zeros(0))
+            angles.extend(bearings[pressed[pressed < bearings.shape[0]]].tolist())
+        if not self._rising(pressed_any):
+            return None
+        return np.array([np.nan, np.nan]), _mean_bearing(np.asarray(angles, dtype=np.float64))
