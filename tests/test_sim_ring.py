@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from rosbags.rosbag1 import Reader
 
 from sonarcal.core import se2
 from sonarcal.core.ring import pioneer3dx_front
@@ -121,3 +122,71 @@ def test_a_ring_takes_sense_and_drive_only(tmp_path: Path) -> None:
     )
     assert "sense-and-drive runs only" in assert_clean_error(result)
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_a_rosaria_bag_of_the_same_run_extracts_to_the_same_samples(
+    log: Path, tmp_path: Path
+) -> None:
+    """``--format ros1-pointcloud``: the same seed's ring, as RosAria would record it."""
+    bag = tmp_path / "ring.bag"
+    result = run_sonarcal(
+        "simulate",
+        "-o",
+        bag,
+        "--episodes",
+        EPISODES,
+        "--seed",
+        3,
+        "--ring",
+        "pioneer3dx-front",
+        "--format",
+        "ros1-pointcloud",
+        "--json",
+    )
+    assert result.returncode == 0, result.stderr
+    with Reader(bag) as reader:  # rosbags reads it back as a ROS 1 bag
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        assert reader.connections[0].msgdef  # definitions stored in the bag
+    assert counts["/RosAria/sonar"] == EPISODES  # one cloud per ring cycle
+    assert counts["/RosAria/pose"] == counts["/tf"] > EPISODES
+    assert json.loads(result.stdout)["messages"] == sum(counts.values())
+    from_bag = extract_samples(
+        [bag],
+        ExtractOptions(
+            range_topic="/RosAria/sonar",
+            odom_topic="/RosAria/pose",
+            contact_topic="/bumper",
+            ring="pioneer3dx-front",
+        ),
+    ).samples
+    from_mcap = extract_samples(
+        [log], ExtractOptions(range_topic="/sonar/*", contact_topic="/bumper/contact")
+    ).samples
+    # a RosAria cloud cannot say "too close": those readings sit at the ring's minimum range,
+    # and the one that float32 rounds below it is dropped as outside the limits
+    close = from_mcap.ranges == -np.inf
+    at_minimum = from_bag.ranges <= 0.1 + 1e-3
+    assert close.sum() >= at_minimum.sum() >= close.sum() - 1
+    bag_kept, mcap_kept = ~at_minimum, ~close
+    bag_labels, mcap_labels = from_bag.labels[bag_kept], from_mcap.labels[mcap_kept]
+    assert bag_labels.shape == mcap_labels.shape
+    # the cloud stamps every point at the ring cycle's end (≤ 0.28 s after its transducer fired),
+    # which may move a sample's start across a bump: a few samples only
+    differ = np.any(bag_labels != mcap_labels, axis=(1, 2))
+    assert differ.sum() <= 0.02 * differ.size
+    assert [t.frame for t in from_bag.transducers] == [t.frame for t in from_mcap.transducers]
+    bag_ranges, mcap_ranges = from_bag.ranges[bag_kept], from_mcap.ranges[mcap_kept]
+    both = np.isfinite(bag_ranges) & np.isfinite(mcap_ranges)
+    np.testing.assert_allclose(bag_ranges[both], mcap_ranges[both], atol=1e-4)
+    # ARIA's 5 m is no echo: only readings within a millimetre of it may turn into +inf
+    turned = np.isinf(bag_ranges) & ~np.isinf(mcap_ranges)
+    assert np.all(mcap_ranges[turned] >= 5.0 - 1e-3)
+
+
+def test_a_bag_format_needs_a_ring_and_a_known_name(tmp_path: Path) -> None:
+    out = tmp_path / "x.bag"
+    alone = run_sonarcal("simulate", "-o", out, "--episodes", 3, "--format", "ros1-pointcloud")
+    assert "give --ring" in assert_clean_error(alone)
+    odd = run_sonarcal("simulate", "-o", out, "--episodes", 3, "--format", "rosbag3")
+    assert "--format must be one of mcap, ros1-pointcloud" in assert_clean_error(odd)
+    assert not out.exists()

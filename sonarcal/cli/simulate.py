@@ -1,7 +1,9 @@
-"""``sonarcal simulate``: a physical sonar robot doing sense-and-drive into a ROS 2 MCAP log."""
+"""``sonarcal simulate``: a physical sonar robot doing sense-and-drive into a ROS 2 MCAP log (or,
+for a ring, a RosAria-style ROS 1 bag)."""
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 from typing import Annotated
 
@@ -9,9 +11,13 @@ import typer
 
 from ..core.outputs import check_output
 from ..core.ring import load_ring
+from ..errors import InputError
+from ..logs.rosaria import write_rosaria_simulation
 from ..logs.simlog import write_simulation_log
 from ..sim.config import default_config, load_config, with_overrides
 from ._app import app, friendly, print_json, print_table, progress_bar
+
+FORMATS = ("mcap", "ros1-pointcloud")
 
 
 @app.command("simulate")
@@ -55,6 +61,15 @@ def simulate_command(
             "(docs/simulator.md#sonar-rings).",
         ),
     ] = None,
+    log_format: Annotated[
+        str,
+        typer.Option(
+            "--format",
+            help="mcap (ROS 2, default) or ros1-pointcloud: with --ring, a RosAria-style ROS 1 "
+            "bag (/RosAria/sonar PointCloud, /RosAria/pose, /tf, /bumper; "
+            "docs/simulator.md#ros-1-bags).",
+        ),
+    ] = "mcap",
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
@@ -69,10 +84,19 @@ def simulate_command(
         "mapping.duration": mapping,
     }
     cfg = with_overrides(cfg, **{k: v for k, v in overrides.items() if v is not None})
+    if log_format not in FORMATS:
+        raise InputError(f"--format must be one of {', '.join(FORMATS)}, got {log_format!r}")
+    if log_format == "ros1-pointcloud" and ring is None:
+        raise InputError("--format ros1-pointcloud writes a sonar ring's bag: give --ring")
     geometry = load_ring(ring) if ring else None
+    write = (
+        partial(write_rosaria_simulation, ring=geometry)
+        if geometry is not None and log_format == "ros1-pointcloud"
+        else partial(write_simulation_log, ring=geometry)
+    )
     with progress_bar("simulating", enabled=not as_json) as progress:
-        stats, messages = write_simulation_log(
-            output, cfg, episodes=episodes, seed=seed, force=force, progress=progress, ring=geometry
+        stats, messages = write(
+            output, cfg, episodes=episodes, seed=seed, force=force, progress=progress
         )
     result = {"output": str(output), **stats.to_dict(), "messages": messages}
     if as_json:

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from ..core.records import Contacts
 from ..core.ring import BUMPER_FIELDS
 from ..errors import LogError
-from .topics import POINT_TYPE
+from .topics import BUMPER_STATE_TYPES, POINT_TYPE
 
 FrameResolver = Callable[[str], NDArray[np.float64] | None]  # frame → its pose in the body frame
 
@@ -45,7 +45,6 @@ CREATE3_BEARINGS = {  # iRobot Create 3 bump zones when /tf_static lacks their f
     "bump_front_right": np.deg2rad(-30.0),
 }
 
-SEGMENT_TYPES = ("rosaria_phi/msg/BumperState", "rosaria/msg/BumperState")
 
 SUPPORTED = (
     POINT_TYPE,
@@ -53,7 +52,7 @@ SUPPORTED = (
     "irobot_create_msgs/msg/HazardDetectionVector",
     "kobuki_ros_interfaces/msg/BumperEvent",
     "gazebo_msgs/msg/ContactsState",
-    *SEGMENT_TYPES,
+    *BUMPER_STATE_TYPES,
 )
 
 
@@ -166,7 +165,7 @@ class ContactInterpreter:
                 )
                 return point, float("nan")
             return nowhere, float("nan")
-        if kind in SEGMENT_TYPES:
+        if kind in BUMPER_STATE_TYPES:
             return self._segment_event(msg)
         raise LogError(f"unsupported contact type {kind}")  # check_contact_type guards this
 

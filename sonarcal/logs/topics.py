@@ -17,6 +17,13 @@ TRUE_MAP_TOPIC = "/ground_truth/map"
 RING_RANGE_GLOB = "/sonar/*"  # a simulated ring: transducer i publishes on /sonar/<i>
 
 
+# a RosAria-style ROS 1 bag (what simulate --format ros1-pointcloud writes)
+ROSARIA_SONAR_TOPIC = "/RosAria/sonar"
+ROSARIA_POSE_TOPIC = "/RosAria/pose"
+ROSARIA_BUMPER_TOPIC = "/RosAria/bumper_state"
+POINT_CONTACT_TOPIC = "/bumper"
+
+
 def ring_range_topic(transducer: int) -> str:
     """The Range topic of a simulated ring's transducer ``transducer``: ``/sonar/<i>``."""
     return f"/sonar/{transducer}"
@@ -39,3 +46,4 @@ GRID_TYPE = "nav_msgs/msg/OccupancyGrid"
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
 POINT_TYPE = "geometry_msgs/msg/PointStamped"
+BUMPER_STATE_TYPES = ("rosaria_phi/msg/BumperState", "rosaria/msg/BumperState")  # RosAria
