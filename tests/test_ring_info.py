@@ -4,12 +4,14 @@ readings, for Range topics, PointCloud and PointCloud2 rings and p2os SonarArray
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sonarcal.core.ring import pioneer3dx
+from sonarcal.models.modelfile import load_model
 from sonarcal.report.info import describe
 from tests.conftest import assert_clean_error, run_sonarcal
 from tests.ring_logs import FRONT, READ_TIMES_S, range_of, write_ring_logs
@@ -77,3 +79,25 @@ def test_the_table_and_another_ring(logs: dict[str, Path], tmp_path: Path) -> No
     assert "│          30 │" in row
     error = assert_clean_error(run_sonarcal("info", logs["bag"], "--ring", tmp_path / "no.toml"))
     assert "cannot read it" in error
+
+
+def test_a_model_names_the_transducers_it_serves_from_samples_and_statistics(
+    tmp_path: Path,
+) -> None:
+    """A ring's samples and its statistics both give a model file naming the ring's transducers;
+    info prints them."""
+    log = tmp_path / "ring.mcap"
+    made = run_sonarcal("simulate", "-o", log, "--episodes", 20, "--ring", "pioneer3dx-front")
+    assert made.returncode == 0, made.stderr
+    frames = [f"sonar_{i}" for i in range(8)]
+    for flags, name in (((), "samples"), (("--stats",), "stats")):
+        data, model = tmp_path / f"{name}.npz", tmp_path / f"{name}-model.npz"
+        extracted = run_sonarcal("extract", log, "-o", data, "--range-topic", "/sonar/*", *flags)
+        assert extracted.returncode == 0, extracted.stderr
+        trained = run_sonarcal("train", data, "-o", model)
+        assert trained.returncode == 0, trained.stderr
+        served = load_model(model).meta["transducers"]
+        assert [t["frame"] for t in served] == frames
+        assert served[2]["mount"] == pytest.approx([0.148, 0.078, math.radians(30)])
+        shown = run_sonarcal("info", model)
+        assert "8 transducers, pooled: sonar_0" in shown.stdout

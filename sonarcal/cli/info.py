@@ -285,6 +285,7 @@ def _print_model(info: Mapping[str, Any]) -> None:
             if data["training_samples"] is not None
             else "–",
         ),
+        ("serves", _served(info["transducers"])),
         ("seed", data["seed"]),
         ("samples sha256", (data["samples_sha256"] or "–")[:16]),
         ("written by", f"sonarcal {info['sonarcal_version']}"),
@@ -301,6 +302,14 @@ def _print_model(info: Mapping[str, Any]) -> None:
             ("model", "Brier", "log-loss", "ECE"),
             [(n, s["brier"], s["log_loss"], s["ece"]) for n, s in _network_first(scores)],
         )
+
+
+def _served(transducers: list[Mapping[str, Any]]) -> str:
+    """Which transducers a model was trained on (pooled), or that its samples did not say."""
+    if not transducers:
+        return "one sensor (the samples name no transducers)"
+    frames = ", ".join(t["frame"] for t in transducers)
+    return f"{len(transducers)} transducers, pooled: {frames}"
 
 
 def _network_first(scores: Mapping[str, Any]) -> list[tuple[str, Any]]:

@@ -37,7 +37,7 @@ from .._version import __version__
 from ..errors import InputError
 from .grid import Grid
 from .npzfile import read_npz, write_npz
-from .samples import HIT, Samples, SensorLimits, file_sha256, load_samples
+from .samples import HIT, Samples, SensorLimits, Transducer, file_sha256, load_samples
 
 FORMAT_VERSION = 1
 RANGE_STEP_M = 0.001
@@ -109,6 +109,7 @@ class TrainingStats:
     grid: Grid
     sensor: SensorLimits
     max_shift_m: float = 0.0
+    transducers: tuple[Transducer, ...] = ()  # the transducers that made the samples, if known
 
     @property
     def n_samples(self) -> int:
@@ -145,6 +146,7 @@ class TrainingStats:
             samples.grid,
             samples.sensor,
             float(np.max(shift, initial=0.0)),
+            samples.transducers,
         )
 
     def table(self, blocks: NDArray[np.bool_]) -> LabelTable:
@@ -245,7 +247,17 @@ def merge_stats(parts: list[TrainingStats]) -> TrainingStats:
         first.grid,
         sensor,
         max(p.max_shift_m for p in parts),
+        merged_transducers([p.transducers for p in parts]),
     )
+
+
+def merged_transducers(tables: list[tuple[Transducer, ...]]) -> tuple[Transducer, ...]:
+    """Every transducer of ``tables``, once per frame, in order of first appearance."""
+    seen: dict[str, Transducer] = {}
+    for table in tables:
+        for transducer in table:
+            seen.setdefault(transducer.frame, transducer)
+    return tuple(seen.values())
 
 
 def save_stats(path: Path, stats: TrainingStats, *, meta: dict[str, Any], force: bool) -> None:
@@ -259,6 +271,7 @@ def save_stats(path: Path, stats: TrainingStats, *, meta: dict[str, Any], force:
         "sensor": stats.sensor.to_json(),
         "range_step_m": RANGE_STEP_M,
         "max_shift_m": stats.max_shift_m,
+        "transducers": [t.to_json() for t in stats.transducers],
     }
     arrays: dict[str, np.ndarray] = {
         "ranges": stats.ranges,
@@ -291,6 +304,7 @@ def load_stats(path: Path) -> TrainingStats:
         Grid.from_json(meta.get("grid")),
         SensorLimits.from_json(meta.get("sensor")),
         float(meta.get("max_shift_m", 0.0)),
+        tuple(Transducer.from_json(t) for t in meta.get("transducers", [])),
     )
     _check(path, stats)
     return stats

@@ -115,6 +115,7 @@ def train_model(
     fit = _Fit(network, stats, LabelTable.from_samples(train), samples.grid, samples.sensor)
     meta: dict[str, Any] = {"seed": seed, "samples_sha256": samples_sha256}
     meta["n_samples"] = len(samples)
+    meta["transducers"] = [t.to_json() for t in samples.transducers]
     meta |= {"n_labels": samples.n_labels, "test_fraction": test_fraction, "n_test": len(test)}
     scores = {
         k: evaluate_model(fit.model(), v)["models"] if v.n_labels else None
@@ -167,6 +168,7 @@ def train_model_stats(
     fit = _Fit(network, train, tables["training"], stats.grid, stats.sensor)
     n_labels = sum(t.n_labels for t in tables.values())
     meta: dict[str, Any] = {"seed": seed, "inputs": inputs, "n_samples": stats.n_samples}
+    meta["transducers"] = [t.to_json() for t in stats.transducers]
     meta |= {"n_labels": n_labels, "test_fraction": test_fraction}
     meta |= {"n_test": tables["test"].n_samples, "from_statistics": True}
     model = fit.model()

@@ -445,6 +445,7 @@ def describe_model(path: Path) -> dict[str, Any]:
             "samples_sha256": meta.get("samples_sha256"),
             "seed": meta.get("seed"),
         },
+        "transducers": meta.get("transducers", []),
         "scores": meta.get("scores", {}),
         "baselines": meta.get("baselines", {}),
         "adaptation": meta.get("adaptation"),
