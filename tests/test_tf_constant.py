@@ -105,11 +105,22 @@ def test_a_mount_used_before_its_tf_changed_is_reported() -> None:
     tree, sensors = StaticTree(), SensorFrames()
     tree.add_tf("base_link", "sonar", np.array([0.1, 0.0, 0.0]))
     sensors.index(np.array(["sonar"]))
-    assert sensors.need_tf(tree)  # mounted through /tf: watched for a change
+    assert sensors.need_tf(tree, "base_link")  # mounted through /tf: watched for a change
     np.testing.assert_array_equal(sensors.resolve(tree, "base_link"), [[0.1, 0.0, 0.0]])
     assert sensors.moved(tree, "base_link") == set()
     tree.add_tf("base_link", "sonar", np.array([0.1, 0.0, 0.3]))
     assert sensors.moved(tree, "base_link") == {"sonar"}
+
+
+def test_a_frame_placed_by_tf_static_needs_no_tf_even_before_it_is_mounted() -> None:
+    """extract decodes /tf only while it may still place a sensor (not for tf_static's)."""
+    tree, sensors = StaticTree(), SensorFrames()
+    assert sensors.need_tf(tree, "base_link")  # no frame seen yet
+    tree.add("base_link", "sonar", np.array([0.1, 0.0, 0.0]))
+    sensors.index(np.array(["sonar"]))
+    assert not sensors.need_tf(tree, "base_link")
+    sensors.index(np.array(["sonar_right"]))  # placed by nothing yet: /tf may place it
+    assert sensors.need_tf(tree, "base_link")
 
 
 def test_tf_edges_are_static_until_they_change() -> None:

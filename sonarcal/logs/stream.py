@@ -92,10 +92,16 @@ class SensorFrames:
             if tree.pose(frame, body) is None
         }
 
-    def need_tf(self, tree: StaticTree) -> bool:
-        """Whether ``/tf`` may still place or move a sensor: no frame yet, one unmounted, or one
-        mounted through a ``/tf`` edge."""
-        return not self.frames or bool(self.unmounted()) or any(map(tree.via_tf, self.frames))
+    def need_tf(self, tree: StaticTree, body: str) -> bool:
+        """Whether ``/tf`` may still place or move a sensor: no frame yet, one unmounted that no
+        static transform places, or one mounted through a ``/tf`` edge. (A frame that
+        ``/tf_static`` places needs no ``/tf``: decoding a window's ``/tf`` — one transform per
+        odometry message in most logs — cost a quarter of extract's time.)"""
+        unplaced = any(
+            mount is None and tree.pose(frame, body) is None
+            for frame, mount in zip(self.frames, self.mounts, strict=True)
+        )
+        return not self.frames or unplaced or any(map(tree.via_tf, self.frames))
 
     def moved(self, tree: StaticTree, body: str) -> set[str]:
         """Mounted frames whose transform no longer gives the mount used (a changed ``/tf``)."""
@@ -226,7 +232,7 @@ class LogStream:
             if TF_STATIC_TOPIC in raw:
                 self._add_tf(raw[TF_STATIC_TOPIC], on_tf=False)
             readings = self._readings(raw)
-            if TF_TOPIC in raw and self.sensors.need_tf(self.tree):
+            if TF_TOPIC in raw and self.sensors.need_tf(self.tree, self.body):
                 self._add_tf(raw[TF_TOPIC], on_tf=True)
             yield Window(readings, self._odometry(raw), raw)
 
