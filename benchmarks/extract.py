@@ -22,9 +22,17 @@ from mcap.reader import make_reader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from benchmarks._timing import median_seconds
+from sonarcal.core.ring import pioneer3dx_front
 from sonarcal.labels.extract import ExtractOptions, extract_samples
 from sonarcal.logs.simlog import write_simulation_log
-from sonarcal.logs.topics import CONTACT_TOPIC, ODOM_TOPIC, RANGE_TOPIC, TF_STATIC_TOPIC
+from sonarcal.logs.topics import (
+    CONTACT_TOPIC,
+    ODOM_TOPIC,
+    RANGE_TOPIC,
+    RING_RANGE_GLOB,
+    TF_STATIC_TOPIC,
+    ring_range_topic,
+)
 from sonarcal.sim.config import default_config
 
 READ_TOPICS = (RANGE_TOPIC, ODOM_TOPIC, CONTACT_TOPIC, TF_STATIC_TOPIC)
@@ -36,8 +44,8 @@ def _iterate(path: Path) -> int:
         return sum(1 for _ in make_reader(stream).iter_messages(log_time_order=False))
 
 
-def _iterate_and_decode(path: Path) -> int:
-    """The user's path: mcap over extract's topics, rosbags decoding every message with the
+def _iterate_and_decode(path: Path, topics: tuple[str, ...] = READ_TOPICS) -> int:
+    """The user's path: mcap over extract's ``topics``, rosbags decoding every message with the
     definitions the file stores (``ros2msg`` schemas)."""
     store = get_typestore(Stores.EMPTY)
     count = 0
@@ -45,9 +53,7 @@ def _iterate_and_decode(path: Path) -> int:
         reader = make_reader(stream)
         for schema in reader.get_summary().schemas.values():  # type: ignore[union-attr]
             store.register(get_types_from_msg(schema.data.decode(), schema.name))
-        for schema, _, message in reader.iter_messages(
-            topics=list(READ_TOPICS), log_time_order=False
-        ):
+        for schema, _, message in reader.iter_messages(topics=list(topics), log_time_order=False):
             assert schema is not None  # every channel of a ros2 log has a schema
             store.deserialize_cdr(message.data, schema.name)
             count += 1
@@ -98,6 +104,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         seconds, result = median_seconds(lambda: extract_samples([path], ExtractOptions()), repeats)
         size = path.stat().st_size
         rss = memory(Path(folder), 250 if quick else 1000)
+        ring = ring_log(Path(folder) / "ring.mcap", episodes // 4, repeats)
     assert counted == messages
     return {
         "messages_per_s": read / seconds,
@@ -120,6 +127,29 @@ def run(quick: bool = False) -> dict[str, Any]:
             "repeats": repeats,
         },
         "memory": rss,
+        "ring": {
+            **ring,
+            "samples_ratio_to_single": ring["samples_per_s"] * seconds / len(result.samples),
+        },
+    }
+
+
+def ring_log(path: Path, episodes: int, repeats: int) -> dict[str, Any]:
+    """extract of a simulated ``pioneer3dx-front`` ring (8 Range topics, 8 samples per episode)
+    against the same baseline over its topics."""
+    ring = pioneer3dx_front()
+    write_simulation_log(path, default_config(), episodes=episodes, seed=0, ring=ring)
+    topics = (*(ring_range_topic(int(i)) for i in ring.ids), *READ_TOPICS[1:])
+    options = ExtractOptions(range_topic=RING_RANGE_GLOB)
+    base_seconds, read = median_seconds(lambda: _iterate_and_decode(path, topics), repeats)
+    seconds, result = median_seconds(lambda: extract_samples([path], options), repeats)
+    return {
+        "name": "the same drive's episodes ranged by pioneer3dx-front (8 topics)",
+        "episodes": episodes,
+        "samples_per_s": len(result.samples) / seconds,
+        "messages_per_s": read / seconds,
+        "baseline_messages_per_s": read / base_seconds,
+        "ratio": base_seconds / seconds,
     }
 
 
