@@ -190,3 +190,55 @@ def test_a_bag_format_needs_a_ring_and_a_known_name(tmp_path: Path) -> None:
     odd = run_sonarcal("simulate", "-o", out, "--episodes", 3, "--format", "rosbag3")
     assert "--format must be one of mcap, ros1-pointcloud" in assert_clean_error(odd)
     assert not out.exists()
+
+
+def test_a_ring_file_with_bumpers_gives_the_bag_a_bumper_state_that_extract_reads(
+    tmp_path: Path,
+) -> None:
+    """The simulated bag's BumperState presses the segment nearest each bump; extract with it as
+    the contact topic finds the bumps /bumper gives (placed on the perimeter by segment)."""
+    rows = ", ".join(f"[{x:.3f}, {y:.3f}, {h:.1f}]" for x, y, h in _front_rows())
+    ring = tmp_path / "front.toml"
+    ring.write_text(
+        "field_of_view_deg = 30.0\nmin_range = 0.1\nmax_range = 5.0\n"
+        f"transducers = [{rows}]\n[bumpers]\nfront_bumpers = [60, 30, 0, -30, -60]\n"
+    )
+    bag = tmp_path / "bumpers.bag"
+    made = run_sonarcal(
+        "simulate",
+        "-o",
+        bag,
+        "--episodes",
+        EPISODES,
+        "--seed",
+        3,
+        "--ring",
+        ring,
+        "--format",
+        "ros1-pointcloud",
+    )
+    assert made.returncode == 0, made.stderr
+
+    def extracted(contact: str) -> Any:
+        options = ExtractOptions(
+            range_topic="/RosAria/sonar",
+            odom_topic="/RosAria/pose",
+            contact_topic=contact,
+            ring=str(ring),
+        )
+        return extract_samples([bag], options)
+
+    by_point, by_segment = extracted("/bumper"), extracted("/RosAria/bumper_state")
+    assert len(by_segment.samples) == len(by_point.samples)
+    # the same bumps; a segment's bearing puts the hit on the perimeter where the simulator's
+    # contact point may lie beside it, so a few hit cells fall elsewhere (in or off the grid)
+    hit = (by_segment.samples.labels == 1).any(axis=(1, 2))
+    agree = hit == (by_point.samples.labels == 1).any(axis=(1, 2))
+    assert hit.sum() > 0.3 * hit.size
+    assert agree.mean() > 0.97
+
+
+def _front_rows() -> list[tuple[float, float, float]]:
+    """The front ring's transducers as ring-file rows: x m, y m, heading degrees."""
+    front = pioneer3dx_front()
+    return [(x, y, float(np.degrees(h))) for x, y, h in front.poses.tolist()]

@@ -174,15 +174,38 @@ def _messages(path: Path, topics: list[str]) -> Iterator[tuple[int, str, Any]]:
 
 def _segment_nearest(ring: Ring, bearing: float) -> dict[str, np.ndarray]:
     """Every bumper field of ``ring`` released but the segment nearest ``bearing`` (rad)."""
-    pressed = {
-        name: np.zeros(len(ring.bumpers.get(name, ())), dtype=bool) for name in BUMPER_FIELDS
-    }
+    pressed = _released(ring)
     field, index = min(
         ((name, i) for name, bearings in ring.bumpers.items() for i in range(len(bearings))),
         key=lambda s: abs(np.angle(np.exp(1j * (ring.bumpers[s[0]][s[1]] - bearing)))),
     )
     pressed[field][index] = True
     return pressed
+
+
+def _connections(
+    writer: Writer, store: Any, *, bumpers: bool
+) -> tuple[dict[str, str], dict[str, Any]]:
+    """The bag's topics with their types, and their connections (``BumperState``'s definition
+    from :data:`BUMPER_DEF`, the others from the Noetic typestore)."""
+    types = {
+        ROSARIA_SONAR_TOPIC: POINTCLOUD_TYPE,
+        ROSARIA_POSE_TOPIC: ODOM_TYPE,
+        TF_TOPIC: TF_TYPE,
+        POINT_CONTACT_TOPIC: POINT_TYPE,
+        TRUE_POSE_TOPIC: POSE_TYPE,
+        TRUE_MAP_TOPIC: GRID_TYPE,
+        **({ROSARIA_BUMPER_TOPIC: BUMPER_TYPE} if bumpers else {}),
+    }
+    connections = {
+        topic: writer.add_connection(
+            topic, msgtype, msgdef=BUMPER_DEF + HEADER_DEF, md5sum="0" * 32
+        )
+        if msgtype == BUMPER_TYPE
+        else writer.add_connection(topic, msgtype, typestore=store)
+        for topic, msgtype in types.items()
+    }
+    return types, connections
 
 
 def write_rosaria_bag(log: Path, bag: Path, ring: Ring) -> int:
@@ -195,30 +218,13 @@ def write_rosaria_bag(log: Path, bag: Path, ring: Ring) -> int:
     topics = [*ring_topics, ODOM_TOPIC, CONTACT_TOPIC, TRUE_POSE_TOPIC, TRUE_MAP_TOPIC]
     slot = {ring_range_topic(i): i for i in ids}
     echo = np.full(max(MIN_POINTS, max(ids) + 1), np.nan)
-    released = {
-        name: np.zeros(len(ring.bumpers.get(name, ())), dtype=bool) for name in BUMPER_FIELDS
-    }
+    released = _released(ring)
     press: tuple[int, dict[str, np.ndarray]] | None = None
     written = 0
     writer = Writer(bag)
     writer.set_compression(Writer.CompressionFormat.LZ4)
     with writer:
-        custom = {ROSARIA_BUMPER_TOPIC: BUMPER_DEF + HEADER_DEF}
-        types = {
-            ROSARIA_SONAR_TOPIC: POINTCLOUD_TYPE,
-            ROSARIA_POSE_TOPIC: ODOM_TYPE,
-            TF_TOPIC: TF_TYPE,
-            POINT_CONTACT_TOPIC: POINT_TYPE,
-            TRUE_POSE_TOPIC: POSE_TYPE,
-            TRUE_MAP_TOPIC: GRID_TYPE,
-            **({ROSARIA_BUMPER_TOPIC: BUMPER_TYPE} if ring.bumpers else {}),
-        }
-        connections = {
-            topic: writer.add_connection(topic, msgtype, msgdef=custom[topic], md5sum="0" * 32)
-            if topic in custom
-            else writer.add_connection(topic, msgtype, typestore=store)
-            for topic, msgtype in types.items()
-        }
+        types, connections = _connections(writer, store, bumpers=bool(ring.bumpers))
 
         def write(topic: str, time_ns: int, msg: Any) -> None:
             nonlocal written
