@@ -129,20 +129,7 @@ def test_a_rosaria_bag_of_the_same_run_extracts_to_the_same_samples(
 ) -> None:
     """``--format ros1-pointcloud``: the same seed's ring, as RosAria would record it."""
     bag = tmp_path / "ring.bag"
-    result = run_sonarcal(
-        "simulate",
-        "-o",
-        bag,
-        "--episodes",
-        EPISODES,
-        "--seed",
-        3,
-        "--ring",
-        "pioneer3dx-front",
-        "--format",
-        "ros1-pointcloud",
-        "--json",
-    )
+    result = _simulate_bag(bag, "pioneer3dx-front", "--json")
     assert result.returncode == 0, result.stderr
     with Reader(bag) as reader:  # rosbags reads it back as a ROS 1 bag
         counts = {c.topic: c.msgcount for c in reader.connections}
@@ -204,19 +191,7 @@ def test_a_ring_file_with_bumpers_gives_the_bag_a_bumper_state_that_extract_read
         f"transducers = [{rows}]\n[bumpers]\nfront_bumpers = [60, 30, 0, -30, -60]\n"
     )
     bag = tmp_path / "bumpers.bag"
-    made = run_sonarcal(
-        "simulate",
-        "-o",
-        bag,
-        "--episodes",
-        EPISODES,
-        "--seed",
-        3,
-        "--ring",
-        ring,
-        "--format",
-        "ros1-pointcloud",
-    )
+    made = _simulate_bag(bag, str(ring))
     assert made.returncode == 0, made.stderr
 
     def extracted(contact: str) -> Any:
@@ -242,3 +217,21 @@ def _front_rows() -> list[tuple[float, float, float]]:
     """The front ring's transducers as ring-file rows: x m, y m, heading degrees."""
     front = pioneer3dx_front()
     return [(x, y, float(np.degrees(h))) for x, y, h in front.poses.tolist()]
+
+
+def _simulate_bag(bag: Path, ring: str, *flags: str) -> Any:
+    """``simulate --format ros1-pointcloud`` of the module's run (seed 3) with ``ring``."""
+    return run_sonarcal(
+        "simulate",
+        "-o",
+        bag,
+        "--episodes",
+        EPISODES,
+        "--seed",
+        3,
+        "--ring",
+        ring,
+        "--format",
+        "ros1-pointcloud",
+        *flags,
+    )
