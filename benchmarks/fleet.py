@@ -94,17 +94,17 @@ def run(quick: bool) -> dict[str, Any]:
         logs = [work / f"robot{i}.mcap" for i in range(LOGS)]
         for i, log in enumerate(logs):
             _sonarcal("simulate", "-o", log, "--episodes", episodes, "--seed", str(i))
-        out, own_stats, fleet_stats = work / "out.npz", work / "own.npz", work / "fleet.npz"
+        out, own_stats, drawn_stats = work / "out.npz", work / "own.npz", work / "fleet.npz"
         one_log = _measured("extract", logs[0], "-o", work / "one.npz", "--stats", "--jobs", "1")
         serial = _measured("extract", *logs, "-o", own_stats, "--stats", "--jobs", "1")
         _sonarcal("extract", *logs, "-o", out, "--jobs", "1")
         subprocess.run(  # in a process of its own: its gigabytes would slow what follows
-            [sys.executable, "-c", _FLEET_STATS, str(out), str(fleet_stats), str(samples)],
+            [sys.executable, "-c", _FLEET_STATS, str(out), str(drawn_stats), str(samples)],
             check=True,
             cwd=Path(__file__).resolve().parents[1],
         )
         own = _measured("train", own_stats, "-o", work / "own-model.npz")
-        fleet = _measured("train", fleet_stats, "-o", work / "fleet-model.npz")
+        fleet = _measured("train", drawn_stats, "-o", work / "fleet-model.npz")
         extract: tuple[str | Path, ...] = ("extract", *logs, "-o", out, "--force")
         times: dict[str, list[float]] = {"jobs1": [], "jobs2": [], "dask2": []}
         for _ in range(repeats):  # interleaved, so a slow spell of the machine hits both

@@ -87,6 +87,19 @@ def _unit(entry: dict[str, Any]) -> str | None:
     return next((k.removesuffix("_per_s") for k in entry if k.endswith("_per_s")), None)
 
 
+def _measured(stage: str, entry: dict[str, Any]) -> str:
+    """A stage's headline figure, also in its baseline's unit when that differs; train's: the
+    time to the loss every optimiser reaches."""
+    if stage == "train":
+        fast = entry["fast"]
+        return (
+            f"`fast` to a loss every optimiser reaches: {fast['seconds_to_target']:.3g} s "
+            f"({fast['seconds_total']:.3g} s in all, {entry['n_samples']:,} samples)"
+        )
+    headline, like_baseline = _rate(entry), _rate(entry, _unit(entry["baseline"]))
+    return headline if like_baseline == headline else f"{headline} ({like_baseline})"
+
+
 def stages_table(result: dict[str, Any]) -> str:
     """One row per stage: the measured rate, the same run's baseline, their ratio, peak RSS."""
     lines = [
@@ -96,17 +109,8 @@ def stages_table(result: dict[str, Any]) -> str:
     for stage, target in STAGE_TARGETS.items():
         entry = result[stage]
         baseline = entry["baseline"]
-        measured = _rate(entry)
-        if _rate(entry, _unit(baseline)) != measured:  # also in the baseline's unit
-            measured += f" ({_rate(entry, _unit(baseline))})"
-        if stage == "train":
-            fast = entry["fast"]
-            measured = (
-                f"`fast` to a loss every optimiser reaches: {fast['seconds_to_target']:.3g} s "
-                f"({fast['seconds_total']:.3g} s in all, {entry['n_samples']:,} samples)"
-            )
         lines.append(
-            f"| {stage} | {measured} | {baseline['name']}: {_rate(baseline)} | "
+            f"| {stage} | {_measured(stage, entry)} | {baseline['name']}: {_rate(baseline)} | "
             f"{entry['ratio']:.3g} | {target} | {entry['peak_rss_mb']:.0f} MB |"
         )
     return "\n".join(lines)
@@ -164,7 +168,7 @@ def fleet_table(result: dict[str, Any]) -> str:
         return "met" if ok else "not met"
 
     rows = [
-        ("`extract`, 8 logs, `--jobs 1`", spread("jobs1"), ""),
+        (f"`extract`, {fleet['logs']} logs, `--jobs 1`", spread("jobs1"), ""),
         (
             "`--jobs 2` (`speedup_jobs2`)",
             f"{spread('jobs2')}: **{fleet['speedup_jobs2']:.2f}×**",
@@ -176,15 +180,16 @@ def fleet_table(result: dict[str, Any]) -> str:
             f"≥ 1.6× — {met(fleet['speedup_dask2'] >= 1.6)}",
         ),
         (
-            "peak RSS of `extract --stats`, 8 logs / 1 log",
+            f"peak RSS of `extract --stats`, {fleet['logs']} logs / 1 log",
             f"{mem['stats_peak_rss_mb_all_logs']:.1f} / {mem['stats_peak_rss_mb_one_log']:.1f} "
             f"MiB: **{mem['ratio']:.2f}×**",
             f"≤ 1.2× — {met(mem['ratio'] <= 1.2)}",
         ),
         (
             f"`train` from {stats['samples'] / 1e6:.0f} M samples' statistics",
-            f"**{stats['seconds']:.2f} s**, **{stats['peak_rss_mb']:.0f} MiB** (the 8 logs' own: "
-            f"{stats['baseline']['seconds']:.2f} s, {stats['baseline']['peak_rss_mb']:.0f} MiB)",
+            f"**{stats['seconds']:.2f} s**, **{stats['peak_rss_mb']:.0f} MiB** "
+            f"(the {fleet['logs']} logs' own: {stats['baseline']['seconds']:.2f} s, "
+            f"{stats['baseline']['peak_rss_mb']:.0f} MiB)",
             f"≤ 2 s — {met(stats['seconds'] <= 2.0)}; ≤ 1 GB — {met(stats['peak_rss_mb'] <= 1024)}",
         ),
     ]

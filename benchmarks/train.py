@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 from sonarcal.core.samples import UNKNOWN, Samples
 from sonarcal.models.network import RBFNetwork, training_count
 from sonarcal.models.rangestats import InputAxis
-from sonarcal.models.rbf import BIAS, MIN_WIDTH, max_width
+from sonarcal.models.rbf import BIAS, MIN_WIDTH, design, max_width
 from sonarcal.models.synthetic import ConeArcModel, synthetic_samples
 
 TOLERANCE = 1e-3  # "within 0.1 %"
@@ -71,11 +71,6 @@ def _positions(axis: InputAxis, ranges: NDArray[np.floating]) -> FloatArray:
     return np.asarray((axis.positions(np.asarray(ranges)) - axis.low) / axis.spacing)
 
 
-def _hidden(z: FloatArray, centres: FloatArray, widths: FloatArray) -> FloatArray:
-    d = (z[:, None] - centres[None, :]) / widths[None, :]
-    return np.exp(-0.5 * d * d)
-
-
 def minibatch_delta(
     net: RBFNetwork, samples: Samples, gamma: float, epochs: int
 ) -> tuple[RBFNetwork, dict[str, list[float]]]:
@@ -101,7 +96,7 @@ def minibatch_delta(
     val = slice(n_train, len(samples))
 
     def validation_loss() -> float:
-        out = np.clip(BIAS + _hidden(z[val], centres, widths) @ weights, 0.0, 1.0)
+        out = np.clip(BIAS + design(z[val], centres, widths) @ weights, 0.0, 1.0)
         return float(np.sum(mask[val] * (out - target[val]) ** 2) / max(mask[val].sum(), 1))
 
     curve = {"seconds": [time.perf_counter() - start], "validation_loss": [validation_loss()]}
@@ -141,7 +136,7 @@ def least_squares_at(net: RBFNetwork, samples: Samples) -> RBFNetwork:
     cells = samples.grid.cells**2
     labels = samples.labels[:n_train].reshape(n_train, cells)
     centres, widths, _ = net._z_params()
-    hidden = _hidden(_positions(net.axis_, samples.ranges[:n_train]), centres, widths)
+    hidden = design(_positions(net.axis_, samples.ranges[:n_train]), centres, widths)
     weights = np.zeros((net.hidden, cells))
     for cell in range(cells):
         seen = labels[:, cell] != UNKNOWN
@@ -233,7 +228,7 @@ def _measure(quick: bool) -> dict[str, Any]:
         soonest = {g: _time_to(fits[f"{kind}@{g}"][1][0], target) for g in GAMMAS}
         reached = {g: t for g, t in soonest.items() if t is not None}
         fastest = min(reached, key=reached.__getitem__) if reached else None
-        result[f"{kind}_tuned"]["seconds_to_target"] = reached.get(fastest) if fastest else None
+        result[f"{kind}_tuned"]["seconds_to_target"] = None if fastest is None else reached[fastest]
         result[f"{kind}_tuned"]["gamma_soonest_to_target"] = fastest
     fast_s = result["fast"]["seconds_to_target"]
     ratios = {

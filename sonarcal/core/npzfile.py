@@ -61,7 +61,7 @@ def read_npz(
         raise InputError(f"{path} is not a readable .npz file (not a zip archive)")
     try:
         with np.load(path, allow_pickle=False) as archive:
-            names = ["meta"] if meta_only and "meta" in archive.files else archive.files
+            names = [n for n in archive.files if n == "meta" or not meta_only]
             arrays = {name: archive[name] for name in names}
     except ValueError as err:
         if "pickle" in str(err).lower():

@@ -247,11 +247,11 @@ def merge_stats(parts: list[TrainingStats]) -> TrainingStats:
         first.grid,
         sensor,
         max(p.max_shift_m for p in parts),
-        merged_transducers([p.transducers for p in parts]),
+        _merged_transducers([p.transducers for p in parts]),
     )
 
 
-def merged_transducers(tables: list[tuple[Transducer, ...]]) -> tuple[Transducer, ...]:
+def _merged_transducers(tables: list[tuple[Transducer, ...]]) -> tuple[Transducer, ...]:
     """Every transducer of ``tables``, once per frame, in order of first appearance."""
     seen: dict[str, Transducer] = {}
     for table in tables:

@@ -45,7 +45,6 @@ CREATE3_BEARINGS = {  # iRobot Create 3 bump zones when /tf_static lacks their f
     "bump_front_right": np.deg2rad(-30.0),
 }
 
-
 SUPPORTED = (
     POINT_TYPE,
     "std_msgs/msg/Bool",

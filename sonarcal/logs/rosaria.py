@@ -79,7 +79,6 @@ class _Ros1Messages:
     """ROS 1 messages built from the simulator's decoded ROS 2 ones."""
 
     def __init__(self, store: Any) -> None:
-        self.store = store
         self.t = store.types
 
     def header(self, time_ns: int, frame: str) -> Any:
@@ -219,7 +218,7 @@ def write_rosaria_bag(log: Path, bag: Path, ring: Ring) -> int:
     slot = {ring_range_topic(i): i for i in ids}
     echo = np.full(max(MIN_POINTS, max(ids) + 1), np.nan)
     released = _released(ring)
-    press: tuple[int, dict[str, np.ndarray]] | None = None
+    pressed, pressed_until = released, -1  # the last bump's segment, held for PRESS_S
     written = 0
     writer = Writer(bag)
     writer.set_compression(Writer.CompressionFormat.LZ4)
@@ -241,8 +240,7 @@ def write_rosaria_bag(log: Path, bag: Path, ring: Ring) -> int:
                 points[ids] = ring.echo_points(echo[ids])
                 write(ROSARIA_SONAR_TOPIC, time_ns, build.cloud(time_ns, points))
                 if ring.bumpers:
-                    held = press is not None and time_ns - press[0] <= PRESS_S * 1e9
-                    state = press[1] if held and press is not None else released
+                    state = pressed if time_ns <= pressed_until else released
                     write(ROSARIA_BUMPER_TOPIC, time_ns, build.bumpers(time_ns, state))
             elif topic == ODOM_TOPIC:
                 write(ROSARIA_POSE_TOPIC, time_ns, build.odometry(time_ns, msg))
@@ -251,8 +249,9 @@ def write_rosaria_bag(log: Path, bag: Path, ring: Ring) -> int:
                 write(POINT_CONTACT_TOPIC, time_ns, build.contact(time_ns, msg))
                 if ring.bumpers:
                     bearing = float(np.arctan2(msg.point.y, msg.point.x))
-                    press = (time_ns, _segment_nearest(ring, bearing))
-                    write(ROSARIA_BUMPER_TOPIC, time_ns, build.bumpers(time_ns, press[1]))
+                    pressed = _segment_nearest(ring, bearing)
+                    pressed_until = time_ns + round(PRESS_S * 1e9)
+                    write(ROSARIA_BUMPER_TOPIC, time_ns, build.bumpers(time_ns, pressed))
             elif topic == TRUE_POSE_TOPIC:
                 write(topic, time_ns, build.true_pose(time_ns, msg))
             else:
