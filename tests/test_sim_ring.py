@@ -211,6 +211,11 @@ def test_a_ring_file_with_bumpers_gives_the_bag_a_bumper_state_that_extract_read
     agree = hit == (by_point.samples.labels == 1).any(axis=(1, 2))
     assert hit.sum() > 0.3 * hit.size
     assert agree.mean() > 0.97
+    # and mostly in the same cell (84 % here; with the segments' order mirrored, 24 %)
+    same_cells = np.all(
+        (by_segment.samples.labels == 1) == (by_point.samples.labels == 1), axis=(1, 2)
+    )
+    assert same_cells[hit].mean() > 0.7
 
 
 def _front_rows() -> list[tuple[float, float, float]]:
