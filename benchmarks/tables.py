@@ -118,7 +118,7 @@ def stages_table(result: dict[str, Any]) -> str:
 
 _OPTIMISERS = {
     "fast": "`fast`",
-    "delta_default": "delta rule, γ = 0.002 (default)",
+    "delta_default": "delta rule, the default γ",
     "delta_tuned": "delta rule, γ tuned",
     "minibatch_tuned": "mini-batch delta rule (numpy), γ tuned",
 }
@@ -138,7 +138,7 @@ def train_table(result: dict[str, Any]) -> str:
         gamma = (
             f"{train['gamma_chosen'][kind]} / {fit['gamma_soonest_to_target']}"
             if name.endswith("_tuned")
-            else ("0.002" if name == "delta_default" else "—")
+            else (str(train["gamma_default"]) if name == "delta_default" else "—")
         )
         soon = fit["seconds_to_target"]
         lines.append(

@@ -7,7 +7,7 @@ validation samples:
 - ``fast`` (the product's default), several repeats;
 - the paper's delta rule (``--optimizer delta``, one sample at a time) for each γ of
   :data:`GAMMAS`, the γ with the lowest validation loss kept (``delta_tuned``; the product's
-  default γ = 0.002 is ``delta_default``);
+  default γ is ``delta_default``);
 - a vectorised mini-batch delta rule (:func:`minibatch_delta`, what a user writing it with numpy
   would write: the same update summed over :data:`BATCH` samples) with γ tuned the same way;
 - an independent check of the optimum: the output weights solved by exact ridge least squares
@@ -41,11 +41,13 @@ from numpy.typing import NDArray
 from sonarcal.core.samples import UNKNOWN, Samples
 from sonarcal.models.network import RBFNetwork, training_count
 from sonarcal.models.rangestats import InputAxis
-from sonarcal.models.rbf import BIAS, MIN_WIDTH, design, max_width
+from sonarcal.models.rbf import BIAS, DEFAULT_LEARNING_RATE, MIN_WIDTH, design, max_width
 from sonarcal.models.synthetic import ConeArcModel, synthetic_samples
 
 TOLERANCE = 1e-3  # "within 0.1 %"
-GAMMAS = (0.002, 0.004, 0.008, 0.016)  # the delta rules' γ grid (0.002: the product's default)
+# the delta rules' γ grid, around the product's default 0.002 on both sides: a choice at the
+# grid's edge would leave the rivals' tuning unfinished
+GAMMAS = (0.00025, 0.0005, 0.001, DEFAULT_LEARNING_RATE, 0.004, 0.008, 0.016)
 BATCH = 64
 _THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 FloatArray = NDArray[np.float64]
@@ -194,7 +196,7 @@ def _measure(quick: bool) -> dict[str, Any]:
     chosen = {kind: min(losses, key=losses.__getitem__) for kind, losses in tuning.items()}
     named = {
         "fast": fits["fast"],
-        "delta_default": fits[f"delta@{GAMMAS[0]}"],
+        "delta_default": fits[f"delta@{DEFAULT_LEARNING_RATE}"],
         "delta_tuned": fits[f"delta@{chosen['delta']}"],
         "minibatch_tuned": fits[f"minibatch@{chosen['minibatch']}"],
     }
@@ -212,6 +214,7 @@ def _measure(quick: bool) -> dict[str, Any]:
         "grid": "16x16 at 0.25 m",
         "threads": {v: os.environ.get(v) for v in _THREAD_VARIABLES},
         "gammas": list(GAMMAS),
+        "gamma_default": DEFAULT_LEARNING_RATE,
         "gamma_validation_loss": {k: {str(g): v for g, v in t.items()} for k, t in tuning.items()},
         "gamma_chosen": chosen,
         "target_validation_loss": target,
