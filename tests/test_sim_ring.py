@@ -14,11 +14,15 @@ from rosbags.rosbag1 import Reader
 
 from sonarcal.core import se2
 from sonarcal.core.ring import pioneer3dx_front
+from sonarcal.demo import data_file
 from sonarcal.labels.extract import ExtractOptions, extract_samples
 from sonarcal.labels.labelling import label_path
 from sonarcal.logs.simlog import START_TIME_NS
 from sonarcal.sim import default_config, run_simulation
+from sonarcal.sim.config import with_overrides
 from sonarcal.sim.firing import FIRING_PERIOD_S
+from sonarcal.sim.mapping import run_mapping_drive
+from sonarcal.sim.world import load_world
 from tests.conftest import assert_clean_error, run_sonarcal
 from tests.convert_support import read_messages
 
@@ -116,12 +120,50 @@ def test_convert_fuses_every_simulated_transducer(log: Path, tmp_path: Path) -> 
     assert summary["sensors"] == {f"sonar_{i}": EPISODES for i in range(FRONT)}
 
 
-def test_a_ring_takes_sense_and_drive_only(tmp_path: Path) -> None:
+def test_a_mapping_drive_fires_the_ring_in_turn_at_25_hz_on_the_one_sonars_path() -> None:
+    cfg = with_overrides(default_config(), **{"mapping.duration": 6.0})
+    world = load_world(data_file("demo_world.toml"))
+    mounts = pioneer3dx_front().poses
+    single = list(run_mapping_drive(cfg, seed=5, world=world))
+    ring = list(run_mapping_drive(cfg, seed=5, world=world, ring=mounts))
+    assert len(ring) == len(single) == 60  # one episode a control step, the same path
+    for a, b in zip(single, ring, strict=True):
+        np.testing.assert_array_equal(a.pose_true, b.pose_true)
+        assert b.ring_times is not None
+        assert b.ring_fired is not None
+        assert b.ring_times[0] >= b.motion_time[0]
+    times = np.concatenate([e.ring_times for e in ring])
+    fired = np.concatenate([e.ring_fired for e in ring])
+    assert times.shape == (150,)  # 6 s at 25 Hz
+    np.testing.assert_allclose(np.diff(times), FIRING_PERIOD_S, atol=1e-9)
+    np.testing.assert_array_equal(fired, np.arange(150) % FRONT)
+    # a firing at a step's start is made from the step's pose, at the transducer's mount
+    for e in ring:
+        if abs(e.ring_times[0] - e.motion_time[0]) < 1e-9:
+            mount = mounts[e.ring_fired[0]]
+            np.testing.assert_allclose(
+                e.sensor_pose_true, se2.compose(e.pose_true[0], mount), atol=1e-9
+            )
+
+
+def test_simulate_maps_with_a_ring_and_convert_fuses_every_transducer(
+    tmp_path: Path, log: Path
+) -> None:
+    drive, samples, model = tmp_path / "d.mcap", tmp_path / "s.npz", tmp_path / "m.npz"
+    for args in (
+        ("simulate", "-o", drive, "--mapping", "8", "--ring", "pioneer3dx-front"),
+        ("extract", log, "-o", samples, "--range-topic", "/sonar/*"),
+        ("train", samples, "-o", model, "--hidden", "8"),
+    ):
+        result = run_sonarcal(*args)
+        assert result.returncode == 0, result.stderr
     result = run_sonarcal(
-        "simulate", "-o", tmp_path / "x.mcap", "--mapping", "5", "--ring", "pioneer3dx"
-    )
-    assert "sense-and-drive runs only" in assert_clean_error(result)
-    assert not (tmp_path / "x.mcap").exists()
+        "convert", drive, "--model", model, "-o", tmp_path / "g.mcap", "--range-topic", "/sonar/*",
+        "--json",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary["sensors"] == {f"sonar_{i}": 25 for i in range(FRONT)}  # 8 s at 25 Hz
 
 
 def test_a_rosaria_bag_of_the_same_run_extracts_to_the_same_samples(

@@ -17,7 +17,6 @@ from .._version import __version__
 from ..core.outputs import atomic_output
 from ..core.progress import ProgressFn, no_progress
 from ..core.ring import Ring, transducer_frame
-from ..errors import InputError
 from ..sim.config import SimConfig, config_to_dict
 from ..sim.mapping import mapping_readings, run_mapping_drive
 from ..sim.simulator import Episode, SimulationStats, run_simulation
@@ -200,7 +199,7 @@ class _EpisodeEncoder:
         if self.ring is None:
             payloads = self.range.encode(1, {**header, "range": ranges})
             return [np.full(1, self.ch_range)], [time_ns], payloads
-        fire = np.arange(len(self.ring.ring), dtype=np.int64)
+        fire = np.arange(len(self.ring.ring)) if ep.ring_fired is None else ep.ring_fired
         ring_channels, payloads = self.ring.encode(header, ranges, fire)
         return [ring_channels], [time_ns], payloads
 
@@ -266,9 +265,10 @@ class _EpisodeEncoder:
 def _motion(ep: Episode) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """The episode's odometry samples (time, odometry pose, twist, true pose); with a ring, one
     more at its first transducer's firing (at rest at the reading pose), so that every reading
-    of the ring has odometry at or before it, the log's first episode's too."""
+    of the ring has odometry at or before it, the log's first episode's too (a mapping drive's
+    ring fires after its step's first sample: nothing to add)."""
     arrays = (ep.motion_time, ep.pose_odom, ep.twist_base, ep.pose_true)
-    if ep.ring_times is None:
+    if ep.ring_times is None or ep.ring_times[0] >= ep.motion_time[0]:
         return arrays
     first = (np.array([ep.ring_times[0]]), ep.pose_odom[:1], np.zeros((1, 3)), ep.pose_true[:1])
     t, odom, twist, true = (np.concatenate([a, b]) for a, b in zip(first, arrays, strict=True))
@@ -318,18 +318,15 @@ def write_simulation_log(
     ``config.mapping.duration > 0`` a mapping drive of that many seconds instead (``episodes``
     is then ignored: one episode per reading). With a ``ring`` every transducer reads at each
     episode's start (:mod:`sonarcal.sim.firing`) and publishes on ``/sonar/<i>`` in frame
-    ``sonar_<i>``, its mount on ``/tf_static``.
-
-    Raises:
-        InputError: a ring with a mapping drive (not simulated yet).
+    ``sonar_<i>``, its mount on ``/tf_static`` (in a mapping drive the ring fires in turn:
+    :mod:`sonarcal.sim.mapping`).
 
     Returns:
         ``(stats, messages)``: the simulation's counters and the number of messages written.
     """
     stats = SimulationStats()
     mapping = config.mapping.duration > 0
-    if mapping and ring is not None:
-        raise InputError("--ring takes sense-and-drive runs only; a mapping drive has one sonar")
+    mounts = None if ring is None else ring.poses
     if mapping:
         episodes = mapping_readings(config)
     with (
@@ -343,11 +340,9 @@ def write_simulation_log(
         encoder.write_mounts()
         next_flush = START_TIME_NS + FLUSH_EVERY_NS
         run = (
-            run_mapping_drive(config, seed=seed)
+            run_mapping_drive(config, seed=seed, ring=mounts)
             if mapping
-            else run_simulation(
-                config, episodes=episodes, seed=seed, ring=None if ring is None else ring.poses
-            )
+            else run_simulation(config, episodes=episodes, seed=seed, ring=mounts)
         )
         for episode in run:
             channels, times, payloads = encoder.episode(episode)

@@ -22,6 +22,14 @@ odometry samples up to the next reading (a contact adds one at its time). Odomet
 every reading and contact; its errors are the simulator's (``odometry``). Randomness: one
 :class:`numpy.random.SeedSequence` spawned into the five streams of sense-and-drive (worlds, start
 poses, paths, sonar noise, odometry noise), so the same seed gives the same drive.
+
+With a sonar ring (``simulate --ring R --mapping S``), the path is the one sonar's (the same seed
+drives the same path: the controller never looks at the sonar) and the ring fires as ARIA cycles
+it: one transducer every :data:`~sonarcal.sim.firing.FIRING_PERIOD_S` (25 Hz), in ring order,
+from the first step on, each at the true pose the robot has at that instant (the step's chord and
+turn interpolated linearly in time). An episode is then one control step: its odometry samples and
+the 2–3 readings fired before the next step (``ring_ranges``, ``ring_times``,
+``ring_fired``); odometry stays at the control rate.
 """
 
 from __future__ import annotations
@@ -35,6 +43,7 @@ from numpy.typing import NDArray
 from ..errors import InputError
 from . import geometry, motion, sonar
 from .config import SimConfig
+from .firing import FIRING_PERIOD_S
 from .simulator import Episode
 from .world import World, load_world, random_world, sample_free_pose
 
@@ -113,23 +122,32 @@ def run_mapping_drive(
     *,
     seed: int | np.random.SeedSequence | None = 0,
     world: World | None = None,
+    ring: FloatArray | None = None,
 ) -> Iterator[Episode]:
-    """Simulate a mapping drive of ``config.mapping.duration`` seconds, one Episode a reading.
+    """Simulate a mapping drive of ``config.mapping.duration`` seconds, one Episode a reading
+    (with a ``ring``: one a control step).
 
     Args:
         config: the simulator configuration (``mapping`` and the robot, sonar, odometry).
         seed: an int, a SeedSequence, or None for fresh entropy.
         world: the world; default ``config.world.file`` if set, else one random world.
+        ring: (t, 3) a ring's transducer mounts in firing order (a ``Ring``'s ``poses``): the
+            ring fires in turn at 25 Hz instead of the one sonar at ``mapping.sonar_rate_hz``.
 
     Raises:
         InputError: a zero duration, an unreadable world file, a world without room for the
-            robot.
+            robot, a ring with steps faster than its firing period.
     """
     n = mapping_readings(config)
     if n < 1:
         raise InputError(
             "a mapping drive needs mapping.duration ≥ 1 / sonar rate, "
             f"got {config.mapping.duration}"
+        )
+    if ring is not None and config.mapping.sonar_rate_hz * FIRING_PERIOD_S > 1.0:
+        raise InputError(
+            f"a ring fires one transducer every {FIRING_PERIOD_S * 1e3:.0f} ms: "
+            f"mapping.sonar_rate_hz must be ≤ {1.0 / FIRING_PERIOD_S:.0f} with --ring"
         )
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     world_rng, pose_rng, path_rng, sonar_rng, odom_rng = (
@@ -201,35 +219,77 @@ def run_mapping_drive(
     twist[1:, 0] = ds_odom[1:] / gap[1:]
     twist[1:, 2] = dyaw_odom[1:] / gap[1:]
     first = np.searchsorted(of, np.arange(n))
-    reading_pose = pose_true[first]
-    sensor_true = motion.compose(reading_pose, np.asarray(config.sonar.mount))
-    ranges = np.concatenate(
-        [
-            sonar.read_ranges(world, sensor_true[i : i + SONAR_CHUNK], config.sonar, rng=sonar_rng)
-            for i in range(0, n, SONAR_CHUNK)
-        ]
-    )
-    for arr in (time_s, pose_odom, twist, pose_true, sensor_true):
+    if ring is None:
+        fired_time = time_s[first]
+        sensor_true = motion.compose(pose_true[first], np.asarray(config.sonar.mount))
+    else:
+        fired_time, fired, sensor_true = _ring_firings(time_s, pose_true, ring, n * dt)
+    ranges = _read(world, sensor_true, config, sonar_rng)
+    for arr in (time_s, pose_odom, twist, pose_true, sensor_true, ranges):
         arr.setflags(write=False)
     bounds = np.append(first, time_s.shape[0])
+    step_start = np.append(time_s[first], math.inf)
+    in_step = np.searchsorted(fired_time, step_start, side="left")
     for k in range(n):
         sl = slice(int(bounds[k]), int(bounds[k + 1]))
         contact = contacts.get(k)
         base = None
         if contact is not None:
             base = motion.contact_in_base(contact[2], contact[1], radius)
+        if ring is None:
+            reading, ring_part = k, {}
+        else:
+            shot = slice(int(in_step[k]), int(in_step[k + 1]))
+            reading = shot.start
+            ring_part = {
+                "ring_ranges": ranges[shot],
+                "ring_times": fired_time[shot],
+                "ring_fired": fired[shot],
+            }
         yield Episode(
             index=k,
             world=world if k == 0 else None,
             reading_time=float(time_s[sl.start]),
-            reading_range=float(ranges[k]),
+            reading_range=float(ranges[reading]),
             motion_time=time_s[sl],
             pose_odom=pose_odom[sl],
             twist_base=twist[sl],
             pose_true=pose_true[sl],
             contact_time=None if contact is None else contact[0],
             contact_base=base,
-            sensor_pose_true=sensor_true[k],
+            sensor_pose_true=sensor_true[reading],
             segments=1,
             contact_map=None if contact is None else contact[2],
+            **ring_part,
         )
+
+
+def _read(
+    world: World, sensors: FloatArray, config: SimConfig, rng: np.random.Generator
+) -> FloatArray:
+    """(m,) ranges (m) of sonars at ``sensors`` (m, 3), in chunks."""
+    return np.concatenate(
+        [
+            sonar.read_ranges(world, sensors[i : i + SONAR_CHUNK], config.sonar, rng=rng)
+            for i in range(0, sensors.shape[0], SONAR_CHUNK)
+        ]
+    )
+
+
+def _ring_firings(
+    time_s: FloatArray, pose_true: FloatArray, mounts: FloatArray, duration: float
+) -> tuple[FloatArray, NDArray[np.int64], FloatArray]:
+    """The ring's firings over a drive whose true path is ``pose_true`` (s, 3) at ``time_s``
+    (s,): one every ``FIRING_PERIOD_S`` from ``time_s[0]`` for ``duration`` s, transducer
+    ``j mod t`` of ``mounts`` (t, 3). Returns their times (m,) s, transducer rows (m,) and
+    true sensor poses (m, 3) (the path interpolated linearly in time, the yaw unwrapped)."""
+    count = math.floor(duration / FIRING_PERIOD_S + 1e-9)
+    times = time_s[0] + FIRING_PERIOD_S * np.arange(count)
+    fired = np.arange(count, dtype=np.int64) % mounts.shape[0]
+    yaw = np.unwrap(pose_true[:, 2])
+    body = np.stack(
+        [np.interp(times, time_s, pose_true[:, i]) for i in (0, 1)]
+        + [motion.wrap_angle(np.interp(times, time_s, yaw))],
+        axis=1,
+    )
+    return times, fired, motion.compose(body, mounts[fired])

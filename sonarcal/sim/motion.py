@@ -35,12 +35,14 @@ def to_base(point_map: FloatArray, pose: FloatArray) -> FloatArray:
 
 
 def compose(pose: FloatArray, offset: FloatArray) -> FloatArray:
-    """(..., 3) poses followed by a (3,) offset in their own frame (e.g. the sonar mount)."""
+    """(..., 3) poses followed by (3,) or (..., 3) offsets in their own frame (e.g. the sonar
+    mount)."""
     pose = np.asarray(pose, dtype=np.float64)
+    offset = np.asarray(offset, dtype=np.float64)
     c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-    x = pose[..., 0] + c * offset[0] - s * offset[1]
-    y = pose[..., 1] + s * offset[0] + c * offset[1]
-    return np.stack([x, y, wrap_angle(pose[..., 2] + offset[2])], axis=-1)
+    x = pose[..., 0] + c * offset[..., 0] - s * offset[..., 1]
+    y = pose[..., 1] + s * offset[..., 0] + c * offset[..., 1]
+    return np.stack([x, y, wrap_angle(pose[..., 2] + offset[..., 2])], axis=-1)
 
 
 @dataclass(frozen=True, eq=False)

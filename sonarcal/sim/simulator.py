@@ -60,7 +60,8 @@ class Episode:
     odometry measured over ``(motion_time[k-1], motion_time[k]]`` (0 at the reading, at rest).
     With a ring (:mod:`sonarcal.sim.firing`), ``ring_ranges`` (t,) m and ``ring_times`` (t,) s are
     every transducer's reading in firing order, and ``reading_range`` and ``sensor_pose_true`` are
-    the first transducer's.
+    the first transducer's; ``ring_fired`` (t,) says which of the ring's transducers (rows of its
+    mounts) fired them, None for the whole ring in order (a mapping drive's step fires a few).
     """
 
     index: int
@@ -78,6 +79,7 @@ class Episode:
     contact_map: FloatArray | None = None
     ring_ranges: FloatArray | None = None
     ring_times: FloatArray | None = None
+    ring_fired: IntArray | None = None
 
 
 @dataclass
