@@ -10,8 +10,9 @@ read them back from the log (the reading's odometry pose is the odometry sample 
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,6 +31,7 @@ from sonarcal.sim.simulator import Episode
 from sonarcal.sim.world import World, rasterise
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 _PREDICT_CHUNK = 256
 
 
@@ -39,9 +41,11 @@ class Drive:
 
     Attributes:
         ranges: (n,) readings, metres (±inf no echo / too close).
-        sensor_odom: (n, 3) the sonar's pose in odom at each reading.
+        sensor_odom: (n, 3) the sensor's pose in odom at each reading.
         truth: the world's ground truth; map_from_odom: (3,) the odom frame in ``map``.
         cone_width: rad, the sonar's field of view.
+        transducer: (n,) which of a ring's transducers (row of its mounts) made each reading;
+            None: the one sonar.
     """
 
     ranges: FloatArray
@@ -49,20 +53,39 @@ class Drive:
     truth: TruthMap
     map_from_odom: FloatArray
     cone_width: float
+    transducer: IntArray | None = None
 
 
-def drive_from_episodes(episodes: Iterable[Episode], config: SimConfig, world: World) -> Drive:
-    """The :class:`Drive` of a simulated run in one world."""
+def drive_from_episodes(
+    episodes: Iterable[Episode], config: SimConfig, world: World, ring: FloatArray | None = None
+) -> Drive:
+    """The :class:`Drive` of a simulated run in one world (``ring``: the (t, 3) mounts a ring
+    drive fired, :func:`sonarcal.sim.mapping.run_mapping_drive`; its readings' odometry poses
+    interpolated at their times, as ``convert`` does)."""
     eps = list(episodes)
-    ranges = np.array([e.reading_range for e in eps])
-    odom = np.array([e.pose_odom[0] for e in eps])
-    true = np.array([e.pose_true[0] for e in eps])
-    mount = np.asarray(config.sonar.mount, dtype=np.float64)
+    odom = np.concatenate([e.pose_odom for e in eps])
+    true0 = eps[0].pose_true[0]
     data, origin = rasterise(world, config.world.map_resolution)
     truth = TruthMap(data, np.array([origin[0], origin[1], 0.0]), config.world.map_resolution)
-    map_from_odom = se2.compose(true[0], se2.invert(odom[0]))
-    sensor_odom = se2.compose(odom, mount)
-    return Drive(ranges, sensor_odom, truth, map_from_odom, config.sonar.field_of_view)
+    map_from_odom = se2.compose(true0, se2.invert(odom[0]))
+    if ring is None:
+        ranges = np.array([e.reading_range for e in eps])
+        reading_odom = np.array([e.pose_odom[0] for e in eps])
+        mounts, transducer = np.asarray(config.sonar.mount, dtype=np.float64), None
+    else:
+        ranges = np.concatenate([_fired(e.ring_ranges) for e in eps])
+        times = np.concatenate([_fired(e.ring_times) for e in eps])
+        transducer = np.concatenate([_fired(e.ring_fired) for e in eps]).astype(np.int64)
+        motion = np.concatenate([e.motion_time for e in eps])
+        reading_odom, mounts = se2.interpolate(motion, odom, times), ring[transducer]
+    sensor_odom = se2.compose(reading_odom, mounts)
+    return Drive(ranges, sensor_odom, truth, map_from_odom, config.sonar.field_of_view, transducer)
+
+
+def _fired(values: NDArray[Any] | None) -> NDArray[Any]:
+    if values is None:
+        raise ValueError("a ring drive's episode without its ring readings")
+    return values
 
 
 def predict(predictor: Predictor, ranges: FloatArray) -> FloatArray:
@@ -89,16 +112,41 @@ class Fusing:
     policy: FusionPolicy | None = None
 
 
-def evidence_of(predictor: Predictor, drive: Drive, grid: Grid, fusing: Fusing) -> FloatArray:
-    """(n, c, c) log-odds evidence of the drive's readings as ``fusing`` says (with the policy's
-    novelty weights on the sensor grid ``grid``, as ``convert`` weighs them)."""
-    p = predict(predictor, drive.ranges)
+def _evidence(predictor: Predictor, ranges: FloatArray, fusing: Fusing) -> FloatArray:
+    """(n, c, c) log-odds evidence of readings ``ranges`` (n,) as ``fusing`` says (no novelty)."""
+    p = predict(predictor, ranges)
     base = p.mean(axis=0) if fusing.base_rate and p.shape[0] else None  # BaseRate's mean
-    lo = Evidence(predictor, base, fusing.policy).of_probabilities(p, drive.ranges)
-    novelty = ReadingNovelty.of_policy(fusing.policy, grid, drive.cone_width)
+    return Evidence(predictor, base, fusing.policy).of_probabilities(p, ranges)
+
+
+def _novel(lo: FloatArray, drive: Drive, grid: Grid, policy: FusionPolicy | None) -> FloatArray:
+    """``lo`` weighted by the novelty ``policy`` asks for over the drive's sensor poses."""
+    novelty = ReadingNovelty.of_policy(policy, grid, drive.cone_width)
     if novelty is not None:
         lo *= novelty.weights(drive.sensor_odom)[:, None, None]
     return lo
+
+
+def evidence_of(predictor: Predictor, drive: Drive, grid: Grid, fusing: Fusing) -> FloatArray:
+    """(n, c, c) log-odds evidence of the drive's readings as ``fusing`` says (with the policy's
+    novelty weights on the sensor grid ``grid``, as ``convert`` weighs them)."""
+    return _novel(_evidence(predictor, drive.ranges, fusing), drive, grid, fusing.policy)
+
+
+def evidence_per_transducer(
+    models: Sequence[tuple[Predictor, Fusing]], drive: Drive, grid: Grid
+) -> FloatArray:
+    """(n, c, c) evidence of a ring drive's readings, each by the model of its transducer
+    (``models[i]`` serves row ``i``; its base rate over that transducer's readings), novelty as
+    the first model's policy says (every model of one training stores the same window)."""
+    if drive.transducer is None:
+        raise ValueError("per-transducer models need a ring drive")
+    lo = np.zeros((drive.ranges.shape[0], grid.cells, grid.cells))
+    for row, (predictor, fusing) in enumerate(models):
+        pick = drive.transducer == row
+        if pick.any():
+            lo[pick] = _evidence(predictor, drive.ranges[pick], fusing)
+    return _novel(lo, drive, grid, models[0][1].policy)
 
 
 def fuse(drive: Drive, evidence: FloatArray, grid: Grid) -> OdomMap:
@@ -125,3 +173,10 @@ def map_score(
 ) -> dict[str, float | int]:
     """Fuse the drive with ``predictor`` and score the map."""
     return score(drive, fuse(drive, evidence_of(predictor, drive, grid, fusing), grid))
+
+
+def map_score_per_transducer(
+    drive: Drive, models: Sequence[tuple[Predictor, Fusing]], grid: Grid
+) -> dict[str, float | int]:
+    """Fuse a ring drive with one model per transducer and score the map."""
+    return score(drive, fuse(drive, evidence_per_transducer(models, drive, grid), grid))

@@ -26,6 +26,17 @@ Models:
   mean ``AUC − Brier`` on calibration mapping drives in random worlds (seeds of their own), never
   on the test drives: what a careful engineer with ground truth gets by hand.
 
+**The ring** (issue 12): the same worlds, seeds and odometry with the Pioneer's front 8 sonars
+(``pioneer3dx-front``) fired in turn at 25 Hz on the one sonar's path
+(:func:`sonarcal.sim.mapping.run_mapping_drive`), 2.5 times its readings. Learned: ``ring-network``,
+one model of the pooled samples of a ring calibration (``network-beam``'s protocol, the same
+episodes, every transducer read at each); ``ring-per-sensor``, one model per transducer from its
+own samples (``train --per-sensor``); ``ring-network-tempered``, the same model fused
+at the temper the ring's calibration mapping drives choose (``convert --temper``; ``train``
+stores 1, the single sonar's choice); ``ring-tuned-cone`` from ``ring-network``'s labels. Baselines
+as above, ``map-tuned-cone`` tuned again on ring calibration drives. Each ring run also holds
+``single``, the single sonar's ``network-beam`` map of the same path.
+
 The calibration drives also check the stored policy: the fusion they would choose for
 ``network-beam`` (bin width, temper, no-echo rule) is reported beside the one ``train`` stores.
 
@@ -33,7 +44,9 @@ The suite's JSON key ``maps`` holds: ``runs`` (world, seed, odometry, and per mo
 ``brier``), ``learned_wins_auc`` / ``learned_wins_brier`` (the fraction of runs where the
 learned map beats every baseline: higher AUC, lower Brier), ``wins_by_learned_model``,
 ``median_auc`` and ``median_brier`` per model, ``per_world`` medians, the cones' parameters and
-the sizes.
+the sizes; ``ring`` the same for the ring runs, with ``ring_beats_single`` (the fraction of runs
+whose ``ring-network`` map beats the single sonar's ``network-beam`` map of the same path, AUC
+and Brier) and ``per_sensor_beats_pooled``.
 """
 
 from __future__ import annotations
@@ -42,16 +55,19 @@ import json
 import math
 import tempfile
 import time
-from dataclasses import asdict, dataclass
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from sonarcal.core.ring import Ring, load_ring, transducer_frame
 from sonarcal.core.samples import Samples
 from sonarcal.demo import CALIBRATION_SEED, calibration_config, data_file
 from sonarcal.labels.extract import ExtractOptions, extract_samples
 from sonarcal.logs.simlog import write_simulation_log
+from sonarcal.logs.topics import RING_RANGE_GLOB
 from sonarcal.maps.classical import ConeModel, RangeSensorLayerModel
 from sonarcal.models.modelfile import Predictor, TrainedModel
 from sonarcal.models.support import FusionPolicy, information_mask
@@ -60,7 +76,7 @@ from sonarcal.sim.config import EXACT_ODOMETRY, SimConfig, default_config, with_
 from sonarcal.sim.mapping import run_mapping_drive
 from sonarcal.sim.world import World, load_world, random_world
 
-from .drivemaps import Drive, Fusing, drive_from_episodes, map_score
+from .drivemaps import Drive, Fusing, drive_from_episodes, map_score, map_score_per_transducer
 
 HERE = Path(__file__).resolve().parent
 WORLDS = {
@@ -71,6 +87,13 @@ WORLDS = {
 ODOMETRY = ("exact", "default")
 LEARNED = "network-beam"
 LEARNED_MODELS = ("network", "network-plain", "network-beam", "tuned-cone")
+RING_LEARNED = "ring-network"
+RING_LEARNED_MODELS = (
+    "ring-network",
+    "ring-network-tempered",
+    "ring-per-sensor",
+    "ring-tuned-cone",
+)
 CLASSICAL_FUSING = Fusing(base_rate=False)
 TUNING_SEED = 1000  # calibration mapping drives: their own seeds and random worlds
 TUNE_GRID: dict[str, tuple[Any, ...]] = {
@@ -93,25 +116,47 @@ class Sizes:
     tuning_sweeps: int = 2
     worlds: tuple[str, ...] = tuple(WORLDS)
     beam_calibration: float = 0.5  # drive.straight_first of network-beam's calibration
+    ring: str | None = "pioneer3dx-front"  # None: no ring runs
 
 
 QUICK = Sizes(calibration_episodes=3000, drive_seconds=120.0, tuning_drives=2)
 
 
 def train_learned(
-    sizes: Sizes, workdir: Path, *, straight_first: float = 0.0
+    sizes: Sizes, workdir: Path, *, straight_first: float = 0.0, ring: Ring | None = None
 ) -> tuple[TrainedModel, Samples]:
     """The learned model from a sense-and-drive calibration log of random worlds (the demo's;
-    ``straight_first``: ``drive.straight_first``), and its samples."""
-    log = workdir / f"calibration-{straight_first}.mcap"
+    ``straight_first``: ``drive.straight_first``; ``ring``: every transducer read at each
+    episode, samples pooled), and its samples."""
+    log = workdir / f"calibration-{straight_first}-{ring is not None}.mcap"
     config = with_overrides(calibration_config(), **{"drive.straight_first": straight_first})
-    write_simulation_log(log, config, episodes=sizes.calibration_episodes, seed=CALIBRATION_SEED)
-    samples = extract_samples([log], ExtractOptions()).samples
+    write_simulation_log(
+        log, config, episodes=sizes.calibration_episodes, seed=CALIBRATION_SEED, ring=ring
+    )
+    topics = RING_RANGE_GLOB if ring is not None else ExtractOptions().range_topic
+    samples = extract_samples([log], ExtractOptions(range_topic=topics)).samples
     return train_model(samples, hidden=20, seed=CALIBRATION_SEED), samples
 
 
-def mapping_drive(config: SimConfig, world: World, seed: int) -> Drive:
-    return drive_from_episodes(run_mapping_drive(config, seed=seed, world=world), config, world)
+def train_per_transducer(samples: Samples, ring: Ring) -> list[TrainedModel]:
+    """One model per transducer of ``ring`` (in its row order) from its own samples."""
+    if samples.transducer is None:
+        raise ValueError("per-transducer training needs samples that name their transducers")
+    frames = [t.frame for t in samples.transducers]
+    return [
+        train_model(
+            samples.select(samples.transducer == frames.index(transducer_frame(int(i)))),
+            hidden=20,
+            seed=CALIBRATION_SEED,
+        )
+        for i in ring.ids
+    ]
+
+
+def mapping_drive(config: SimConfig, world: World, seed: int, ring: Ring | None = None) -> Drive:
+    mounts = None if ring is None else ring.poses
+    episodes = run_mapping_drive(config, seed=seed, world=world, ring=mounts)
+    return drive_from_episodes(episodes, config, world, mounts)
 
 
 def _drive_config(seconds: float, odometry: str) -> SimConfig:
@@ -119,7 +164,7 @@ def _drive_config(seconds: float, odometry: str) -> SimConfig:
     return with_overrides(cfg, **EXACT_ODOMETRY) if odometry == "exact" else cfg
 
 
-def calibration_drives(sizes: Sizes) -> list[Drive]:
+def calibration_drives(sizes: Sizes, ring: Ring | None = None) -> list[Drive]:
     """Mapping drives in random worlds of their own seeds: what tuning may look at."""
     cfg = _drive_config(sizes.drive_seconds, "exact")
     return [
@@ -127,6 +172,7 @@ def calibration_drives(sizes: Sizes) -> list[Drive]:
             cfg,
             random_world(cfg.world, rng=np.random.default_rng(TUNING_SEED + k)),
             TUNING_SEED + k,
+            ring,
         )
         for k in range(sizes.tuning_drives)
     ]
@@ -187,29 +233,88 @@ def tune_learned_fusion(
     return best, trail
 
 
-def _models(
-    model: TrainedModel, beam: TrainedModel, map_tuned: ConeModel
-) -> dict[str, tuple[Predictor, Fusing]]:
-    """Every model with how it is fused."""
+Scorer = Callable[[Drive], dict[str, Any]]
+
+
+def _scorer(predictor: Predictor, grid: Any, fusing: Fusing) -> Scorer:
+    return lambda drive: map_score(drive, predictor, grid, fusing)
+
+
+def _classical(model: TrainedModel, map_tuned: ConeModel) -> dict[str, Scorer]:
+    """The baselines every drive is mapped with, fused as a user of each would."""
     fov = default_config().sonar.field_of_view
     return {
-        "network": (model.network, Fusing(policy=model.fusion)),
-        "network-plain": (model.network, Fusing()),
-        "network-beam": (beam.network, Fusing(policy=beam.fusion)),
-        "tuned-cone": (ConeModel(beam.grid, fov, **beam.meta["tuned_cone"]), CLASSICAL_FUSING),
-        "gaussian": (model.baselines["gaussian"], Fusing(policy=model.fusion)),
-        "cone": (ConeModel(model.grid, fov), CLASSICAL_FUSING),
-        "range-sensor-layer": (RangeSensorLayerModel(model.grid, fov), CLASSICAL_FUSING),
-        "map-tuned-cone": (map_tuned, CLASSICAL_FUSING),
+        "gaussian": _scorer(model.baselines["gaussian"], model.grid, Fusing(policy=model.fusion)),
+        "cone": _scorer(ConeModel(model.grid, fov), model.grid, CLASSICAL_FUSING),
+        "range-sensor-layer": _scorer(
+            RangeSensorLayerModel(model.grid, fov), model.grid, CLASSICAL_FUSING
+        ),
+        "map-tuned-cone": _scorer(map_tuned, model.grid, CLASSICAL_FUSING),
     }
 
 
-def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
-    """Win fractions and medians of runs ``{"world", …, "models": {name: {"auc", "brier"}}}``."""
-    names = list(runs[0]["models"]) if runs else []
-    others = [n for n in names if n not in LEARNED_MODELS]
+def _tuned_cone(model: TrainedModel) -> Scorer:
+    fov = default_config().sonar.field_of_view
+    cone = ConeModel(model.grid, fov, **model.meta["tuned_cone"])
+    return _scorer(cone, model.grid, CLASSICAL_FUSING)
 
-    def wins(key: str, better: Any, learned: str = LEARNED) -> float:
+
+def tune_temper(model: TrainedModel, drives: list[Drive]) -> tuple[float, dict[float, float]]:
+    """The temper (``convert --temper``) with the best mean ``AUC − Brier`` on calibration
+    mapping drives for ``model`` with the rest of its stored policy, and every temper's value."""
+    values = {}
+    for temper in TEMPERS:
+        fusing = Fusing(policy=replace(_policy(model), temper=temper))
+        scores = [map_score(d, model.network, model.grid, fusing) for d in drives]
+        values[temper] = _objective(scores)
+    return max(values, key=values.__getitem__), values
+
+
+def _policy(model: TrainedModel) -> FusionPolicy:
+    if model.fusion is None:
+        raise ValueError("a model trained by this sonarcal stores its fusion policy")
+    return model.fusion
+
+
+def _models(model: TrainedModel, beam: TrainedModel, map_tuned: ConeModel) -> dict[str, Scorer]:
+    """Every model of the single sonar's runs, with how it is fused."""
+    return {
+        "network": _scorer(model.network, model.grid, Fusing(policy=model.fusion)),
+        "network-plain": _scorer(model.network, model.grid, Fusing()),
+        "network-beam": _scorer(beam.network, beam.grid, Fusing(policy=beam.fusion)),
+        "tuned-cone": _tuned_cone(beam),
+        **_classical(model, map_tuned),
+    }
+
+
+def _ring_models(
+    pooled: TrainedModel, per_sensor: list[TrainedModel], map_tuned: ConeModel, temper: float
+) -> dict[str, Scorer]:
+    """Every model of the ring's runs: pooled (as stored, and at the calibration drives'
+    ``temper``), per transducer, the baselines."""
+    per = [(m.network, Fusing(policy=m.fusion)) for m in per_sensor]
+    tempered = Fusing(policy=replace(_policy(pooled), temper=temper))
+    return {
+        "ring-network": _scorer(pooled.network, pooled.grid, Fusing(policy=pooled.fusion)),
+        "ring-network-tempered": _scorer(pooled.network, pooled.grid, tempered),
+        "ring-per-sensor": lambda drive: map_score_per_transducer(drive, per, pooled.grid),
+        "ring-tuned-cone": _tuned_cone(pooled),
+        **_classical(pooled, map_tuned),
+    }
+
+
+def summarise(
+    runs: list[dict[str, Any]],
+    learned: str = LEARNED,
+    learned_models: tuple[str, ...] = LEARNED_MODELS,
+) -> dict[str, Any]:
+    """Win fractions and medians of runs ``{"world", …, "models": {name: {"auc", "brier"}}}``
+    (``learned`` against every model not in ``learned_models``)."""
+    names = list(runs[0]["models"]) if runs else []
+    others = [n for n in names if n not in learned_models]
+    default_learned = learned
+
+    def wins(key: str, better: Any, learned: str = default_learned) -> float:
         won = [
             all(better(r["models"][learned][key], r["models"][o][key]) for o in others)
             for r in runs
@@ -238,13 +343,96 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
                 "auc": wins("auc", lambda a, b: a > b, n),
                 "brier": wins("brier", lambda a, b: a < b, n),
             }
-            for n in LEARNED_MODELS
+            for n in learned_models
             if n in names
         },
         "median_auc": median("auc", runs),
         "median_brier": median("brier", runs),
         "median_auc_exact_odometry": median("auc", exact) if exact else {},
         "per_world": per_world,
+    }
+
+
+def _scores(scorers: dict[str, Scorer], drive: Drive) -> dict[str, dict[str, Any]]:
+    return {
+        name: {k: s[k] for k in ("auc", "brier", "observed")}
+        for name, s in ((n, scorer(drive)) for n, scorer in scorers.items())
+    }
+
+
+def _test_drives(sizes: Sizes) -> list[tuple[str, str, int, SimConfig, World]]:
+    """(world name, odometry, seed, config, world) of every test run."""
+    out: list[tuple[str, str, int, SimConfig, World]] = []
+    for world_name in sizes.worlds:
+        world = load_world(WORLDS[world_name])
+        for odometry in ODOMETRY:
+            cfg = _drive_config(sizes.drive_seconds, odometry)
+            out.extend((world_name, odometry, seed, cfg, world) for seed in sizes.seeds)
+    return out
+
+
+def _run_record(world: str, odometry: str, seed: int, drive: Drive, scores: Any) -> dict[str, Any]:
+    return {
+        "world": world,
+        "seed": seed,
+        "odometry": odometry,
+        "readings": int(drive.ranges.shape[0]),
+        "models": scores,
+    }
+
+
+def run_ring(
+    sizes: Sizes, ring: Ring, single_runs: list[dict[str, Any]], workdir: Path
+) -> dict[str, Any]:
+    """The ring's runs (module docstring) beside the single sonar's ``single_runs``."""
+    start = time.perf_counter()
+    pooled, samples = train_learned(
+        sizes, workdir, straight_first=sizes.beam_calibration, ring=ring
+    )
+    per_sensor = train_per_transducer(samples, ring)
+    drives = calibration_drives(sizes, ring)
+    map_tuned, _ = tune_cone(pooled, sizes, drives)
+    temper, tempers = tune_temper(pooled, drives)
+    models = _ring_models(pooled, per_sensor, map_tuned, temper)
+    runs = []
+    for (world_name, odometry, seed, cfg, world), single in zip(
+        _test_drives(sizes), single_runs, strict=True
+    ):
+        drive = mapping_drive(cfg, world, seed, ring)
+        record = _run_record(world_name, odometry, seed, drive, _scores(models, drive))
+        record["single"] = single["models"][LEARNED]
+        runs.append(record)
+    summary = summarise(runs, RING_LEARNED, RING_LEARNED_MODELS)
+
+    def beats(a: str, b: Callable[[dict[str, Any]], dict[str, Any]]) -> dict[str, float]:
+        def share(key: str, better: Callable[[float, float], bool]) -> float:
+            return float(np.mean([better(r["models"][a][key], b(r)[key]) for r in runs]))
+
+        return {
+            "auc": share("auc", lambda x, y: x > y),
+            "brier": share("brier", lambda x, y: x < y),
+        }
+
+    _print_table(summary)
+    return {
+        "name": ring.name,
+        "transducers": len(ring),
+        "runs": runs,
+        **summary,
+        "ring_beats_single": beats(RING_LEARNED, lambda r: r["single"]),
+        "per_sensor_beats_pooled": beats("ring-per-sensor", lambda r: r["models"][RING_LEARNED]),
+        "median_single": {
+            k: float(np.median([r["single"][k] for r in runs])) for k in ("auc", "brier")
+        },
+        "map_tuned_cone": map_tuned.to_json(),
+        "tuned_cone": pooled.meta["tuned_cone"],
+        "temper": {
+            "stored": _policy(pooled).temper,
+            "calibration_choice": temper,
+            "objectives": {str(k): v for k, v in tempers.items()},
+        },
+        "calibration_samples": len(samples),
+        "seconds": time.perf_counter() - start,
     }
 
 
@@ -263,30 +451,16 @@ def run(quick: bool = False, sizes: Sizes | None = None) -> dict[str, Any]:
     tuning = time.perf_counter()
     models = _models(model, beam_model, map_tuned)
     runs = []
-    for world_name in sizes.worlds:
-        world = load_world(WORLDS[world_name])
-        for odometry in ODOMETRY:
-            cfg = _drive_config(sizes.drive_seconds, odometry)
-            for seed in sizes.seeds:
-                drive = mapping_drive(cfg, world, seed)
-                scores = {
-                    name: map_score(drive, predictor, model.grid, fusing)
-                    for name, (predictor, fusing) in models.items()
-                }
-                runs.append(
-                    {
-                        "world": world_name,
-                        "seed": seed,
-                        "odometry": odometry,
-                        "readings": int(drive.ranges.shape[0]),
-                        "models": {
-                            n: {k: s[k] for k in ("auc", "brier", "observed")}
-                            for n, s in scores.items()
-                        },
-                    }
-                )
+    for world_name, odometry, seed, cfg, world in _test_drives(sizes):
+        drive = mapping_drive(cfg, world, seed)
+        runs.append(_run_record(world_name, odometry, seed, drive, _scores(models, drive)))
     summary = summarise(runs)
     _print_table(summary)
+    single_seconds = time.perf_counter() - start
+    ring = None
+    if sizes.ring is not None:
+        with tempfile.TemporaryDirectory() as tmp:
+            ring = run_ring(sizes, load_ring(sizes.ring), runs, Path(tmp))
     return {
         "runs": runs,
         **summary,
@@ -298,8 +472,9 @@ def run(quick: bool = False, sizes: Sizes | None = None) -> dict[str, Any]:
             "calibration_choice": _policy_json(beam_choice),
             "trail": beam_trail,
         },
+        "ring": ring,
         "sizes": asdict(sizes),
-        "seconds": time.perf_counter() - start,
+        "seconds": single_seconds,
         "seconds_train": trained - start,
         "seconds_tune": tuning - trained,
     }

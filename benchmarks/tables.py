@@ -24,6 +24,7 @@ HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 DOCS = HERE.parent / "docs"
 LEARNED = ("network-plain", "network", "network-beam", "tuned-cone")
+RING_LEARNED = ("ring-network", "ring-network-tempered", "ring-per-sensor", "ring-tuned-cone")
 BASELINES = ("gaussian", "cone", "range-sensor-layer", "map-tuned-cone")
 
 
@@ -31,10 +32,9 @@ def _pair(auc: float, brier: float) -> str:
     return f"{auc:.3f} / {brier:.3f}"
 
 
-def maps_table(result: dict[str, Any]) -> str:
+def _maps_table(maps: dict[str, Any], learned: tuple[str, ...]) -> str:
     """Median AUC / Brier per world, odometry and model, the overall medians and exact AUC."""
-    maps = result["maps"]
-    known = [n for n in (*LEARNED, *BASELINES) if n in maps["median_auc"]]
+    known = [n for n in (*learned, *BASELINES) if n in maps["median_auc"]]
     names = known + sorted(set(maps["median_auc"]) - set(known))
     lines = [
         "| world / odometry | " + " | ".join(f"`{n}`" for n in names) + " |",
@@ -50,14 +50,49 @@ def maps_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+WINS_HEADER = ("| share of runs | AUC | Brier |", "|---|---|---|")
+
+
+def _wins_rows(maps: dict[str, Any], learned: tuple[str, ...]) -> list[str]:
+    wins = maps["wins_by_learned_model"]
+    return [
+        f"| `{n}` beats every baseline | {wins[n]['auc']:.0%} | {wins[n]['brier']:.0%} |"
+        for n in learned
+        if n in wins
+    ]
+
+
+def maps_table(result: dict[str, Any]) -> str:
+    """The single sonar's runs: :func:`_maps_table`."""
+    return _maps_table(result["maps"], LEARNED)
+
+
 def wins_table(result: dict[str, Any]) -> str:
     """The share of runs where each learned model beats every baseline, AUC and Brier."""
-    wins = result["maps"]["wins_by_learned_model"]
-    lines = ["| learned model | AUC | Brier |", "|---|---|---|"]
-    for name in LEARNED:
-        if name in wins:
-            lines.append(f"| `{name}` | {wins[name]['auc']:.0%} | {wins[name]['brier']:.0%} |")
-    return "\n".join(lines)
+    return "\n".join([*WINS_HEADER, *_wins_rows(result["maps"], LEARNED)])
+
+
+def ring_table(result: dict[str, Any]) -> str:
+    """The ring's runs: :func:`_maps_table`, with the single sonar's ``network-beam`` beside."""
+    ring = result["maps"]["ring"]
+    return _maps_table(ring, RING_LEARNED)
+
+
+def ring_wins_table(result: dict[str, Any]) -> str:
+    """The ring's wins: over every baseline, over the single sonar, per transducer over pooled."""
+    ring = result["maps"]["ring"]
+    single, per = ring["ring_beats_single"], ring["per_sensor_beats_pooled"]
+    median = ring["median_single"]
+    versus = (
+        f"`ring-network` beats the single sonar's `network-beam` (median "
+        f"{_pair(median['auc'], median['brier'])})"
+    )
+    rows = [
+        *_wins_rows(ring, RING_LEARNED),
+        f"| {versus} | {single['auc']:.0%} | {single['brier']:.0%} |",
+        f"| `ring-per-sensor` beats `ring-network` | {per['auc']:.0%} | {per['brier']:.0%} |",
+    ]
+    return "\n".join([*WINS_HEADER, *rows])
 
 
 STAGE_TARGETS = {
@@ -202,6 +237,8 @@ TABLES: dict[str, tuple[str, str, Callable[[dict[str, Any]], str]]] = {
     "stages-table": ("performance.md", "stages.json", stages_table),
     "maps-table": ("performance.md", "maps.json", maps_table),
     "maps-wins": ("performance.md", "maps.json", wins_table),
+    "ring-table": ("performance.md", "maps.json", ring_table),
+    "ring-wins": ("performance.md", "maps.json", ring_wins_table),
     "train-table": ("models.md", "stages.json", train_table),
     "fleet-table": ("fleet.md", "fleet.json", fleet_table),
 }

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,10 +13,12 @@ import pytest
 
 from sonarcal.core.npzfile import read_npz
 from sonarcal.core.ring import pioneer3dx, pioneer3dx_front
+from sonarcal.errors import InputError, LogError
 from sonarcal.logs.ranginglog import write_ranging_log
 from sonarcal.logs.topics import RING_RANGE_GLOB
 from sonarcal.maps.convert import ConvertOptions, convert_logs
 from sonarcal.maps.fusion import LOGODDS_LIMIT
+from sonarcal.maps.serving import ModelSet
 from sonarcal.models.modelfile import TrainedModel
 from sonarcal.report.info import describe
 from sonarcal.sim import load_config
@@ -83,7 +86,9 @@ def _model(free: float = 0.35, occupied: float = 0.9) -> TrainedModel:
     return known_grid_model(grid)[0]
 
 
-def _maps(paths: list[Path], model: TrainedModel, out: Path, **options: object) -> np.ndarray:
+def _maps(
+    paths: list[Path], model: TrainedModel | ModelSet, out: Path, **options: object
+) -> np.ndarray:
     """The odom map's log-odds of converting ``paths``, on a lattice anchored at the world's
     origin (rows, columns offset so maps of different extents compare)."""
     convert_logs(
@@ -96,7 +101,8 @@ def _maps(paths: list[Path], model: TrainedModel, out: Path, **options: object) 
     )
     arrays, _ = read_npz(out / "m.npz", kind="maps", max_version=1)
     lo, origin = arrays["odom_logodds"], arrays["odom_origin"]
-    shift = np.round(origin / model.grid.resolution).astype(int) + 200
+    first = model.first if isinstance(model, ModelSet) else model
+    shift = np.round(origin / first.grid.resolution).astype(int) + 200
     canvas = np.zeros((400, 400))
     canvas[shift[1] : shift[1] + lo.shape[0], shift[0] : shift[0] + lo.shape[1]] = lo
     return canvas
@@ -135,6 +141,45 @@ def test_a_ring_map_is_the_sum_of_its_transducers_maps(
     assert all(np.count_nonzero(p) > 10 for p in parts)  # each transducer maps something
     assert np.abs(whole).max() < LOGODDS_LIMIT
     np.testing.assert_allclose(whole, np.sum(parts, axis=0), atol=1e-6)
+
+
+def _serving(model: TrainedModel, *frames: str) -> TrainedModel:
+    table = [{"frame": f, "number": None, "mount": [0.0, 0.0, 0.0]} for f in frames]
+    return replace(model, meta={**model.meta, "transducers": table})
+
+
+def test_per_transducer_models_each_convert_their_own_transducers_readings(
+    ring: dict[str, Path], tmp_path: Path
+) -> None:
+    """With one model per transducer, the ring's map is the sum of each transducer's map made
+    with its own model alone (plain fusion adds every reading's log-odds)."""
+    plain = {"fusion": "plain", "reading_prior": "0.5", "range_topic": "/sonar/*"}
+    weak = [_model(free=0.499, occupied=0.503), _model(free=0.4985, occupied=0.501)]
+    models = [_serving(weak[i % 2], f"sonar_{i}") for i in range(FRONT)]
+    routed = _maps(
+        [ring["ros2"]], ModelSet.of(models, [str(i) for i in range(FRONT)]), tmp_path, **plain
+    )
+    parts = [
+        _maps([ring["ros2"]], models[i], tmp_path, **{**plain, "range_topic": f"/sonar/{i}"})
+        for i in range(FRONT)
+    ]
+    np.testing.assert_allclose(routed, np.sum(parts, axis=0), atol=1e-6)
+    one_model = _maps([ring["ros2"]], weak[0], tmp_path, **plain)
+    assert np.abs(routed - one_model).max() > 1e-3  # the odd transducers' model counted
+
+
+def test_several_models_must_serve_distinct_named_transducers() -> None:
+    model = _model()
+    with pytest.raises(InputError, match="served by both"):
+        ModelSet.of([_serving(model, "sonar_0"), _serving(model, "sonar_0")], ["a", "b"])
+    with pytest.raises(InputError, match="names no transducer"):
+        ModelSet.of([_serving(model, "sonar_0"), model], ["a", "b"])
+    routed = ModelSet.of([_serving(model, "sonar_0"), _serving(model, "sonar_1")], ["a", "b"])
+    np.testing.assert_array_equal(
+        routed.route(np.array([1, 0, 1]), ["sonar_0", "sonar_1"]), [1, 0, 1]
+    )
+    with pytest.raises(LogError, match="no --model serves transducer sonar_2"):
+        routed.route(np.array([0, 1]), ["sonar_0", "sonar_2"])
 
 
 def test_a_bad_ring_is_one_clean_error(ring: dict[str, Path], tmp_path: Path) -> None:

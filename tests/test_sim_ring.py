@@ -18,6 +18,7 @@ from sonarcal.demo import data_file
 from sonarcal.labels.extract import ExtractOptions, extract_samples
 from sonarcal.labels.labelling import label_path
 from sonarcal.logs.simlog import START_TIME_NS
+from sonarcal.models.modelfile import load_model
 from sonarcal.sim import default_config, run_simulation
 from sonarcal.sim.config import with_overrides
 from sonarcal.sim.firing import FIRING_PERIOD_S
@@ -118,6 +119,39 @@ def test_convert_fuses_every_simulated_transducer(log: Path, tmp_path: Path) -> 
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
     assert summary["sensors"] == {f"sonar_{i}": EPISODES for i in range(FRONT)}
+
+
+def test_train_per_sensor_writes_one_model_per_transducer_that_convert_routes(
+    log: Path, tmp_path: Path
+) -> None:
+    samples, model = tmp_path / "s.npz", tmp_path / "ring.npz"
+    result = run_sonarcal("extract", log, "-o", samples, "--range-topic", "/sonar/*")
+    assert result.returncode == 0, result.stderr
+    result = run_sonarcal("train", samples, "-o", model, "--hidden", "8", "--per-sensor", "--json")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)["models"]
+    frames = [f"sonar_{i}" for i in range(FRONT)]
+    assert [m["transducer"] for m in summary] == frames
+    assert all(m["n_samples"] == EPISODES for m in summary)  # each its own transducer's
+    files = [tmp_path / f"ring.{f}.npz" for f in frames]
+    for path, frame in zip(files, frames, strict=True):
+        served = load_model(path).meta["transducers"]
+        assert [t["frame"] for t in served] == [frame]
+    shown = run_sonarcal("info", files[3])
+    assert "1 transducer: sonar_3" in shown.stdout
+    assert not model.exists()
+    again = run_sonarcal("train", samples, "-o", model, "--per-sensor")
+    assert "exists" in assert_clean_error(again)  # nothing overwritten
+    models = [arg for path in files for arg in ("--model", path)]
+    out = tmp_path / "g.mcap"
+    result = run_sonarcal("convert", log, *models, "-o", out, "--range-topic", "/sonar/*", "--json")
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)["sensors"] == dict.fromkeys(frames, EPISODES)
+    partial = run_sonarcal(
+        "convert", log, *models[:4], "-o", tmp_path / "p.mcap", "--range-topic", "/sonar/*"
+    )
+    assert "no --model serves transducer sonar_2" in assert_clean_error(partial)
+    assert not (tmp_path / "p.mcap").exists()
 
 
 def test_a_mapping_drive_fires_the_ring_in_turn_at_25_hz_on_the_one_sonars_path() -> None:

@@ -12,6 +12,7 @@ from ..core.outputs import check_output
 from ..logs.topics import LOCAL_MAP_TOPIC, ODOM_TOPIC, RANGE_TOPIC, SENSOR_GRID_TOPIC
 from ..maps.convert import ConvertOptions, convert_logs
 from ..maps.mapfusion import AdaptSettings
+from ..maps.serving import ModelSet
 from ..models.modelfile import load_model, save_model
 from ._app import (
     OdomTopicOption,
@@ -64,10 +65,13 @@ def convert_command(
         list[Path],
         typer.Argument(help="Logs (MCAP, rosbag2 folders, ROS 1 bags) of one recording, in order."),
     ],
-    model_path: Annotated[
-        Path,
+    model_paths: Annotated[
+        list[Path],
         typer.Option(
-            "--model", metavar="MODEL.npz", help="Model file written by `sonarcal train`."
+            "--model",
+            metavar="MODEL.npz",
+            help="Model file written by `sonarcal train`; repeat it for `train --per-sensor`'s "
+            "files, each converting the readings of the transducer it names.",
         ),
     ],
     output: Annotated[
@@ -188,9 +192,11 @@ def convert_command(
         temper=temper,
         max_gap_s=max_gap,
     )
-    model = load_model(model_path)
+    models = ModelSet.of([load_model(p) for p in model_paths], [str(p) for p in model_paths])
     with progress_bar("converting", enabled=not as_json) as progress:
-        result = convert_logs(logs, model, output, options, force=force, npz=npz, progress=progress)
+        result = convert_logs(
+            logs, models, output, options, force=force, npz=npz, progress=progress
+        )
     if save_model_path is not None and result.adapted_model is not None:
         save_model(save_model_path, result.adapted_model, force=force)
     warn(result.warnings)

@@ -309,6 +309,8 @@ def _served(transducers: list[Mapping[str, Any]]) -> str:
     if not transducers:
         return "one sensor (the samples name no transducers)"
     frames = ", ".join(t["frame"] for t in transducers)
+    if len(transducers) == 1:
+        return f"1 transducer: {frames}"
     return f"{len(transducers)} transducers, pooled: {frames}"
 
 

@@ -4,17 +4,19 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from enum import StrEnum
+from functools import partial
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
 from ..core.outputs import check_output
-from ..core.samples import file_sha256, load_samples
+from ..core.samples import Samples, file_sha256, load_samples
 from ..core.trainstats import file_kind, load_training_stats
 from ..errors import InputError
-from ..models.modelfile import save_model
+from ..models.modelfile import TrainedModel, save_model
 from ..models.network import Optimizer
 from ..models.training import train_model, train_model_stats
 from ._app import app, friendly, print_json, print_table, progress_bar
@@ -80,6 +82,15 @@ def train_command(
             "for the summary's scores (0: none)."
         ),
     ] = 0.2,
+    per_sensor: Annotated[
+        bool,
+        typer.Option(
+            "--per-sensor",
+            help="One model per transducer from its own samples, each to OUTPUT's name with the "
+            "transducer's frame (ring.npz -> ring.sonar_0.npz, ...). Default: one model of every "
+            "transducer's samples pooled (maps better on the map benchmark: docs/maps.md).",
+        ),
+    ] = False,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
     json_output: Annotated[
         bool, typer.Option("--json", help="Print the summary as one JSON object.")
@@ -88,21 +99,30 @@ def train_command(
     """Train the paper's RBF network (and the gaussian, histogram, base-rate, prior baselines)."""
     check_output(output, force=force)
     chosen: Optimizer = "delta" if optimizer is OptimizerChoice.delta else "fast"
+    fit = partial(
+        train_model,
+        hidden=hidden,
+        optimizer=chosen,
+        seed=seed,
+        learn_centres=learn_centres,
+        epochs=epochs,
+        learning_rate=learning_rate,
+        validation_fraction=validation_fraction,
+        test_fraction=test_fraction,
+    )
+    one_samples_file = len(inputs) == 1 and file_kind(inputs[0]) == "samples"
+    if per_sensor:
+        if not one_samples_file:
+            raise InputError(
+                "--per-sensor trains on one samples file (statistics pool the transducers)"
+            )
+        _train_per_sensor(inputs[0], output, fit, force=force, json_output=json_output)
+        return
     start = time.perf_counter()
-    if len(inputs) == 1 and file_kind(inputs[0]) == "samples":
+    if one_samples_file:
         with progress_bar(f"training ({optimizer.value})") as progress:
-            model = train_model(
-                load_samples(inputs[0]),
-                hidden=hidden,
-                optimizer=chosen,
-                seed=seed,
-                learn_centres=learn_centres,
-                epochs=epochs,
-                learning_rate=learning_rate,
-                validation_fraction=validation_fraction,
-                test_fraction=test_fraction,
-                samples_sha256=file_sha256(inputs[0]),
-                progress=progress,
+            model = fit(
+                load_samples(inputs[0]), samples_sha256=file_sha256(inputs[0]), progress=progress
             )
     else:
         if chosen == "delta":
@@ -130,6 +150,50 @@ def train_command(
         print_json(summary)
         return
     print_table("sonarcal train", _rows(summary))
+
+
+def per_sensor_outputs(output: Path, samples: Samples, source: Path) -> list[tuple[Path, Samples]]:
+    """Each transducer's model file (``output``'s name with its frame) and samples."""
+    parts = samples.per_transducer()
+    if not parts:
+        raise InputError(
+            f"--per-sensor: {source} does not say which transducer made each sample "
+            "(extract it again with this sonarcal)"
+        )
+    return [
+        (output.with_name(f"{output.stem}.{part.transducers[0].frame}{output.suffix}"), part)
+        for part in parts
+    ]
+
+
+def _train_per_sensor(
+    source: Path,
+    output: Path,
+    fit: Callable[..., TrainedModel],
+    *,
+    force: bool,
+    json_output: bool,
+) -> None:
+    """``train --per-sensor``: every output checked first, then one model per transducer."""
+    jobs = per_sensor_outputs(output, load_samples(source), source)
+    for path, _ in jobs:
+        check_output(path, force=force)
+    digest = file_sha256(source)
+    summaries = []
+    for path, part in jobs:
+        frame = part.transducers[0].frame
+        start = time.perf_counter()
+        with progress_bar(f"training {frame}") as progress:
+            model = fit(part, samples_sha256=digest, progress=progress)
+        save_model(path, model, force=force)
+        summaries.append(
+            {"transducer": frame, **_summary(model.meta, path, time.perf_counter() - start)}
+        )
+    if json_output:
+        print_json({"models": summaries})
+        return
+    for summary in summaries:
+        print_table(f"sonarcal train: {summary['transducer']}", _rows(summary))
 
 
 def _rows(summary: dict[str, Any]) -> list[tuple[str, Any]]:

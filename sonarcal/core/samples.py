@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -133,6 +133,23 @@ class Samples:
     def n_labels(self) -> int:
         """Number of labelled (free or hit) cells over all samples."""
         return int(np.count_nonzero(self.labels != UNKNOWN))
+
+    def per_transducer(self) -> list[Samples]:
+        """The samples of each transducer of the table (in table order), each naming only its
+        own transducer; [] for samples that do not say which made them."""
+        if self.transducer is None:
+            return []
+        parts = []
+        for index, transducer in enumerate(self.transducers):
+            own = self.select(self.transducer == index)
+            parts.append(
+                replace(
+                    own,
+                    transducer=np.zeros(len(own), dtype=np.int64),
+                    transducers=(transducer,),
+                )
+            )
+        return parts
 
     def select(self, index: slice | NDArray[np.int64] | NDArray[np.bool_]) -> Samples:
         """A subset of the samples (same grid, sensor and meta)."""

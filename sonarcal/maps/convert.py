@@ -46,7 +46,7 @@ from ..models.modelfile import Predictor, TrainedModel
 from ..models.network import RBFNetwork
 from ..models.support import FusionPolicy
 from .classical import CLASSICAL, classical_model
-from .evidence import BaseRate, Evidence
+from .evidence import BaseRate, Evidence, RoutedEvidence
 from .fusion import OdomMap
 from .gridswriter import (
     Decimator,
@@ -55,6 +55,7 @@ from .gridswriter import (
 from .mapfusion import Adaptation, MapFusion
 from .novelty import ReadingNovelty
 from .run import ConvertOptions, ConvertRun
+from .serving import ModelSet
 from .summary import adapted_model, grids_metadata, map_arrays, maps_meta, run_summary
 
 __all__ = ["ConvertOptions", "ConvertResult", "convert_logs"]
@@ -199,20 +200,23 @@ class _LogConversion:
     ) -> None:
         run, grid = self.run, self.run.model.grid
         mounts = self.stream.mounts()[sensor]
+        route = run.models.route(sensor, self.stream.sensors.frames)
         novelty = None
         if run.novelty is not None:
             novelty = run.novelty.weights(se2.compose(poses, mounts))
-        compare = [(odom, _weighted(ev, ranges, novelty)) for ev, odom in run.compare.values()]
+        compare = [
+            (odom, _weighted(ev, ranges, route, novelty)) for ev, odom in run.compare.values()
+        ]
         weights = _weights_of(run.network, novelty)
         if run.adaptation is None:
-            probabilities = run.network.predictor.predict(ranges)
+            probabilities, evidence = run.network.grids(ranges, route)
             batch = run.fusion.fuse(
                 time_ns,
                 ranges,
                 poses,
                 mounts,
                 probabilities=probabilities,
-                evidence=run.network.of_probabilities(probabilities, ranges),
+                evidence=evidence,
                 compare=compare,
                 weights=weights,
             )
@@ -272,14 +276,19 @@ class _LogConversion:
         run.last_time_ns = int(time_ns[-1])
 
 
-def _weights_of(evidence: Evidence, novelty: FloatArray | None) -> FloatArray | None:
+def _weights_of(evidence: RoutedEvidence, novelty: FloatArray | None) -> FloatArray | None:
     """The novelty weights (k,) for a model fused by the policy; None for a classical one."""
     return None if evidence.policy is None else novelty
 
 
-def _weighted(evidence: Evidence, ranges: FloatArray, novelty: FloatArray | None) -> FloatArray:
+def _weighted(
+    evidence: RoutedEvidence,
+    ranges: FloatArray,
+    route: NDArray[np.int64],
+    novelty: FloatArray | None,
+) -> FloatArray:
     """A compared model's evidence (k, c, c), novelty-weighted when it is fused by the policy."""
-    lo = evidence(ranges)
+    lo = evidence(ranges, route)
     weights = _weights_of(evidence, novelty)
     return lo if weights is None else lo * weights[:, None, None]
 
@@ -294,14 +303,15 @@ def _learned(model: TrainedModel, name: str) -> Predictor:
 
 def _base_rates(
     paths: list[Path],
-    model: TrainedModel,
+    models: ModelSet,
     options: ConvertOptions,
     ring: Ring | None,
     progress: ProgressFn,
-) -> dict[str, FloatArray | None]:
-    """Each model's mean sensor grid over the inputs' valid readings (the first pass)."""
+) -> dict[str, list[FloatArray | None]]:
+    """Each model's mean sensor grid over the inputs' valid readings it serves (the first pass),
+    per model of ``models``."""
     names = [n for n in (options.sensor_model, *options.compare) if n not in CLASSICAL]
-    rates = {name: BaseRate(_learned(model, name)) for name in names}
+    rates = {name: [BaseRate(_learned(m, name)) for m in models.models] for name in names}
     tree = StaticTree()
 
     def run(log: LogFile, report: ProgressFn) -> None:
@@ -315,11 +325,14 @@ def _base_rates(
             readings_only=True,
         )
         for window in stream.windows(report):
-            for rate in rates.values():
-                rate.add(window.readings.range_m)
+            readings = window.readings
+            route = models.route(readings.sensor, stream.sensors.frames)
+            for per_model in rates.values():
+                for index, rate in enumerate(per_model):
+                    rate.add(readings.range_m[route == index])
 
     read_logs(paths, run, strict=options.strict, totals=StreamTotals(), progress=progress)
-    return {name: rate.mean() for name, rate in rates.items()}
+    return {name: [rate.mean() for rate in per_model] for name, per_model in rates.items()}
 
 
 def fusion_policy(model: TrainedModel, options: ConvertOptions) -> FusionPolicy | None:
@@ -333,15 +346,16 @@ def fusion_policy(model: TrainedModel, options: ConvertOptions) -> FusionPolicy 
 
 
 def _start(
-    model: TrainedModel,
+    models: ModelSet,
     options: ConvertOptions,
     writer: LogWriter,
-    bases: dict[str, FloatArray | None],
+    bases: dict[str, list[FloatArray | None]],
     ring: Ring | None,
 ) -> ConvertRun:
+    model = models.first
     policy = fusion_policy(model, options)
 
-    def evidence(name: str, predictor: Any = None, *, fused: bool = True) -> Evidence:
+    def evidence(name: str, predictor: Any = None, *, fused: bool = True) -> RoutedEvidence:
         if name in CLASSICAL:  # made with prior 0.5: plain log-odds (sonarcal.maps.classical)
             tuned = model.meta.get("tuned_cone")
             if name == "tuned-cone" and tuned is None:
@@ -350,9 +364,17 @@ def _start(
                     "(train it again with this sonarcal)"
                 )
             cone = classical_model(name, model.grid, model.sensor.cone_width(), tuned=tuned)
-            return Evidence(cone, None)
-        return Evidence(
-            predictor or _learned(model, name), bases.get(name), policy if fused else None
+            return RoutedEvidence([Evidence(cone, None)])
+        base = bases.get(name, [None] * len(models.models))
+        return RoutedEvidence(
+            [
+                Evidence(
+                    predictor or _learned(m, name),
+                    base[index],
+                    fusion_policy(m, options) if fused else None,
+                )
+                for index, m in enumerate(models.models)
+            ]
         )
 
     adaptation = None
@@ -361,11 +383,11 @@ def _start(
         copy = _copy_network(model.network)
         adaptation = Adaptation(
             copy,
-            evidence("network", copy, fused=False),
+            evidence("network", copy, fused=False).parts[0],
             options.adapt_settings(),
             sensor_grid=model.grid,
             local_cells=options.map_cells,
-            map_evidence=evidence("network", copy),
+            map_evidence=evidence("network", copy).parts[0],
         )
     res = model.grid.resolution
     compare = {
@@ -388,13 +410,14 @@ def _start(
         compare,
         adaptation,
         novelty,
+        models,
         ring=ring,
     )
 
 
 def convert_logs(
     paths: list[Path],
-    model: TrainedModel,
+    model: TrainedModel | ModelSet,
     output: Path,
     options: ConvertOptions,
     *,
@@ -406,7 +429,8 @@ def convert_logs(
 
     Args:
         paths: logs (MCAP files, rosbag2 folders or ROS 1 bags).
-        model: the trained model (not modified; ``adapt`` works on a copy).
+        model: the trained model (not modified; ``adapt`` works on a copy), or several, each
+            serving its own transducers (:class:`~sonarcal.maps.serving.ModelSet`).
         output: the grids MCAP to write (atomically).
         options: the flags.
         force: overwrite existing outputs.
@@ -414,11 +438,15 @@ def convert_logs(
         progress: bytes read (twice the inputs with the default reading prior).
 
     Raises:
-        LogError: an input is not a log, lacks a topic, holds no valid reading, or (with
-            ``strict``) is damaged.
+        LogError: an input is not a log, lacks a topic, holds no valid reading, has a
+            transducer none of several models serves, or (with ``strict``) is damaged.
+        InputError: ``adapt`` with several models.
         ConfigError: ``options.ring`` is neither built in nor a valid ring file.
         OutputError: an output exists (without ``force``) or cannot be written.
     """
+    models = model if isinstance(model, ModelSet) else ModelSet.of([model], ["the model"])
+    if options.adapt and len(models.models) > 1:
+        raise InputError("--adapt adapts one model: give one --model, not one per transducer")
     check_output(output, force=force)
     if npz is not None:
         check_output(npz, force=force)
@@ -431,16 +459,16 @@ def convert_logs(
         return report
 
     ring = load_ring(options.ring) if options.ring else None
-    bases: dict[str, FloatArray | None] = {}
+    bases: dict[str, list[FloatArray | None]] = {}
     if options.reading_prior == "readings":
-        bases = _base_rates(paths, model, options, ring, phase(0, "base rates"))
+        bases = _base_rates(paths, models, options, ring, phase(0, "base rates"))
     with (
         atomic_output(output, force=force) as tmp,
         tmp.open("wb") as stream,
         LogWriter(stream) as writer,
     ):
-        writer.metadata("sonarcal", grids_metadata(paths, model, options))
-        run = _start(model, options, writer, bases, ring)
+        writer.metadata("sonarcal", grids_metadata(paths, models.first, options))
+        run = _start(models, options, writer, bases, ring)
 
         def convert(log: LogFile, report: ProgressFn) -> None:
             _LogConversion(log, run).convert(report)

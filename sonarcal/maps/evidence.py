@@ -18,6 +18,7 @@ cells where the reading carries information, tempers it, and drops a no-echo rea
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
@@ -83,3 +84,42 @@ class Evidence:
             if not self.policy.no_echo:
                 lo[np.isposinf(ranges)] = 0.0
         return lo
+
+
+class RoutedEvidence:
+    """The evidence of several models, each for the readings routed to it (one model per
+    transducer: :mod:`sonarcal.maps.serving`); one part serves every reading.
+
+    Args:
+        parts: one :class:`Evidence` per model, in the models' order (their policies alike).
+    """
+
+    def __init__(self, parts: Sequence[Evidence]) -> None:
+        self.parts = tuple(parts)
+
+    @property
+    def policy(self) -> FusionPolicy | None:
+        return self.parts[0].policy
+
+    def grids(self, ranges: FloatArray, route: NDArray[np.int64]) -> tuple[FloatArray, FloatArray]:
+        """``(probabilities, evidence)``, each (n, cells, cells), of readings (n,) metres, reading
+        ``i`` by part ``route[i]``."""
+        if len(self.parts) == 1:
+            p = self.parts[0].predictor.predict(ranges)
+            return p, self.parts[0].of_probabilities(p, ranges)
+        p = lo = np.zeros(0)
+        for index, part in enumerate(self.parts):
+            rows = route == index
+            if not rows.any():
+                continue
+            own = part.predictor.predict(ranges[rows])
+            if not p.size:
+                p = np.empty((ranges.shape[0], *own.shape[1:]))
+                lo = np.empty_like(p)
+            p[rows] = own
+            lo[rows] = part.of_probabilities(own, ranges[rows])
+        return p, lo
+
+    def __call__(self, ranges: FloatArray, route: NDArray[np.int64]) -> FloatArray:
+        """(n, cells, cells) evidence of readings (n,) metres routed by ``route`` (n,)."""
+        return self.grids(ranges, route)[1]

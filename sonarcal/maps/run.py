@@ -16,11 +16,12 @@ from ..logs.tf import StaticTree
 from ..logs.topics import ODOM_TOPIC, RANGE_TOPIC
 from ..models.modelfile import TrainedModel
 from .classical import CLASSICAL
-from .evidence import READING_PRIORS, Evidence, ReadingPrior
+from .evidence import READING_PRIORS, ReadingPrior, RoutedEvidence
 from .fusion import OdomMap
 from .gridswriter import GridsWriter
 from .mapfusion import Adaptation, AdaptSettings, MapFusion
 from .novelty import ReadingNovelty
+from .serving import ModelSet
 from .truthstream import TruthStream
 
 COMPARABLE = ("gaussian", "histogram", "base_rate", "prior", *CLASSICAL)
@@ -107,10 +108,11 @@ class ConvertRun:
     options: ConvertOptions
     grids: GridsWriter
     fusion: MapFusion
-    network: Evidence
-    compare: dict[str, tuple[Evidence, OdomMap]]
+    network: RoutedEvidence
+    compare: dict[str, tuple[RoutedEvidence, OdomMap]]
     adaptation: Adaptation | None
     novelty: ReadingNovelty | None
+    models: ModelSet
     truth: TruthStream = field(default_factory=TruthStream)
     tree: StaticTree = field(default_factory=StaticTree)
     totals: StreamTotals = field(default_factory=StreamTotals)
