@@ -84,7 +84,8 @@ def test_readme_starts_with_the_demo_and_shows_its_figure() -> None:
 @pytest.mark.parametrize(
     ("doc", "rendered_row"),
     [
-        ("performance.md", "| `tuned-cone` |"),  # the map benchmark's win table
+        ("performance.md", "| `tuned-cone` beats every baseline |"),  # the map win table
+        ("performance.md", "| `ring-per-sensor` beats `ring-network` |"),  # the ring's
         ("performance.md", "| train | `fast` to a loss every optimiser reaches"),
         ("models.md", "| mini-batch delta rule (numpy), γ tuned |"),
         ("fleet.md", "| `--jobs 2` (`speedup_jobs2`) |"),
