@@ -86,3 +86,24 @@ class ConstantModel:
 
     def predict(self, ranges: np.ndarray) -> np.ndarray:
         return np.full((np.asarray(ranges).shape[0], 2, 2), self.p)
+
+
+def test_a_rings_pooled_samples_are_masked_on_one_transducers_share() -> None:
+    one = _samples()
+    pooled = Samples(
+        np.tile(one.ranges, 8),
+        np.tile(one.labels, (8, 1, 1)),
+        np.arange(32.0),
+        one.grid,
+        one.sensor,
+    )  # eight alike transducers, each reading as the one did
+    np.testing.assert_allclose(
+        penalised_information(pooled, share=1 / 8), penalised_information(one)
+    )
+    # eight times the counts: the smoothing charges less, every cell looks more informative
+    assert (penalised_information(pooled)[:, 0] > penalised_information(one)[:, 0] - 1e-12).all()
+    assert penalised_information(pooled)[0, 0] > penalised_information(one)[0, 0]
+    policy = FusionPolicy.learned(pooled, transducers=8)
+    assert policy.temper == 1 / 8
+    np.testing.assert_array_equal(policy.mask, FusionPolicy.learned(one).mask)
+    assert FusionPolicy.learned(one).temper == 1.0

@@ -24,6 +24,16 @@ evidence in a map: only the mask's cells; each reading weighed by how new its vi
 one wall from one place are not independent: :mod:`sonarcal.maps.novelty`), times a temper; a
 no-echo reading counting or not. Its defaults are what the map benchmark's calibration mapping
 drives chose (never its test drives; docs/maps.md).
+
+**A ring's pooled model.** ``t`` alike transducers' samples pooled are ``t`` times one sensor's:
+the penalty above shrinks with the counts, so the mask would grow with the ring (43 cells for the
+front eight's pooled samples against 8–19 for each transducer's own) and take in cells whose
+weak dependence piles up over a drive; and a ring reads every place ``t`` times as often, from
+views the novelty weights count apart. The policy of a model of ``t`` pooled transducers
+therefore learns its mask from one transducer's share of the label counts and fuses at temper
+``1 / t``: on the map benchmark's ring the calibration mapping drives chose temper 0.1 from
+{1, 0.5, 0.3, 0.1} (1 for the single sonar), and the one-transducer mask beat the pooled one at
+every temper (docs/maps.md#a-sonar-ring; measured on that ring of eight only).
 """
 
 from __future__ import annotations
@@ -52,8 +62,11 @@ def range_bins(ranges: FloatArray, edges: FloatArray) -> NDArray[np.int64]:
     return np.where(np.isposinf(ranges), count, np.where(np.isneginf(ranges), count + 1, finite))
 
 
-def penalised_information(samples: Samples | LabelTable, *, bin_width: float = 0.25) -> FloatArray:
-    """``I(c)`` (cells, cells) nats, the penalised mutual information of range bin and label."""
+def penalised_information(
+    samples: Samples | LabelTable, *, bin_width: float = 0.25, share: float = 1.0
+) -> FloatArray:
+    """``I(c)`` (cells, cells) nats, the penalised mutual information of range bin and label,
+    from ``share`` of the label counts (one transducer's share of a ring's pooled samples)."""
     table = samples if isinstance(samples, LabelTable) else LabelTable.from_samples(samples)
     sensor = table.sensor
     edges = np.arange(sensor.min_range, sensor.max_range + bin_width, bin_width)
@@ -62,6 +75,7 @@ def penalised_information(samples: Samples | LabelTable, *, bin_width: float = 0
     n, k = np.zeros(shape), np.zeros(shape)
     np.add.at(n, bins, table.labelled)
     np.add.at(k, bins, table.hits)
+    n, k = n * share, k * share
     total, hits = n.sum(axis=0), k.sum(axis=0)
     overall = (hits + 0.5) / (total + 1.0)
     per_bin = (k + 0.5) / (n + 1.0)
@@ -75,10 +89,11 @@ INFORMATION_FLOOR = 1e-9
 
 
 def information_mask(
-    samples: Samples | LabelTable, *, bin_width: float = 0.25
+    samples: Samples | LabelTable, *, bin_width: float = 0.25, share: float = 1.0
 ) -> NDArray[np.bool_]:
-    """(cells, cells) True where the reading carries information about the cell (``I(c) > 0``)."""
-    information = penalised_information(samples, bin_width=bin_width)
+    """(cells, cells) True where the reading carries information about the cell (``I(c) > 0``;
+    ``share``: of the label counts, see :func:`penalised_information`)."""
+    information = penalised_information(samples, bin_width=bin_width, share=share)
     return np.asarray(information > INFORMATION_FLOOR)
 
 
@@ -113,9 +128,12 @@ class FusionPolicy:
             raise ValueError(f"the novelty window must be >= 0, got {self.novelty_window}")
 
     @classmethod
-    def learned(cls, samples: Samples | LabelTable) -> FusionPolicy:
-        """The default policy with its mask learned from ``samples``."""
-        return cls(information_mask(samples, bin_width=MASK_BIN_WIDTH))
+    def learned(cls, samples: Samples | LabelTable, *, transducers: int = 1) -> FusionPolicy:
+        """The default policy learned from ``samples`` pooled over ``transducers`` alike
+        transducers (a ring; 1: one sensor): the mask from one transducer's share of the labels,
+        the temper ``1 / transducers`` (module docstring)."""
+        share = 1.0 / max(transducers, 1)
+        return cls(information_mask(samples, bin_width=MASK_BIN_WIDTH, share=share), temper=share)
 
     def weights(self) -> FloatArray:
         """(cells, cells) the factor on each cell's evidence: ``temper`` in the mask, else 0."""

@@ -112,7 +112,10 @@ def train_model(
     train, val = time_split(fitted, validation_fraction)
     stats = stats_from_labels(network.axis_, train.ranges, train.labels)
     parts = {"training": train, "validation": val, "test": test}
-    fit = _Fit(network, stats, LabelTable.from_samples(train), samples.grid, samples.sensor)
+    table = LabelTable.from_samples(train)
+    fit = _Fit(
+        network, stats, table, samples.grid, samples.sensor, transducers=len(samples.transducers)
+    )
     meta: dict[str, Any] = {"seed": seed, "samples_sha256": samples_sha256}
     meta["n_samples"] = len(samples)
     meta["transducers"] = [t.to_json() for t in samples.transducers]
@@ -165,7 +168,14 @@ def train_model_stats(
     )
     counts = {"n_train": tables["training"].n_samples, "n_validation": val_table.n_samples}
     network.fit_stats(train, val, **counts, grid=stats.grid, progress=progress)
-    fit = _Fit(network, train, tables["training"], stats.grid, stats.sensor)
+    fit = _Fit(
+        network,
+        train,
+        tables["training"],
+        stats.grid,
+        stats.sensor,
+        transducers=len(stats.transducers),
+    )
     n_labels = sum(t.n_labels for t in tables.values())
     meta: dict[str, Any] = {"seed": seed, "inputs": inputs, "n_samples": stats.n_samples}
     meta["transducers"] = [t.to_json() for t in stats.transducers]
@@ -209,6 +219,8 @@ class _Fit:
         table: LabelTable,
         grid: Grid,
         sensor: SensorLimits,
+        *,
+        transducers: int,
     ) -> None:
         self.network, self.grid, self.sensor = network, grid, sensor
         self.gaussian = GaussianModel().fit_stats(stats, grid, sensor)
@@ -219,7 +231,7 @@ class _Fit:
             "base_rate": BaseRateModel().fit_stats(stats, grid, sensor),
             "prior": PriorModel().fit_stats(stats, grid, sensor),
         }
-        self.fusion = FusionPolicy.learned(table)
+        self.fusion = FusionPolicy.learned(table, transducers=transducers)
         self.cone = fit_cone(table)
 
     def model(self) -> TrainedModel:
