@@ -139,16 +139,13 @@ def train_learned(
 
 
 def train_per_transducer(samples: Samples, ring: Ring) -> list[TrainedModel]:
-    """One model per transducer of ``ring`` (in its row order) from its own samples."""
-    if samples.transducer is None:
+    """One model per transducer of ``ring`` (in its row order) from its own samples, as
+    ``train --per-sensor`` fits them."""
+    own = {part.transducers[0].frame: part for part in samples.per_transducer()}
+    if not own:
         raise ValueError("per-transducer training needs samples that name their transducers")
-    frames = [t.frame for t in samples.transducers]
     return [
-        train_model(
-            samples.select(samples.transducer == frames.index(transducer_frame(int(i)))),
-            hidden=20,
-            seed=CALIBRATION_SEED,
-        )
+        train_model(own[transducer_frame(int(i))], hidden=20, seed=CALIBRATION_SEED)
         for i in ring.ids
     ]
 
@@ -432,6 +429,10 @@ def run_ring(
             "objectives": {str(k): v for k, v in tempers.items()},
         },
         "calibration_samples": len(samples),
+        "policies": {
+            "ring-network": _policy(pooled).to_json(),
+            "ring-per-sensor": [_policy(m).to_json() for m in per_sensor],
+        },
         "seconds": time.perf_counter() - start,
     }
 

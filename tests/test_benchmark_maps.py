@@ -88,6 +88,8 @@ def test_a_tiny_benchmark_has_the_documented_structure() -> None:
     for key in ("ring_beats_single", "per_sensor_beats_pooled"):
         assert 0.0 <= ring[key]["auc"] <= 1.0
     assert ring["temper"]["calibration_choice"] in (1.0, 0.5, 0.3, 0.1)
+    assert ring["policies"]["ring-network"]["temper"] == 1 / 8  # eight transducers pooled
+    assert [p["temper"] for p in ring["policies"]["ring-per-sensor"]] == [1.0] * 8  # one each
 
 
 def test_wins_need_every_other_model_beaten() -> None:
