@@ -26,14 +26,14 @@ no-echo reading counting or not. Its defaults are what the map benchmark's calib
 drives chose (never its test drives; docs/maps.md).
 
 **A ring's pooled model.** ``t`` alike transducers' samples pooled are ``t`` times one sensor's:
-the penalty above shrinks with the counts, so the mask would grow with the ring (43 cells for the
-front eight's pooled samples against 8–19 for each transducer's own) and take in cells whose
+the penalty above shrinks with the counts, so the mask would grow with the ring (54 cells for the
+front eight's pooled samples against 8–17 for each transducer's own) and take in cells whose
 weak dependence piles up over a drive; and a ring reads every place ``t`` times as often, from
 views the novelty weights count apart. The policy of a model of ``t`` pooled transducers
 therefore learns its mask from one transducer's share of the label counts and fuses at temper
-``1 / t``: on the map benchmark's ring the calibration mapping drives chose temper 0.1 from
-{1, 0.5, 0.3, 0.1} (1 for the single sonar), and the one-transducer mask beat the pooled one at
-every temper (docs/maps.md#a-sonar-ring; measured on that ring of eight only).
+``1 / t``: on the map benchmark's ring the calibration mapping drives scored that policy 0.836
+(mean AUC − Brier) against 0.800 for the pooled counts' mask, and a temper of 0.3 only 0.004
+better (docs/maps.md#a-sonar-ring; measured on that ring of eight only).
 """
 
 from __future__ import annotations

@@ -112,9 +112,13 @@ def train_model(
     train, val = time_split(fitted, validation_fraction)
     stats = stats_from_labels(network.axis_, train.ranges, train.labels)
     parts = {"training": train, "validation": val, "test": test}
-    table = LabelTable.from_samples(train)
     fit = _Fit(
-        network, stats, table, samples.grid, samples.sensor, transducers=len(samples.transducers)
+        network,
+        stats,
+        LabelTable.from_samples(train),
+        samples.grid,
+        samples.sensor,
+        fusion=(LabelTable.from_samples(fitted), len(samples.transducers)),
     )
     meta: dict[str, Any] = {"seed": seed, "samples_sha256": samples_sha256}
     meta["n_samples"] = len(samples)
@@ -174,7 +178,7 @@ def train_model_stats(
         tables["training"],
         stats.grid,
         stats.sensor,
-        transducers=len(stats.transducers),
+        fusion=(stats.table(~blocks["test"]), len(stats.transducers)),
     )
     n_labels = sum(t.n_labels for t in tables.values())
     meta: dict[str, Any] = {"seed": seed, "inputs": inputs, "n_samples": stats.n_samples}
@@ -210,7 +214,9 @@ def _network(
 
 
 class _Fit:
-    """The fitted network and what is fitted beside it on the same training part."""
+    """The fitted network and what is fitted beside it on the same training part; the fusion
+    policy's mask from every label before the test part (the network's training and validation
+    parts: the mask picks cells, and more counts pick them more surely)."""
 
     def __init__(
         self,
@@ -220,8 +226,10 @@ class _Fit:
         grid: Grid,
         sensor: SensorLimits,
         *,
-        transducers: int,
+        fusion: tuple[LabelTable, int],
     ) -> None:
+        """``table``: the training part's labels; ``fusion``: the labels before the test part
+        and the number of transducers pooled, for the fusion policy."""
         self.network, self.grid, self.sensor = network, grid, sensor
         self.gaussian = GaussianModel().fit_stats(stats, grid, sensor)
         self.histogram = HistogramModel().fit_stats(stats, grid, sensor)
@@ -231,7 +239,7 @@ class _Fit:
             "base_rate": BaseRateModel().fit_stats(stats, grid, sensor),
             "prior": PriorModel().fit_stats(stats, grid, sensor),
         }
-        self.fusion = FusionPolicy.learned(table, transducers=transducers)
+        self.fusion = FusionPolicy.learned(fusion[0], transducers=fusion[1])
         self.cone = fit_cone(table)
 
     def model(self) -> TrainedModel:
