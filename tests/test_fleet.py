@@ -6,6 +6,8 @@ import json
 import os
 import shutil
 import signal
+import threading
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
@@ -189,10 +191,15 @@ def _dies_on_doomed(paths: list[Path], _progress: object) -> str:
     return paths[0].name
 
 
-def test_a_killed_worker_process_fails_its_recording_only(tmp_path: Path) -> None:
+@pytest.mark.parametrize("forked", [False, True], ids=["fork-server", "forked-at-start"])
+def test_a_killed_worker_process_fails_its_recording_only(tmp_path: Path, forked: bool) -> None:
     names = ["a.mcap", "doomed.mcap", "b.mcap", "c.mcap"]
     groups = [[tmp_path / name] for name in names]
-    outcomes = LocalRunner(jobs=2).run(_dies_on_doomed, groups, no_progress)
+    runner = LocalRunner(jobs=2)
+    single_threaded = threading.active_count() == 1
+    with runner.started() if forked else nullcontext(runner) as active:
+        assert (active.pool is not None) == (forked and single_threaded)
+        outcomes = active.run(_dies_on_doomed, groups, no_progress)
     assert [o.value for o in outcomes] == ["a.mcap", None, "b.mcap", "c.mcap"]
     assert outcomes[1].error == "its worker process died (killed or out of memory)"
     assert [o.paths for o in outcomes] == [tuple(g) for g in groups]

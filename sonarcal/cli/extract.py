@@ -117,7 +117,7 @@ def extract_command(
         max_gap_s=max_gap,
         strict=strict,
     )
-    with progress_bar("extracting", enabled=not as_json) as progress:
+    with runner.started() as runner, progress_bar("extracting", enabled=not as_json) as progress:
         if stats:
             made = extract_stats(logs, options, progress=progress, runner=runner)
             save_stats(output, made.stats, meta=samples_meta(logs, options, made), force=force)

@@ -6,7 +6,11 @@ runners return one :class:`Outcome` per recording, in the order given, whatever 
 finish in, so the caller's output is the same for any number of workers:
 
 - :class:`LocalRunner` with ``jobs == 1`` runs in this process (progress within each recording);
-  with more, in a pool of ``jobs`` processes (progress as recordings complete). A worker that dies
+  with more, in a pool of ``jobs`` processes (progress as recordings complete). The pool's workers
+  come from a fork server (a fresh interpreter importing sonarcal: ~0.5 s before the first task),
+  or, inside ``LocalRunner.started()`` on Linux, are forked from this process at once, before the
+  caller starts any thread (the progress bar's: forking a process with threads can deadlock the
+  child), and cost nothing to start. A worker that dies
   breaks the pool: the recordings it left unfinished are then run again one per fresh process, so
   only the one that kills its worker again is reported failed.
 - :class:`DaskRunner` submits the same tasks to a Dask distributed scheduler (``sonarcal[dask]``);
@@ -21,10 +25,13 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-from collections.abc import Callable, Sequence
+import sys
+import threading
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass
+from contextlib import AbstractContextManager, contextmanager, nullcontext
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Generic, Protocol, TypeVar
 
@@ -78,11 +85,14 @@ def _static_transforms(path: Path) -> bool | None:
 
 
 class Runner(Protocol):
-    """Runs ``task`` once per recording; outcomes in the order of ``groups``."""
+    """Runs ``task`` once per recording; outcomes in the order of ``groups``; ``started()``
+    readies its workers before the caller starts threads (a context manager)."""
 
     def run(
         self, task: Task[T], groups: list[list[Path]], progress: ProgressFn
     ) -> list[Outcome[T]]: ...
+
+    def started(self) -> AbstractContextManager[Runner]: ...
 
 
 def default_jobs() -> int:
@@ -121,13 +131,28 @@ class _Bytes:
 
 @dataclass(frozen=True)
 class LocalRunner:
-    """Recordings in this process (``jobs == 1``) or a pool of ``jobs`` worker processes."""
+    """Recordings in this process (``jobs == 1``) or a pool of ``jobs`` worker processes
+    (``pool``: one already started, see :meth:`started`)."""
 
     jobs: int = 1
+    pool: ProcessPoolExecutor | None = None
 
     def __post_init__(self) -> None:
         if self.jobs < 1:
             raise InputError(f"--jobs must be at least 1, got {self.jobs}")
+
+    @contextmanager
+    def started(self) -> Iterator[LocalRunner]:
+        """This runner with its workers forked now (Linux, no other thread yet: module
+        docstring), shut down on leaving; as it is otherwise."""
+        forkable = sys.platform.startswith("linux") and threading.active_count() == 1
+        if self.jobs == 1 or self.pool is not None or not forkable:
+            yield self
+            return
+        context = multiprocessing.get_context("fork")
+        with ProcessPoolExecutor(max_workers=self.jobs, mp_context=context) as pool:
+            pool.submit(int).result()  # a fork pool starts all its workers at the first task
+            yield replace(self, pool=pool)
 
     def run(
         self, task: Task[T], groups: list[list[Path]], progress: ProgressFn
@@ -136,7 +161,10 @@ class LocalRunner:
         if self.jobs == 1 or len(groups) == 1:
             return [_run_here(task, g, meter.within(i)) for i, g in enumerate(groups)]
         outcomes: dict[int, Outcome[T]] = {}
-        with _pool(min(self.jobs, len(groups))) as pool:
+        running: AbstractContextManager[ProcessPoolExecutor] = (
+            nullcontext(self.pool) if self.pool is not None else _pool(min(self.jobs, len(groups)))
+        )
+        with running as pool:
             futures = {
                 pool.submit(_run_here, task, g, no_progress): i for i, g in enumerate(groups)
             }
@@ -188,6 +216,10 @@ class DaskRunner:
 
     address: str
     timeout_s: float = 30.0
+
+    def started(self) -> AbstractContextManager[DaskRunner]:
+        """This runner as it is (its workers are the cluster's)."""
+        return nullcontext(self)
 
     def run(
         self, task: Task[T], groups: list[list[Path]], progress: ProgressFn
