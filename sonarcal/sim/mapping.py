@@ -36,6 +36,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -117,6 +119,18 @@ class _Controller:
         return c.speed, float(np.clip(self.wander, -c.turn_rate, c.turn_rate))
 
 
+@dataclass(frozen=True)
+class _TrueMotion:
+    """A drive's true motion: samples at every reading and contact (s,) and the contacts."""
+
+    time_s: FloatArray  # (s,) s
+    pose: FloatArray  # (s, 3) true body poses
+    ds: FloatArray  # (s,) m travelled since the previous sample
+    dyaw: FloatArray  # (s,) rad turned since the previous sample
+    step: NDArray[np.int64]  # (s,) the control step (reading) each sample belongs to
+    contacts: dict[int, tuple[float, FloatArray, FloatArray]]  # step -> (time, pose, point)
+
+
 def run_mapping_drive(
     config: SimConfig,
     *,
@@ -138,17 +152,7 @@ def run_mapping_drive(
         InputError: a zero duration, an unreadable world file, a world without room for the
             robot, a ring with steps faster than its firing period.
     """
-    n = mapping_readings(config)
-    if n < 1:
-        raise InputError(
-            "a mapping drive needs mapping.duration ≥ 1 / sonar rate, "
-            f"got {config.mapping.duration}"
-        )
-    if ring is not None and config.mapping.sonar_rate_hz * FIRING_PERIOD_S > 1.0:
-        raise InputError(
-            f"a ring fires one transducer every {FIRING_PERIOD_S * 1e3:.0f} ms: "
-            f"mapping.sonar_rate_hz must be ≤ {1.0 / FIRING_PERIOD_S:.0f} with --ring"
-        )
+    n = _check_drive(config, ring)
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     world_rng, pose_rng, path_rng, sonar_rng, odom_rng = (
         np.random.default_rng(s) for s in ss.spawn(5)
@@ -161,64 +165,10 @@ def run_mapping_drive(
     pose = sample_free_pose(world, radius, rng=pose_rng, clearance=config.drive.clearance)
     control = _Controller(config, world, path_rng)
     dt = control.dt
-
-    # the true motion, step by step: samples (time, pose, ds, dyaw since the previous sample)
-    times, poses, ds, dyaw, reading_of = [], [], [], [], []
-    contacts: dict[int, tuple[float, FloatArray, FloatArray]] = {}
-    t = dt
-    for k in range(n):
-        times.append(t)
-        poses.append(pose.copy())
-        reading_of.append(k)
-        if k == 0:
-            ds.append(0.0)
-            dyaw.append(0.0)
-        if k == n - 1:
-            break
-        v, w = control.command(pose)
-        length, turn = v * dt, w * dt
-        mid = pose[2] + 0.5 * turn
-        heading = np.array([math.cos(mid), math.sin(mid)])
-        frac = 1.0
-        if length > 0.0:
-            dist, point = geometry.swept_disc_contact(
-                pose[None, :2], heading[None], np.array([length]), radius, world.table
-            )
-            if np.isfinite(dist[0]):
-                frac = float(dist[0]) / length
-                stop = np.array([*(pose[:2] + dist[0] * heading), pose[2] + frac * turn])
-                stop[2] = float(motion.wrap_angle(np.asarray(stop[2])))
-                if frac > 0.0:
-                    times.append(t + frac * dt)
-                    poses.append(stop.copy())
-                    reading_of.append(k)
-                    ds.append(frac * length)
-                    dyaw.append(frac * turn)
-                contacts[k] = (t + frac * dt, stop.copy(), point[0].copy())
-                control.turning = 0.0  # decide afresh from the contact
-        if frac < 1.0:
-            pose = contacts[k][1]
-            ds.append(0.0 if frac > 0.0 else frac * length)
-            dyaw.append(0.0 if frac > 0.0 else frac * turn)
-        else:
-            pose = np.array([*(pose[:2] + length * heading), 0.0])
-            pose[2] = float(motion.wrap_angle(np.asarray(poses[-1][2] + turn)))
-            ds.append(length)
-            dyaw.append(turn)
-        t = (k + 2) * dt
-
-    time_s = np.array(times)
-    pose_true = np.array(poses)
-    of = np.array(reading_of)
-    ds_odom, dyaw_odom = motion.odometry_increments(
-        np.array(ds), np.array(dyaw), config.odometry, rng=odom_rng
-    )
-    pose_odom = motion.dead_reckon(ds_odom, dyaw_odom, np.zeros(3))
-    gap = np.diff(time_s, prepend=time_s[0] - dt)
-    twist = np.zeros((time_s.shape[0], 3))
-    twist[1:, 0] = ds_odom[1:] / gap[1:]
-    twist[1:, 2] = dyaw_odom[1:] / gap[1:]
-    first = np.searchsorted(of, np.arange(n))
+    true = _drive(control, pose, n)
+    pose_odom, twist = _odometry(true, config, dt, odom_rng)
+    time_s, pose_true = true.time_s, true.pose
+    first = np.searchsorted(true.step, np.arange(n))
     if ring is None:
         fired_time = time_s[first]
         sensor_true = motion.compose(pose_true[first], np.asarray(config.sonar.mount))
@@ -232,12 +182,13 @@ def run_mapping_drive(
     in_step = np.searchsorted(fired_time, step_start, side="left")
     for k in range(n):
         sl = slice(int(bounds[k]), int(bounds[k + 1]))
-        contact = contacts.get(k)
+        contact = true.contacts.get(k)
         base = None
         if contact is not None:
             base = motion.contact_in_base(contact[2], contact[1], radius)
+        ring_part: dict[str, Any] = {}
         if ring is None:
-            reading, ring_part = k, {}
+            reading = k
         else:
             shot = slice(int(in_step[k]), int(in_step[k + 1]))
             reading = shot.start
@@ -262,6 +213,88 @@ def run_mapping_drive(
             contact_map=None if contact is None else contact[2],
             **ring_part,
         )
+
+
+def _odometry(
+    true: _TrueMotion, config: SimConfig, dt: float, rng: np.random.Generator
+) -> tuple[FloatArray, FloatArray]:
+    """(s, 3) odometry poses dead-reckoned from the noisy increments, and (s, 3) the body twist
+    (vx m/s, 0, wz rad/s) over each sample's interval."""
+    ds_odom, dyaw_odom = motion.odometry_increments(true.ds, true.dyaw, config.odometry, rng=rng)
+    pose_odom = motion.dead_reckon(ds_odom, dyaw_odom, np.zeros(3))
+    gap = np.diff(true.time_s, prepend=true.time_s[0] - dt)
+    twist = np.zeros((true.time_s.shape[0], 3))
+    twist[1:, 0] = ds_odom[1:] / gap[1:]
+    twist[1:, 2] = dyaw_odom[1:] / gap[1:]
+    return pose_odom, twist
+
+
+def _check_drive(config: SimConfig, ring: FloatArray | None) -> int:
+    """The drive's number of readings (control steps); InputError for a drive that cannot run."""
+    n = mapping_readings(config)
+    if n < 1:
+        raise InputError(
+            "a mapping drive needs mapping.duration ≥ 1 / sonar rate, "
+            f"got {config.mapping.duration}"
+        )
+    if ring is not None and config.mapping.sonar_rate_hz * FIRING_PERIOD_S > 1.0:
+        raise InputError(
+            f"a ring fires one transducer every {FIRING_PERIOD_S * 1e3:.0f} ms: "
+            f"mapping.sonar_rate_hz must be ≤ {1.0 / FIRING_PERIOD_S:.0f} with --ring"
+        )
+    return n
+
+
+def _drive(control: _Controller, pose: FloatArray, n: int) -> _TrueMotion:
+    """The true motion of ``n`` control steps from ``pose``: a sample at each step's start
+    (its reading) and at each contact; a contact stops the step where the swept disc touches."""
+    dt, radius, table = control.dt, control.radius, control.world.table
+    times, poses, ds, dyaw, step_of = [], [], [], [], []
+    contacts: dict[int, tuple[float, FloatArray, FloatArray]] = {}
+    t = dt
+    for k in range(n):
+        times.append(t)
+        poses.append(pose.copy())
+        step_of.append(k)
+        if k == 0:
+            ds.append(0.0)
+            dyaw.append(0.0)
+        if k == n - 1:
+            break
+        v, w = control.command(pose)
+        length, turn = v * dt, w * dt
+        mid = pose[2] + 0.5 * turn
+        heading = np.array([math.cos(mid), math.sin(mid)])
+        frac = 1.0
+        if length > 0.0:
+            dist, point = geometry.swept_disc_contact(
+                pose[None, :2], heading[None], np.array([length]), radius, table
+            )
+            if np.isfinite(dist[0]):
+                frac = float(dist[0]) / length
+                stop = np.array([*(pose[:2] + dist[0] * heading), pose[2] + frac * turn])
+                stop[2] = float(motion.wrap_angle(np.asarray(stop[2])))
+                if frac > 0.0:
+                    times.append(t + frac * dt)
+                    poses.append(stop.copy())
+                    step_of.append(k)
+                    ds.append(frac * length)
+                    dyaw.append(frac * turn)
+                contacts[k] = (t + frac * dt, stop.copy(), point[0].copy())
+                control.turning = 0.0  # decide afresh from the contact
+        if frac < 1.0:
+            pose = contacts[k][1]
+            ds.append(0.0 if frac > 0.0 else frac * length)
+            dyaw.append(0.0 if frac > 0.0 else frac * turn)
+        else:
+            pose = np.array([*(pose[:2] + length * heading), 0.0])
+            pose[2] = float(motion.wrap_angle(np.asarray(poses[-1][2] + turn)))
+            ds.append(length)
+            dyaw.append(turn)
+        t = (k + 2) * dt
+    return _TrueMotion(
+        np.array(times), np.array(poses), np.array(ds), np.array(dyaw), np.array(step_of), contacts
+    )
 
 
 def _read(
