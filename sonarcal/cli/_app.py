@@ -53,6 +53,9 @@ RingOption = Annotated[
     ),
 ]
 
+METRICS = (("brier", "Brier"), ("log_loss", "log-loss"), ("ece", "ECE"))
+"""The scores tables show: (key in the scores, heading)."""
+
 stdout = Console(highlight=False, soft_wrap=True)
 stderr = Console(stderr=True, highlight=False, soft_wrap=True)
 _debug = {"on": False}

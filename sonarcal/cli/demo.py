@@ -12,9 +12,7 @@ import typer
 from rich.table import Table
 
 from ..demo import DemoOptions, DemoResult, run_demo
-from ._app import app, friendly, print_json, progress_bar, stdout, warn
-
-_METRICS = (("brier", "Brier"), ("log_loss", "log-loss"), ("ece", "ECE"))
+from ._app import METRICS, app, friendly, print_json, progress_bar, stdout, warn
 
 
 @app.command("demo")
@@ -177,14 +175,14 @@ def _print(result: DemoResult, seconds: float) -> None:
         title_justify="left",
     )
     table.add_column("model", style="bold")
-    for _, heading in _METRICS:
+    for _, heading in METRICS:
         table.add_column(heading, justify="right")
     table.add_column("Brier in beam", justify="right")
     for name, scores in report["models"].items():
         beam = scores["in_beam"]["brier"]
         table.add_row(
             name,
-            *(f"{scores[key]:.4f}" for key, _ in _METRICS),
+            *(f"{scores[key]:.4f}" for key, _ in METRICS),
             "–" if beam is None or math.isnan(beam) else f"{beam:.4f}",
         )
     stdout.print(table)

@@ -12,9 +12,7 @@ from rich.table import Table
 from ..core.samples import load_samples
 from ..models.modelfile import load_model
 from ..models.training import evaluate_model
-from ._app import app, friendly, print_json, stdout, warn
-
-_METRICS = (("brier", "Brier"), ("log_loss", "log-loss"), ("ece", "ECE"))
+from ._app import METRICS, app, friendly, print_json, stdout, warn
 
 
 @app.command("evaluate")
@@ -62,13 +60,13 @@ def _print_report(report: dict[str, Any], samples_path: Path) -> None:
         title_justify="left",
     )
     overall.add_column("model", style="bold")
-    for _, heading in _METRICS:
+    for _, heading in METRICS:
         overall.add_column(heading, justify="right")
     for name in models:
-        overall.add_row(name, *(_number(report["models"][name][key]) for key, _ in _METRICS))
+        overall.add_row(name, *(_number(report["models"][name][key]) for key, _ in METRICS))
     stdout.print(overall)
     _print_in_beam(report, models)
-    for key, heading in _METRICS:
+    for key, heading in METRICS:
         table = Table(title=f"{heading} per range bin", title_justify="left")
         table.add_column("range", style="bold")
         table.add_column("samples", justify="right")
@@ -92,11 +90,11 @@ def _print_in_beam(report: dict[str, Any], models: list[str]) -> None:
         title_justify="left",
     )
     table.add_column("model", style="bold")
-    for _, heading in _METRICS:
+    for _, heading in METRICS:
         table.add_column(heading, justify="right")
     for name in models:
         scores = report["models"][name]["in_beam"]
-        table.add_row(name, *(_number(_finite(scores[key])) for key, _ in _METRICS))
+        table.add_row(name, *(_number(_finite(scores[key])) for key, _ in METRICS))
     stdout.print(table)
 
 

@@ -34,6 +34,7 @@ from .._version import __version__
 from ..core import se2
 from ..core.outputs import atomic_output
 from ..errors import InputError
+from ..models.baselines import PRIOR
 from ..models.metrics import ECE_BINS, ScoreAccumulator
 from ..models.modelfile import TrainedModel
 from ..models.training import range_bin_index, range_bins
@@ -42,7 +43,6 @@ from .views import OccupancyMap, WorldView
 
 FloatArray = NDArray[np.float64]
 
-PRIOR = 0.5
 PROBABILITY_CMAP = "magma"  # sequential: the faint far bundles stay visible (a diverging scale
 # centred on 0.5 draws p = 0.35 almost white)
 MAP_CMAP = "gray_r"

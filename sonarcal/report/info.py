@@ -25,7 +25,7 @@ from ..core.samples import FREE, HIT, UNKNOWN, load_samples
 from ..errors import InputError
 from ..logs.contacts import SUPPORTED as CONTACT_TYPES
 from ..logs.decode import decode_ranges
-from ..logs.rosio import LogFile, RawBatch, decode_fields, open_log
+from ..logs.rosio import LOG_SIGNATURES, LogFile, RawBatch, decode_fields, open_log
 from ..logs.tf import TF_TOLERANCE
 from ..logs.topics import (
     CONTACT_TOPIC,
@@ -44,9 +44,6 @@ from .transducers import TransducerTable
 from .views import GridTopicSummary, simulator_config
 
 Kind = Literal["log", "grids", "samples", "model"]
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-SQLITE_MAGIC = b"SQLite format 3\x00"
-ROS1_MAGIC = b"#ROSBAG V2.0\n"
 ZIP_MAGIC = b"PK\x03\x04"
 
 
@@ -63,7 +60,7 @@ def detect_kind(path: Path) -> Kind:
         raise InputError(f"{path} does not exist")
     with path.open("rb") as stream:
         head = stream.read(16)
-    if head.startswith((MCAP_MAGIC, SQLITE_MAGIC, ROS1_MAGIC)):
+    if head.startswith(LOG_SIGNATURES):
         return _log_or_grids(path)
     if head.startswith(ZIP_MAGIC):
         kind = _npz_kind(path)

@@ -7,9 +7,10 @@ into numpy arrays of chosen fields. ``docs/logs.md`` describes what is accepted 
 from ._damage import Damage
 from ._source import TopicInfo
 from .fastdecode import decode_fields, leaf_fields
-from .reader import LogFile, RawBatch, open_log, require_topics
+from .reader import LOG_SIGNATURES, LogFile, RawBatch, open_log, require_topics
 
 __all__ = [
+    "LOG_SIGNATURES",
     "Damage",
     "LogFile",
     "RawBatch",

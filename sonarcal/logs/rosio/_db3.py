@@ -19,6 +19,8 @@ from ._damage import DamageLog
 from ._source import Advance, SchemaText, TopicInfo, Window
 
 BATCH = 20_000  # rows per window
+MAGIC = b"SQLite format 3\x00"
+"""The first bytes of every sqlite3 file."""
 
 
 class Db3Source:

@@ -22,8 +22,10 @@ from ...core.progress import ProgressFn, no_progress
 from ...errors import LogError
 from ._bag import bag_files
 from ._damage import Damage, DamageLog, combine
+from ._db3 import MAGIC as DB3_MAGIC
 from ._db3 import Db3Source
 from ._mcapfile import McapSource
+from ._records import MAGIC as MCAP_MAGIC
 from ._ros1bag import MAGIC as ROS1_MAGIC
 from ._ros1bag import Ros1BagSource
 from ._source import Source, TopicInfo, merge_topic_info
@@ -303,6 +305,10 @@ class LogFile:
                 yield batches
             done = start + source.size_bytes
             progress(float(done), float(total), "reading")
+
+
+LOG_SIGNATURES = (MCAP_MAGIC, DB3_MAGIC, ROS1_MAGIC)
+"""The first bytes of each kind of log file :func:`open_log` reads (MCAP, sqlite3, ROS 1 bag)."""
 
 
 def open_log(path: str | Path) -> LogFile:
