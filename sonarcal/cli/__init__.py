@@ -1,16 +1,43 @@
 """The command-line interface: one module per command over the importable core.
 
-Only this package imports typer and rich.
+Only this package imports typer and rich. A command registers on :data:`app` when its module is
+imported; :func:`main` imports only the module of the command its arguments name (every one for
+``--help`` or an unknown name), so ``sonarcal train`` does not pay for importing the log readers,
+the maps and the simulator (0.5 s of its start-up, docs/fleet.md). ``app`` taken from this package
+has every command.
 """
 
 from __future__ import annotations
 
-from . import convert, demo, evaluate, extract, info, plot, simulate, train  # noqa: F401 (register)
-from ._app import app
+import importlib
+import sys
+from collections.abc import Sequence
+from typing import Any
 
-__all__ = ["app", "main"]
+from . import _app
+
+__all__ = ["COMMANDS", "app", "main"]
+
+COMMANDS = ("convert", "demo", "evaluate", "extract", "info", "plot", "simulate", "train")
+"""Every command, each the name of its module here."""
+
+
+def register(names: Sequence[str] = COMMANDS) -> None:
+    """Import the modules of the commands ``names`` (each registers its command once)."""
+    for name in names:
+        importlib.import_module(f"{__name__}.{name}")
 
 
 def main() -> None:
     """Entry point of the ``sonarcal`` script."""
-    app()
+    words = [arg for arg in sys.argv[1:] if not arg.startswith("-")]  # root options take no value
+    named = words[:1] if words and words[0] in COMMANDS else COMMANDS
+    register(named)
+    _app.app()
+
+
+def __getattr__(name: str) -> Any:
+    if name == "app":
+        register()
+        return _app.app
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
