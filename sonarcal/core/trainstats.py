@@ -26,6 +26,7 @@ Arrays: ``ranges`` (U,) float32 metres (±inf kept), ``block_stamps`` (B, 2) flo
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -78,6 +79,21 @@ class LabelTable:
         np.add.at(hits, inverse, labels == HIT)
         counts = np.bincount(inverse, minlength=ranges.shape[0]).astype(np.float64)
         return cls(ranges, counts, labelled, hits, samples.grid, samples.sensor)
+
+    @classmethod
+    def pooled(cls, tables: Sequence[LabelTable]) -> LabelTable:
+        """The tables' counts summed per reading (same grid; the first's sensor limits)."""
+        ranges, inverse = np.unique(np.concatenate([t.ranges for t in tables]), return_inverse=True)
+        shape = (ranges.shape[0], *tables[0].labelled.shape[1:])
+        samples, labelled, hits = np.zeros(ranges.shape[0]), np.zeros(shape), np.zeros(shape)
+        start = 0
+        for table in tables:
+            rows = inverse[start : start + table.ranges.shape[0]]
+            start += table.ranges.shape[0]
+            samples[rows] += table.samples  # rows distinct within one table
+            labelled[rows] += table.labelled
+            hits[rows] += table.hits
+        return cls(ranges, samples, labelled, hits, tables[0].grid, tables[0].sensor)
 
 
 def rounded(ranges: NDArray[np.floating]) -> NDArray[np.float32]:
@@ -149,29 +165,40 @@ class TrainingStats:
             samples.transducers,
         )
 
-    def table(self, blocks: NDArray[np.bool_]) -> LabelTable:
-        """The summed table of the blocks where ``blocks`` (B,) is True (readings without any
-        sample in them left out)."""
+    def tables(self, parts: Mapping[str, NDArray[np.bool_]]) -> dict[str, LabelTable]:
+        """The summed table of each part's blocks (name -> (B,) True in its blocks; the parts
+        disjoint), in one pass over the entries (readings without a sample in a part are left
+        out of its table)."""
         u, cells = self.ranges.shape[0], self.grid.cells
-        pick = blocks[self.entries[:, 0]]
-        key = self.entries[pick, 1] * cells * cells + self.entries[pick, 2]
         size = u * cells * cells
-        labelled = np.bincount(key, weights=self.labelled[pick], minlength=size)
-        hits = np.bincount(key, weights=self.hits[pick], minlength=size)
-        rows = blocks[self.reading_samples[:, 0]]
+        owner = np.full(self.block_samples.shape[0], len(parts), dtype=np.int64)
+        for index, blocks in enumerate(parts.values()):
+            if np.any(blocks & (owner < len(parts))):
+                raise ValueError("the parts of the statistics must be disjoint")
+            owner[blocks] = index
+        bins = (len(parts) + 1) * size  # the last: blocks in no part
+        key = owner[self.entries[:, 0]] * size + self.entries[:, 1] * cells * cells
+        key += self.entries[:, 2]
+        labelled = np.bincount(key, weights=self.labelled, minlength=bins).reshape(-1, size)
+        hits = np.bincount(key, weights=self.hits, minlength=bins).reshape(-1, size)
+        rows = owner[self.reading_samples[:, 0]] * u + self.reading_samples[:, 1]
         samples = np.bincount(
-            self.reading_samples[rows, 1], weights=self.reading_samples[rows, 2], minlength=u
-        )
-        seen = samples > 0
+            rows, weights=self.reading_samples[:, 2], minlength=(len(parts) + 1) * u
+        ).reshape(-1, u)
+        ranges = self.ranges.astype(np.float64)
         shape = (u, cells, cells)
-        return LabelTable(
-            self.ranges.astype(np.float64)[seen],
-            samples[seen].astype(np.float64),
-            labelled.reshape(shape)[seen].astype(np.float64),
-            hits.reshape(shape)[seen].astype(np.float64),
-            self.grid,
-            self.sensor,
-        )
+        made = {}
+        for index, name in enumerate(parts):
+            seen = samples[index] > 0
+            made[name] = LabelTable(
+                ranges[seen],
+                samples[index][seen],
+                labelled[index].reshape(shape)[seen],
+                hits[index].reshape(shape)[seen],
+                self.grid,
+                self.sensor,
+            )
+        return made
 
 
 def _nearest_edge(cumulative: IntArray, target: int) -> int:

@@ -152,7 +152,7 @@ def train_model_stats(
     if not 0.0 <= test_fraction < 1.0:
         raise InputError(f"--test-fraction must be in [0, 1), got {test_fraction!r}")
     blocks = split_blocks(stats, test_fraction, validation_fraction)
-    tables = {name: stats.table(pick) for name, pick in blocks.items()}
+    tables = stats.tables(blocks)
     if tables["training"].n_labels == 0:
         raise InputError(
             "the training part of the statistics holds no labelled cells; nothing to learn"
@@ -178,7 +178,7 @@ def train_model_stats(
         tables["training"],
         stats.grid,
         stats.sensor,
-        fusion=(stats.table(~blocks["test"]), len(stats.transducers)),
+        fusion=(LabelTable.pooled([tables["training"], val_table]), len(stats.transducers)),
     )
     n_labels = sum(t.n_labels for t in tables.values())
     meta: dict[str, Any] = {"seed": seed, "inputs": inputs, "n_samples": stats.n_samples}
