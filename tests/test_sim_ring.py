@@ -112,6 +112,11 @@ def test_convert_fuses_every_simulated_transducer(log: Path, tmp_path: Path) -> 
     ):
         result = run_sonarcal(*args)
         assert result.returncode == 0, result.stderr
+    # the pooled model's policy, as train says it: fused at temper 1/t
+    assert f"temper {1 / FRONT:g} ({FRONT} transducers pooled)" in " ".join(result.stdout.split())
+    fusion = load_model(model).fusion
+    assert fusion is not None
+    assert fusion.temper == 1 / FRONT
     result = run_sonarcal(
         "convert", log, "--model", model, "-o", tmp_path / "g.mcap", "--range-topic", "/sonar/*",
         "--json",
@@ -133,6 +138,7 @@ def test_train_per_sensor_writes_one_model_per_transducer_that_convert_routes(
     frames = [f"sonar_{i}" for i in range(FRONT)]
     assert [m["transducer"] for m in summary] == frames
     assert all(m["n_samples"] == EPISODES for m in summary)  # each its own transducer's
+    assert all(m["fusion"]["temper"] == 1.0 and m["transducers"] == 1 for m in summary)
     files = [tmp_path / f"ring.{f}.npz" for f in frames]
     for path, frame in zip(files, frames, strict=True):
         served = load_model(path).meta["transducers"]

@@ -145,7 +145,7 @@ def train_command(
             )
     seconds = time.perf_counter() - start
     save_model(output, model, force=force)
-    summary = _summary(model.meta, output, seconds)
+    summary = _summary(model, output, seconds)
     if json_output:
         print_json(summary)
         return
@@ -187,7 +187,7 @@ def _train_per_sensor(
             model = fit(part, samples_sha256=digest, progress=progress)
         save_model(path, model, force=force)
         summaries.append(
-            {"transducer": frame, **_summary(model.meta, path, time.perf_counter() - start)}
+            {"transducer": frame, **_summary(model, path, time.perf_counter() - start)}
         )
     if json_output:
         print_json({"models": summaries})
@@ -210,6 +210,17 @@ def _rows(summary: dict[str, Any]) -> list[tuple[str, Any]]:
         ("best validation loss", summary["validation_loss"] or "– (no validation part)"),
         ("seconds", summary["seconds"]),
     ]
+    fusion = summary["fusion"]
+    if fusion is not None:
+        pooled = summary["transducers"]
+        rows.append(
+            (
+                "fusion policy (convert applies it)",
+                f"{fusion['mask_cells']} cells informed ({fusion['bin_width']:g} m range bins), "
+                f"temper {fusion['temper']:g}"
+                + (f" ({pooled} transducers pooled)" if pooled > 1 else ""),
+            )
+        )
     # the test part is held out from everything; the validation part chose the ridge and the stop
     which = next(key for key in ("test", "validation", "training") if summary[key])
     rows.append(("scores on", _SCORED_ON[which]))
@@ -230,7 +241,8 @@ def _score(value: float | None) -> str:
     return "–" if value is None or math.isnan(value) else f"{value:.4f}"
 
 
-def _summary(meta: dict[str, Any], output: Path, seconds: float) -> dict[str, Any]:
+def _summary(model: TrainedModel, output: Path, seconds: float) -> dict[str, Any]:
+    meta = model.meta
     net = meta["network"]
     return {
         "output": str(output),
@@ -245,6 +257,8 @@ def _summary(meta: dict[str, Any], output: Path, seconds: float) -> dict[str, An
         "ridge": net["ridge"],
         "validation_loss": net["best_validation_loss"],
         "seconds": round(seconds, 3),
+        "fusion": None if model.fusion is None else model.fusion.to_json(),
+        "transducers": len(meta.get("transducers", [])),
         "training": meta["scores"]["training"],
         "validation": meta["scores"]["validation"],
         "test": meta["scores"]["test"],
