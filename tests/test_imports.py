@@ -127,13 +127,14 @@ def test_each_stage_imports_only_the_stages_before_it() -> None:
     assert not wrong, wrong
 
 
-def test_every_topic_name_and_message_type_has_one_home() -> None:
+def test_every_topic_name_frame_name_and_message_type_has_one_home() -> None:
     from sonarcal.logs import topics
 
+    words = (topics.GRIDS_PREFIX, topics.MAP_FRAME)  # a prefix; "map" also names a plot kind
     facts = {
         value
         for name, value in vars(topics).items()
-        if name.isupper() and isinstance(value, str) and value != topics.GRIDS_PREFIX
+        if name.isupper() and isinstance(value, str) and value not in words
     }
     found = []
     for name, path in _modules().items():

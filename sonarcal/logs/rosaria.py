@@ -35,9 +35,11 @@ from ..sim.simulator import SimulationStats
 from .rosio import open_log
 from .simlog import write_simulation_log
 from .topics import (
+    BASE_FRAME,
     BUMPER_STATE_TYPES,
     CONTACT_TOPIC,
     GRID_TYPE,
+    ODOM_FRAME,
     ODOM_TOPIC,
     ODOM_TYPE,
     POINT_CONTACT_TOPIC,
@@ -101,8 +103,8 @@ class _Ros1Messages:
             angular=t["geometry_msgs/msg/Vector3"](x=w.x, y=w.y, z=w.z),
         )
         return t[ODOM_TYPE](
-            header=self.header(time_ns, "odom"),
-            child_frame_id="base_link",
+            header=self.header(time_ns, ODOM_FRAME),
+            child_frame_id=BASE_FRAME,
             pose=t["geometry_msgs/msg/PoseWithCovariance"](
                 pose=self.pose(odom.pose.pose), covariance=np.asarray(odom.pose.covariance)
             ),
@@ -119,7 +121,7 @@ class _Ros1Messages:
             rotation=t["geometry_msgs/msg/Quaternion"](x=q.x, y=q.y, z=q.z, w=q.w),
         )
         stamped = t["geometry_msgs/msg/TransformStamped"](
-            header=self.header(time_ns, "odom"), child_frame_id="base_link", transform=transform
+            header=self.header(time_ns, ODOM_FRAME), child_frame_id=BASE_FRAME, transform=transform
         )
         return t[TF_TYPE](transforms=[stamped])
 
@@ -133,10 +135,10 @@ class _Ros1Messages:
 
     def contact(self, time_ns: int, msg: Any) -> Any:
         point = self.t["geometry_msgs/msg/Point"](x=msg.point.x, y=msg.point.y, z=msg.point.z)
-        return self.t[POINT_TYPE](header=self.header(time_ns, "base_link"), point=point)
+        return self.t[POINT_TYPE](header=self.header(time_ns, BASE_FRAME), point=point)
 
     def bumpers(self, time_ns: int, pressed: dict[str, np.ndarray]) -> Any:
-        return self.t[BUMPER_TYPE](header=self.header(time_ns, "base_link"), **pressed)
+        return self.t[BUMPER_TYPE](header=self.header(time_ns, BASE_FRAME), **pressed)
 
     def true_pose(self, time_ns: int, msg: Any) -> Any:
         return self.t[POSE_TYPE](

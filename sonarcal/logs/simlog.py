@@ -30,8 +30,11 @@ from .rosio.encode import (
 )
 from .rosio.writer import LogWriter
 from .topics import (
+    BASE_FRAME,
     CONTACT_TOPIC,
     GRID_TYPE,
+    MAP_FRAME,
+    ODOM_FRAME,
     ODOM_TOPIC,
     ODOM_TYPE,
     POINT_TYPE,
@@ -86,7 +89,7 @@ class RingRangeEncoder:
         channel = writer.channel(TF_STATIC_TOPIC, TF_TYPE, latched=True)
         time_ns = _ns(np.zeros(1))
         for i, pose in zip(self.ring.ids.tolist(), self.ring.poses, strict=True):
-            encoder = transform_encoder(writer.typestore, "base_link", transducer_frame(i))
+            encoder = transform_encoder(writer.typestore, BASE_FRAME, transducer_frame(i))
             writer.write(channel, time_ns, encoder.encode(1, transform_values(time_ns, pose[None])))
 
     def encode(
@@ -134,13 +137,13 @@ class _EpisodeEncoder:
         self.odom = BatchEncoder(
             store,
             ODOM_TYPE,
-            strings={"header.frame_id": "odom", "child_frame_id": "base_link"},
+            strings={"header.frame_id": ODOM_FRAME, "child_frame_id": BASE_FRAME},
             constants={"pose.pose.orientation.w": 1.0},
         )
-        self.tf = transform_encoder(store, "odom", "base_link")
-        self.tf_static = transform_encoder(store, "base_link", SONAR_FRAME)
-        self.pose = BatchEncoder(store, POSE_TYPE, strings={"header.frame_id": "map"})
-        self.contact = BatchEncoder(store, POINT_TYPE, strings={"header.frame_id": "base_link"})
+        self.tf = transform_encoder(store, ODOM_FRAME, BASE_FRAME)
+        self.tf_static = transform_encoder(store, BASE_FRAME, SONAR_FRAME)
+        self.pose = BatchEncoder(store, POSE_TYPE, strings={"header.frame_id": MAP_FRAME})
+        self.contact = BatchEncoder(store, POINT_TYPE, strings={"header.frame_id": BASE_FRAME})
 
     def write_mounts(self) -> None:
         """The sonar's mount (``base_link`` → ``sonar``), or every ring transducer's, at the
@@ -167,7 +170,7 @@ class _EpisodeEncoder:
         encoder = BatchEncoder(
             self.writer.typestore,
             GRID_TYPE,
-            strings={"header.frame_id": "map"},
+            strings={"header.frame_id": MAP_FRAME},
             sequences={"data": data.size},
         )
         stamp = ros_stamp(_ns(np.array([time_s])))

@@ -29,7 +29,7 @@ from .decode import RangeBatch, RangeFilter, add_static_transforms, decode_odome
 from .rosio import Damage, LogFile, RawBatch, TopicInfo, decode_fields, open_log, require_topics
 from .sources import RangeSource, check_source_type
 from .tf import StaticTree
-from .topics import RANGE_TYPE, TF_STATIC_TOPIC, TF_TOPIC
+from .topics import BASE_FRAME, ODOM_FRAME, RANGE_TYPE, TF_STATIC_TOPIC, TF_TOPIC
 
 FloatArray = NDArray[np.float64]
 MIN_WINDOW_MESSAGES = 20_000  # messages of the wanted topics decoded together ...
@@ -182,8 +182,8 @@ class LogStream:
         ]
         if readings_only:
             self.wanted = list(self.range_topics)
-        self.body = "base_link"
-        self.odom_frame = "odom"
+        self.body = BASE_FRAME
+        self.odom_frame = ODOM_FRAME
         self._frames_known = False
         self.ring_defaulted = ring is None and any(s.ring for s in self.sources.values())
         self.sensors = SensorFrames(ring=ring or self._default_ring())
@@ -261,9 +261,9 @@ class LogStream:
         decoded = decode_odometry(batch, self._odom_store)
         keep = self.take(self.odom_topic, decoded.time_ns)
         if not self._frames_known and decoded.child_frame_id.size:
-            self.body = str(decoded.child_frame_id[0]).lstrip("/") or "base_link"
+            self.body = str(decoded.child_frame_id[0]).lstrip("/") or BASE_FRAME
             parent = decode_fields(batch, self._odom_store, ("header.frame_id",))
-            self.odom_frame = str(parent["header.frame_id"][0]).lstrip("/") or "odom"
+            self.odom_frame = str(parent["header.frame_id"][0]).lstrip("/") or ODOM_FRAME
             self._frames_known = True
         return Odometry(decoded.time_ns[keep], decoded.pose[keep])
 

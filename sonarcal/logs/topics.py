@@ -1,4 +1,5 @@
-"""Every topic name and message type the product reads or writes by default: their one home.
+"""Every topic name, frame name and message type the product reads or writes by default: their
+one home.
 
 The inputs are what ``simulate`` writes and ``extract`` and ``convert`` read unless told otherwise
 (SPEC §3, docs/formats.md); the outputs are the topics of a grids file written by ``convert``.
@@ -22,6 +23,11 @@ ROSARIA_SONAR_TOPIC = "/RosAria/sonar"
 ROSARIA_POSE_TOPIC = "/RosAria/pose"
 ROSARIA_BUMPER_TOPIC = "/RosAria/bumper_state"
 POINT_CONTACT_TOPIC = "/bumper"
+
+# frames (REP 105), where a log names none
+BASE_FRAME = "base_link"
+ODOM_FRAME = "odom"
+MAP_FRAME = "map"
 
 
 def ring_range_topic(transducer: int) -> str:

@@ -35,6 +35,7 @@ from ..logs.stream import LogStream, StreamTotals, read_logs
 from ..logs.tf import StaticTree
 from ..logs.topics import (
     LOCAL_MAP_TOPIC,
+    MAP_FRAME,
     MAP_TOPIC,
     SENSOR_GRID_TOPIC,
     TF_STATIC_TOPIC,
@@ -237,7 +238,7 @@ class _LogConversion:
         if not known and run.truth.map_from_odom is not None:  # Foxglove overlays the truth
             first = np.array([time_ns[0]], dtype=np.int64)
             run.grids.transforms(
-                TF_STATIC_TOPIC, first, run.truth.map_from_odom[None], "map", odom_frame
+                TF_STATIC_TOPIC, first, run.truth.map_from_odom[None], MAP_FRAME, odom_frame
             )
         grids, res = run.grids, grid.resolution
         for index in np.unique(sensor).tolist():

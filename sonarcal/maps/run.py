@@ -13,7 +13,7 @@ from ..core.ring import Ring
 from ..errors import InputError
 from ..logs.stream import StreamTotals
 from ..logs.tf import StaticTree
-from ..logs.topics import ODOM_TOPIC, RANGE_TOPIC
+from ..logs.topics import BASE_FRAME, ODOM_FRAME, ODOM_TOPIC, RANGE_TOPIC
 from ..models.modelfile import TrainedModel
 from .classical import CLASSICAL
 from .evidence import READING_PRIORS, ReadingPrior, RoutedEvidence
@@ -122,4 +122,4 @@ class ConvertRun:
     first_reading: dict[str, int] = field(default_factory=dict)  # sensor frame → log time
     per_sensor: dict[str, int] = field(default_factory=dict)  # sensor frame → readings fused
     last_time_ns: int | None = None
-    frames: tuple[str, str] = ("odom", "base_link")
+    frames: tuple[str, str] = (ODOM_FRAME, BASE_FRAME)

@@ -28,6 +28,7 @@ from ..logs.decode import decode_ranges
 from ..logs.rosio import LOG_SIGNATURES, LogFile, RawBatch, decode_fields, open_log
 from ..logs.tf import TF_TOLERANCE
 from ..logs.topics import (
+    BASE_FRAME,
     CONTACT_TOPIC,
     GRID_TYPE,
     GRIDS_PREFIX,
@@ -219,7 +220,7 @@ def describe_log(path: Path, *, ring: Ring | None = None) -> dict[str, Any]:
                     messages = [decode(p) for p in batch.payloads()]
                     _add_tf(on_tf, messages)
                     transducers.add_transforms(messages, on_tf=True)
-        body = next(iter(odometry.values()), ("", "base_link"))[1].lstrip("/") or "base_link"
+        body = next(iter(odometry.values()), ("", BASE_FRAME))[1].lstrip("/") or BASE_FRAME
         span = log.time_range()
         damage = log.damage
         duration = 0.0 if span is None else (span[1] - span[0]) / 1e9
