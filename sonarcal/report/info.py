@@ -25,7 +25,15 @@ from ..core.samples import FREE, HIT, UNKNOWN, load_samples
 from ..errors import InputError
 from ..logs.contacts import SUPPORTED as CONTACT_TYPES
 from ..logs.decode import decode_ranges
-from ..logs.rosio import LOG_SIGNATURES, LogFile, RawBatch, decode_fields, open_log
+from ..logs.rosio import (
+    LOG_SIGNATURES,
+    Damage,
+    LogFile,
+    RawBatch,
+    TopicInfo,
+    decode_fields,
+    open_log,
+)
 from ..logs.tf import TF_TOLERANCE
 from ..logs.topics import (
     BASE_FRAME,
@@ -222,7 +230,6 @@ def describe_log(path: Path, *, ring: Ring | None = None) -> dict[str, Any]:
                     transducers.add_transforms(messages, on_tf=True)
         body = next(iter(odometry.values()), ("", BASE_FRAME))[1].lstrip("/") or BASE_FRAME
         span = log.time_range()
-        damage = log.damage
         duration = 0.0 if span is None else (span[1] - span[0]) / 1e9
         info: dict[str, Any] = {
             "kind": "grids" if grids else "log",
@@ -231,17 +238,7 @@ def describe_log(path: Path, *, ring: Ring | None = None) -> dict[str, Any]:
             "size_bytes": log.size_bytes,
             "start": None if span is None else _iso(span[0]),
             "duration_s": duration,
-            "topics": [
-                {
-                    "topic": t,
-                    "type": i.msgtype,
-                    "count": i.count,
-                    "rate_hz": None
-                    if not i.count or duration <= 0
-                    else round(i.count / duration, 3),
-                }
-                for t, i in topics.items()
-            ],
+            "topics": _topic_entries(topics, duration),
             "sensors": [e for t, r in ranges.items() for e in r.sensors(log.typestore_for(t))],
             "transducers": transducers.entries(body),
             "empty_ring_messages": transducers.empty_messages(),
@@ -258,19 +255,37 @@ def describe_log(path: Path, *, ring: Ring | None = None) -> dict[str, Any]:
             "tf_constant": [e for _, e in sorted(on_tf.items()) if e is not None],
             "maps": [_map_entry(m.result(log)) for m in maps.values()],
             "simulated": _simulated(log.metadata()),
-            "damage": {
-                "found": bool(damage),
-                "chunks_lost": damage.chunks_lost,
-                "messages_lost": damage.messages_lost,
-                "messages_lost_by_topic": dict(damage.messages_lost_by_topic),
-                "bytes_unread": damage.bytes_unread,
-                "notes": list(damage.notes),
-            },
+            "damage": _damage_entry(log.damage),
             "late_messages": log.late_messages,
             "notices": list(log.notices),
         }
     info["extract_command"] = _extract_command(path, info)
     return info
+
+
+def _topic_entries(topics: Mapping[str, TopicInfo], duration_s: float) -> list[dict[str, Any]]:
+    """Each topic's type, message count and mean rate (Hz; None without messages or duration)."""
+    return [
+        {
+            "topic": t,
+            "type": i.msgtype,
+            "count": i.count,
+            "rate_hz": None if not i.count or duration_s <= 0 else round(i.count / duration_s, 3),
+        }
+        for t, i in topics.items()
+    ]
+
+
+def _damage_entry(damage: Damage) -> dict[str, Any]:
+    """What the reader lost to damage, as ``info --json`` reports it."""
+    return {
+        "found": bool(damage),
+        "chunks_lost": damage.chunks_lost,
+        "messages_lost": damage.messages_lost,
+        "messages_lost_by_topic": dict(damage.messages_lost_by_topic),
+        "bytes_unread": damage.bytes_unread,
+        "notes": list(damage.notes),
+    }
 
 
 def _transform_entry(tf: Any) -> dict[str, Any]:
