@@ -140,6 +140,38 @@ def _best_ridge(prep: _Prepared, candidates: FloatArray, tracker: Tracker) -> tu
     return best
 
 
+def _line_search(
+    objective: ReducedObjective,
+    theta: FloatArray,
+    direction: FloatArray,
+    value: float,
+    slope: float,
+) -> tuple[float, _Prepared, tuple[float, FloatArray, FloatArray]] | None:
+    """Backtracking from a full step, halving up to 30 times, to the first step ``t`` meeting
+    Armijo's condition: ``(t, prepared equations, (value, gradient, weights))``, or None."""
+    t = 1.0
+    for _ in range(30):
+        prep = objective.prepare(theta + t * direction)
+        found = objective.finish(prep, objective.ridge)
+        if found[0] <= value + 1e-4 * t * slope:
+            return t, prep, found
+        t *= 0.5
+    return None
+
+
+def _bfgs_update(inverse: FloatArray | None, s: FloatArray, y: FloatArray) -> FloatArray | None:
+    """The BFGS inverse Hessian after step ``s`` changed the gradient by ``y`` (started scaled
+    from the identity; kept as it is when the curvature ``s·y`` is not positive)."""
+    sy = float(s @ y)
+    if sy <= 1e-12 * float(np.linalg.norm(s) * np.linalg.norm(y)):
+        return inverse
+    if inverse is None:
+        inverse = np.eye(s.shape[0]) * (sy / float(y @ y))
+    rho = 1.0 / sy
+    left = np.eye(s.shape[0]) - rho * np.outer(s, y)
+    return np.asarray(left @ inverse @ left.T + rho * np.outer(s, s))
+
+
 def fit_fast(
     train: RangeStats,
     val: RangeStats | None,
@@ -189,25 +221,12 @@ def fit_fast(
         # at most 0.5 (a steepest-descent step) or 1.0 in any θ per step
         limit = 0.5 if inverse is None else 1.0
         direction = direction * min(1.0, limit / max(float(np.max(np.abs(direction))), 1e-300))
-        slope = float(grad @ direction)
-        t, accepted = 1.0, False
-        for _ in range(30):
-            prep = objective.prepare(theta + t * direction)
-            new_value, new_grad, new_weights = objective.finish(prep, objective.ridge)
-            if new_value <= value + 1e-4 * t * slope:
-                accepted = True
-                break
-            t *= 0.5
-        if not accepted:
+        found = _line_search(objective, theta, direction, value, float(grad @ direction))
+        if found is None:
             break
-        s, y = t * direction, new_grad - grad
-        sy = float(s @ y)
-        if sy > 1e-12 * float(np.linalg.norm(s) * np.linalg.norm(y)):
-            if inverse is None:
-                inverse = np.eye(theta.shape[0]) * (sy / float(y @ y))
-            rho = 1.0 / sy
-            left = np.eye(theta.shape[0]) - rho * np.outer(s, y)
-            inverse = left @ inverse @ left.T + rho * np.outer(s, s)
+        t, prep, (new_value, new_grad, new_weights) = found
+        s = t * direction
+        inverse = _bfgs_update(inverse, s, new_grad - grad)
         theta, grad, weights = theta + s, new_grad, new_weights
         improvement, value = value - new_value, new_value
         loss = None
