@@ -394,6 +394,39 @@ def _assemble(
     )
 
 
+def _odometry_ticks(
+    phase_start: FloatArray, phase_end: FloatArray, rate: float
+) -> tuple[NDArray[np.int64], FloatArray]:
+    """The odometry clock's ticks (at ``rate`` Hz) strictly inside every turn and drive phase
+    (TICK_GAP from its ends): each tick's phase (n,) and time (n,) s."""
+    k_lo = np.floor((phase_start + TICK_GAP) * rate) + 1.0
+    k_hi = np.ceil((phase_end - TICK_GAP) * rate) - 1.0
+    n_ticks = np.maximum(k_hi - k_lo + 1.0, 0.0).astype(np.int64)
+    tick_phase = np.repeat(np.arange(phase_start.shape[0]), n_ticks)
+    offset = np.arange(n_ticks.sum()) - np.repeat(np.cumsum(n_ticks) - n_ticks, n_ticks)
+    return tick_phase, (k_lo[tick_phase] + offset) / rate
+
+
+def _read_chunk(
+    cfg: SimConfig,
+    world: World,
+    readings: FloatArray,
+    reading_time: FloatArray,
+    *,
+    ring: FloatArray | None,
+    rng: np.random.Generator,
+) -> tuple[FloatArray, FloatArray, FloatArray | None, FloatArray | None]:
+    """A chunk's readings at the true body poses ``readings`` (n, 3), all at once: the first
+    sensor's true poses (n, 3), its ranges (n,) m, and with a ring every transducer's ranges and
+    times (n, t)."""
+    if ring is None:
+        sensor_true = motion.compose(readings, np.asarray(cfg.sonar.mount))
+        return sensor_true, sonar.read_ranges(world, sensor_true, cfg.sonar, rng=rng), None, None
+    sensor_true = motion.compose(readings, ring[0])
+    ring_ranges, ring_times = fire_ring(world, readings, reading_time, ring, cfg.sonar, rng=rng)
+    return sensor_true, ring_ranges[:, 0], ring_ranges, ring_times
+
+
 def _time_chunk(
     cfg: SimConfig,
     world: World,
@@ -424,15 +457,7 @@ def _time_chunk(
     phase_start = times[phase_pos - 1]
     phase_episode = np.repeat(np.arange(count), n_phases)
 
-    # odometry clock ticks strictly inside every turn and drive
-    rate = cfg.drive.odom_rate_hz
-    k_lo = np.floor((phase_start + TICK_GAP) * rate) + 1.0
-    k_hi = np.ceil((phase_end - TICK_GAP) * rate) - 1.0
-    n_ticks = np.maximum(k_hi - k_lo + 1.0, 0.0).astype(np.int64)
-    tick_phase = np.repeat(np.arange(phases.shape[0]), n_ticks)
-    offset = np.arange(n_ticks.sum()) - np.repeat(np.cumsum(n_ticks) - n_ticks, n_ticks)
-    tick_time = (k_lo[tick_phase] + offset) / rate
-
+    tick_phase, tick_time = _odometry_ticks(phase_start, phase_end, cfg.drive.odom_rate_hz)
     t = np.concatenate([reading_time, phase_end, tick_time])
     ph = np.concatenate([np.full(count, -1), np.arange(phases.shape[0]), tick_phase])
     order = np.argsort(t, kind="stable")
@@ -462,18 +487,9 @@ def _time_chunk(
     twist[~is_reading, 0] = ds_odom[~is_reading] / dt[~is_reading]
     twist[~is_reading, 2] = dyaw_odom[~is_reading] / dt[~is_reading]
 
-    # the readings, all at once
-    ring_ranges = ring_times = None
-    if ring is None:
-        sensor_true = motion.compose(readings, np.asarray(cfg.sonar.mount))
-        ranges = sonar.read_ranges(world, sensor_true, cfg.sonar, rng=sonar_rng)
-    else:
-        sensor_true = motion.compose(readings, ring[0])
-        ring_ranges, ring_times = fire_ring(
-            world, readings, reading_time, ring, cfg.sonar, rng=sonar_rng
-        )
-        ranges = ring_ranges[:, 0]
-
+    sensor_true, ranges, ring_ranges, ring_times = _read_chunk(
+        cfg, world, readings, reading_time, ring=ring, rng=sonar_rng
+    )
     for arr in (t, pose_odom, twist, pose_true, sensor_true):
         arr.setflags(write=False)
     state.time = float(t[-1])
