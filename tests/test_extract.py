@@ -18,7 +18,7 @@ from rosbags.typesys import Stores
 
 from sonarcal.core.grid import Grid
 from sonarcal.core.samples import load_samples
-from sonarcal.labels.extract import ExtractOptions, extract_samples
+from sonarcal.labels.extract import Dropped, ExtractOptions, extract_samples
 from tests.conftest import assert_clean_error, run_sonarcal
 from tests.robot_msgs import robot_typestore
 
@@ -215,12 +215,7 @@ def test_each_contact_type_gives_the_hand_computed_labels(
     assert _cells(samples.labels[0], 1) == HIT_1
     assert _cells(samples.labels[1], 0) == FREE_2
     assert _cells(samples.labels[1], 1) == set()
-    assert result.summary["dropped"] == {
-        "nan": 1,
-        "out_of_limits": 1,
-        "no_odometry": 0,
-        "out_of_order": 0,
-    }
+    assert result.summary.dropped == Dropped(nan=1, out_of_limits=1, no_odometry=0, out_of_order=0)
     assert result.warnings == []
 
 
@@ -399,7 +394,7 @@ def test_a_corrupt_chunk_loses_only_its_own_samples(
     damaged = tmp_path / "flipped.mcap"
     damaged.write_bytes(bytes(data))
     result = extract_samples([damaged], ExtractOptions())
-    assert result.summary["damage"]["chunks_lost"] == 1
+    assert result.summary.damage.chunks_lost == 1
     assert any("1 chunk(s)" in w for w in result.warnings)
     stamps_ns = intact.stamps * 1e9
     in_bad = (stamps_ns >= bad.message_start_time) & (stamps_ns <= bad.message_end_time)

@@ -134,7 +134,7 @@ def test_extract_labels_each_transducer_as_an_independent_labelling(
         hits += bool((want == 1).any())
     assert checked == len(samples)
     assert hits == FRONT  # every transducer's reading before the bump ends in it
-    assert result.summary["transducers"] == FRONT
+    assert result.summary.transducers == FRONT
 
 
 def test_extract_of_the_bag_keeps_transducers_in_the_samples_file(

@@ -369,7 +369,7 @@ def test_a_contact_after_the_odometry_ends_gives_no_hit(tmp_path: Path) -> None:
     samples, result = _extract_bag(tmp_path / "bag", edit)
     assert _cells(samples.labels[0], 1) == set()  # type: ignore[attr-defined]
     assert len(samples) == 1  # type: ignore[arg-type]  # the second reading has no odometry
-    assert result.summary["dropped"]["no_odometry"] == 1  # type: ignore[attr-defined]
+    assert result.summary.dropped.no_odometry == 1  # type: ignore[attr-defined]
 
 
 # --- the later commands: convert, plot, info ----------------------------------------------------

@@ -127,29 +127,29 @@ def extract_command(
             meta = samples_meta(logs, options, result)
             save_samples(output, result.samples, meta=meta, force=force)
     warn(result.warnings)
-    summary = {"output": str(output), **result.summary}
+    summary = result.summary
     if as_json:
-        print_json(summary)
+        print_json({"output": str(output), **summary.to_json()})
         return
-    dropped = result.summary["dropped"]
+    dropped = summary.dropped
     print_table(
         f"extracted {output}",
         [
-            ("samples", summary["samples"]),
-            ("transducers", summary["transducers"]),
-            ("empty readings (no transducer reading)", summary["empty_readings"]),
-            ("samples ending in a hit", summary["hits"]),
-            ("free labels", summary["free_labels"]),
-            ("hit labels", summary["hit_labels"]),
-            ("no-echo readings (+inf)", summary["no_echo"]),
-            ("too-close readings (-inf)", summary["too_close"]),
-            ("dropped: NaN", dropped["nan"]),
-            ("dropped: outside limits", dropped["out_of_limits"]),
-            ("dropped: no odometry", dropped["no_odometry"]),
-            ("dropped: out of order", dropped["out_of_order"]),
-            ("paths cut by odometry gaps", summary["paths_cut_by_gaps"]),
-            ("chunks lost to damage", summary["damage"]["chunks_lost"]),
-            ("recordings that failed", len(summary["failed"])),
+            ("samples", summary.samples),
+            ("transducers", summary.transducers),
+            ("empty readings (no transducer reading)", summary.empty_readings),
+            ("samples ending in a hit", summary.hits),
+            ("free labels", summary.free_labels),
+            ("hit labels", summary.hit_labels),
+            ("no-echo readings (+inf)", summary.no_echo),
+            ("too-close readings (-inf)", summary.too_close),
+            ("dropped: NaN", dropped.nan),
+            ("dropped: outside limits", dropped.out_of_limits),
+            ("dropped: no odometry", dropped.no_odometry),
+            ("dropped: out of order", dropped.out_of_order),
+            ("paths cut by odometry gaps", summary.paths_cut_by_gaps),
+            ("chunks lost to damage", summary.damage.chunks_lost),
+            ("recordings that failed", len(summary.failed)),
         ],
     )
 

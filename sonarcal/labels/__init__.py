@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-from .extract import ExtractOptions, ExtractResult, extract_samples, samples_meta
+from .extract import (
+    ExtractOptions,
+    ExtractResult,
+    ExtractSummary,
+    extract_samples,
+    samples_meta,
+)
 from .labelling import Footprint, label_path
 from .segmentation import BuiltSamples, SampleBuilder
 
@@ -10,6 +16,7 @@ __all__ = [
     "BuiltSamples",
     "ExtractOptions",
     "ExtractResult",
+    "ExtractSummary",
     "Footprint",
     "SampleBuilder",
     "extract_samples",

@@ -59,12 +59,74 @@ class ExtractOptions:
         return out
 
 
-@dataclass
+@dataclass(frozen=True)
+class Dropped:
+    """Readings (NaN, outside the limits) and samples (no odometry, out of order) dropped."""
+
+    nan: int
+    out_of_limits: int
+    no_odometry: int
+    out_of_order: int
+
+
+@dataclass(frozen=True)
+class DamageSummary:
+    """What damage cost the inputs (``messages_lost`` None: unknown)."""
+
+    chunks_lost: int
+    messages_lost: int | None
+    notes: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Failure:
+    """A recording that could not be extracted: its logs and why."""
+
+    logs: str
+    error: str
+
+
+@dataclass(frozen=True)
+class ExtractSummary:
+    """What ``extract`` made and dropped (``extract --json`` is :meth:`to_json`)."""
+
+    samples: int
+    hits: int
+    free_labels: int
+    hit_labels: int
+    readings: int
+    transducers: int
+    empty_readings: int
+    no_echo: int
+    too_close: int
+    max_as_no_echo: int
+    dropped: Dropped
+    paths_cut_by_gaps: int
+    damage: DamageSummary
+    failed: tuple[Failure, ...] = ()
+
+    def counts(self) -> dict[str, Any]:
+        """The samples file's ``meta.counts``: everything but damage and failures (the ring's
+        counts only for several transducers, as the samples record them)."""
+        return {
+            k: v
+            for k, v in self.to_json().items()
+            if k not in ("damage", "failed") and (k not in RING_COUNTS or self.transducers >= 2)
+        }
+
+    def to_json(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["damage"]["notes"] = list(self.damage.notes)
+        out["failed"] = [asdict(f) for f in self.failed]
+        return out
+
+
+@dataclass(frozen=True)
 class ExtractResult:
     """The samples and what a user needs to know about how they were made."""
 
     samples: Samples
-    summary: dict[str, Any]
+    summary: ExtractSummary
     warnings: list[str]
 
 
@@ -232,12 +294,12 @@ def extract_samples(
     return ExtractResult(samples, *_failures(summary, warnings, failures))
 
 
-@dataclass
+@dataclass(frozen=True)
 class StatsResult:
     """The training statistics and what a user needs to know about how they were made."""
 
     stats: TrainingStats
-    summary: dict[str, Any]
+    summary: ExtractSummary
     warnings: list[str]
 
 
@@ -278,10 +340,11 @@ def _run(
 
 
 def _failures(
-    summary: dict[str, Any], warnings: list[str], failures: list[dict[str, str]]
-) -> tuple[dict[str, Any], list[str]]:
-    summary["failed"] = failures
-    return summary, [f"{f['logs']} not extracted: {f['error']}" for f in failures] + warnings
+    summary: ExtractSummary, warnings: list[str], failures: list[dict[str, str]]
+) -> tuple[ExtractSummary, list[str]]:
+    failed = tuple(Failure(f["logs"], f["error"]) for f in failures)
+    told = [f"{f.logs} not extracted: {f.error}" for f in failed]
+    return replace(summary, failed=failed), told + warnings
 
 
 def merge_outcomes(
@@ -363,7 +426,7 @@ def _samples(totals: RecordingTotals, grid: Grid, limits: SensorLimits) -> Sampl
 
 def _summary(
     totals: RecordingTotals, n_samples: int
-) -> tuple[dict[str, Any], list[str], SensorLimits]:
+) -> tuple[ExtractSummary, list[str], SensorLimits]:
     """The summary, the warnings and the sensor limits of the merged recordings."""
     streams = totals.streams
     warnings = streams.warnings("every complete sample was kept")
@@ -371,26 +434,30 @@ def _summary(
     warnings += streams.frame_warnings()
     counts = totals.counts
     readings = streams.reading_counts()
-    summary = {
-        "samples": n_samples,
-        "hits": counts.get("hits", 0),
-        "free_labels": counts.get("free_labels", 0),
-        "hit_labels": counts.get("hit_labels", 0),
-        "readings": streams.readings,
-        "transducers": len(totals.transducers),
-        "empty_readings": sum(streams.empty.values()) + streams.empty_messages,
-        "no_echo": readings["no_echo"],
-        "too_close": readings["too_close"],
-        "max_as_no_echo": readings["max_as_no_echo"],
-        "dropped": {
-            "nan": readings["nan"],
-            "out_of_limits": readings["out_of_limits"],
-            "no_odometry": counts.get("no_odometry", 0),
-            "out_of_order": streams.dropped_late,
-        },
-        "paths_cut_by_gaps": counts.get("paths_cut_by_gaps", 0),
-        "damage": streams.damage_summary(),
-    }
+    summary = ExtractSummary(
+        samples=n_samples,
+        hits=counts.get("hits", 0),
+        free_labels=counts.get("free_labels", 0),
+        hit_labels=counts.get("hit_labels", 0),
+        readings=streams.readings,
+        transducers=len(totals.transducers),
+        empty_readings=sum(streams.empty.values()) + streams.empty_messages,
+        no_echo=readings["no_echo"],
+        too_close=readings["too_close"],
+        max_as_no_echo=readings["max_as_no_echo"],
+        dropped=Dropped(
+            nan=readings["nan"],
+            out_of_limits=readings["out_of_limits"],
+            no_odometry=counts.get("no_odometry", 0),
+            out_of_order=streams.dropped_late,
+        ),
+        paths_cut_by_gaps=counts.get("paths_cut_by_gaps", 0),
+        damage=DamageSummary(
+            streams.chunks_lost,
+            None if streams.messages_lost_unknown else streams.messages_lost,
+            tuple(streams.damage_notes),
+        ),
+    )
     return summary, warnings, limits
 
 
@@ -399,15 +466,11 @@ def samples_meta(
 ) -> dict[str, Any]:
     """The ``meta`` of the samples (or statistics) file: sources with sha256, options, counts
     (the ring's only for several transducers, as the samples record them)."""
+    summary = result.summary.to_json()
     return {
         "sources": [source for path in paths for source in _sources(path)],
         "options": options.to_json(),
-        "counts": {
-            k: v
-            for k, v in result.summary.items()
-            if k not in ("damage", "failed")
-            and (k not in RING_COUNTS or result.summary["transducers"] >= 2)
-        },
-        "damage": result.summary["damage"],
-        **({"failed": result.summary["failed"]} if result.summary.get("failed") else {}),
+        "counts": result.summary.counts(),
+        "damage": summary["damage"],
+        **({"failed": summary["failed"]} if summary["failed"] else {}),
     }
