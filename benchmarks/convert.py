@@ -119,7 +119,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         loop_ranges, poses = _sensor_poses(log, np.asarray(sonar.mount, dtype=np.float64))
         loop_s, _ = median_seconds(lambda: plain_loop(model, loop_ranges, poses), repeats)
         out_size = out.stat().st_size
-    converted = result.summary["converted"]
+    converted = result.summary.converted
     fused_rate = converted / fused_s
     per_reading = ranges.shape[0] / predict_s
     loop_rate = loop_ranges.shape[0] / loop_s
@@ -137,10 +137,10 @@ def run(quick: bool = False) -> dict[str, Any]:
         },
         "ring": {
             "name": "the same drive ranged by pioneer3dx-front (8 topics, 8 mounts), fused",
-            "readings_per_s": ring.summary["converted"] / ring_s,
-            "converted": ring.summary["converted"],
-            "transducers": len(ring.summary["sensors"]),
-            "ratio_to_single": ring.summary["converted"] / ring_s / fused_rate,
+            "readings_per_s": ring.summary.converted / ring_s,
+            "converted": ring.summary.converted,
+            "transducers": len(ring.summary.sensors),
+            "ratio_to_single": ring.summary.converted / ring_s / fused_rate,
         },
         "input": {
             "episodes": episodes,
@@ -148,7 +148,7 @@ def run(quick: bool = False) -> dict[str, Any]:
             "converted": converted,
             "log_bytes": size,
             "grids_bytes": out_size,
-            "messages_written": result.summary["messages"],
+            "messages_written": result.summary.messages,
             "map_cells": 64,
             "sensor_grid": f"{model.grid.cells}x{model.grid.cells} at {model.grid.resolution} m",
             "repeats": repeats,

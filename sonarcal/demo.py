@@ -288,7 +288,7 @@ class _Workflow:
             progress=p,
         )
         self.warnings.extend(result.warnings)
-        return dict(result.summary)
+        return result.summary.to_json()
 
     def plot(self, p: ProgressFn) -> None:
         path = self.path

@@ -83,7 +83,7 @@ def test_convert_compares_the_classical_models(tmp_path: Path) -> None:
         ConvertOptions(compare=("cone", "range-sensor-layer", "tuned-cone")),
         force=False,
     )
-    models = result.summary["ground_truth"]["models"]
+    models = result.summary.ground_truth["models"]
     assert set(models) == {"network", "cone", "range-sensor-layer", "tuned-cone"}
     for s in models.values():
         assert 0.0 < s["auc"] < 1.0

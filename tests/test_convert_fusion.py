@@ -48,7 +48,7 @@ def converted(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[tuple[
     out = folder / "grids.mcap"
     options = ConvertOptions(map_cells=16, reading_prior="0.5")
     result = convert_logs([log], model, out, options, force=False)
-    assert result.summary["converted"] == 3
+    assert result.summary.converted == 3
     assert result.warnings == []
     return read_messages(out)
 
@@ -296,7 +296,7 @@ def test_odometry_with_nan_is_left_out_of_tf_and_of_the_poses(tmp_path: Path) ->
     )
     options = ConvertOptions(map_cells=16, reading_prior="0.5")
     result = convert_logs([log], model, tmp_path / "g.mcap", options, force=False)
-    assert result.summary["converted"] == 2
+    assert result.summary.converted == 2
     tf = [
         (t - T0, m.transforms[0].transform.translation.x)
         for t, m in read_messages(tmp_path / "g.mcap")["/tf"]

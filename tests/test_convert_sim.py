@@ -95,8 +95,8 @@ def test_output_topics_frames_origins_and_values(
     world: World, converted: tuple[ConvertResult, dict[str, list[tuple[int, Any]]]]
 ) -> None:
     result, messages = converted
-    readings = result.summary["converted"]
-    assert readings == 800 == result.summary["readings"]
+    readings = result.summary.converted
+    assert readings == 800 == result.summary.readings
     assert (
         len(messages["/sonarcal/sensor_grid"]) == len(messages["/sonarcal/local_map"]) == readings
     )
@@ -121,7 +121,7 @@ def test_output_topics_frames_origins_and_values(
     assert final.info.width % 64 == 0
     assert final.info.height % 64 == 0
     known = np.asarray(final.data) >= 0
-    assert int(known.sum()) == result.summary["odom_map"]["known_cells"] > 500
+    assert int(known.sum()) == result.summary.odom_map.known_cells > 500
     # at least once per second of log time while the map changes, and at the last reading
     reading_times = [t for t, _ in messages["/sonarcal/local_map"]]
     map_times = [t for t, _ in maps]
@@ -144,9 +144,7 @@ def test_output_topics_frames_origins_and_values(
     }
     assert set(static) == {("base_link", "sonar"), ("map", "odom")}
     aligned = static[("map", "odom")].transform.translation
-    assert [aligned.x, aligned.y] == pytest.approx(
-        result.summary["ground_truth"]["map_from_odom"][:2]
-    )
+    assert [aligned.x, aligned.y] == pytest.approx(result.summary.ground_truth["map_from_odom"][:2])
     assert len(messages["/ground_truth/map"]) == 1
     assert len(messages["/ground_truth/pose"]) > 800
 
@@ -176,7 +174,7 @@ def test_the_network_map_matches_the_truth(
     """Not better than the Gaussian's: the cone refitted with the base rate outside its beam
     (issue 14) fuses into the better map here (Brier 0.142 against the network's 0.162)."""
     result, _ = converted
-    truth = result.summary["ground_truth"]
+    truth = result.summary.ground_truth
     assert truth["odometry_drift"]["max_position_m"] < 1e-6  # exact odometry: the map lines up
     network, gaussian = truth["models"]["network"], truth["models"]["gaussian"]
     assert network["cells"] == gaussian["cells"] > 500
@@ -198,11 +196,11 @@ def test_odometry_drift_is_measured_and_misplaces_the_map(
         ConvertOptions(),
         force=False,
     )
-    truth = result.summary["ground_truth"]
+    truth = result.summary.ground_truth
     assert truth["odometry_drift"]["final_position_m"] > 0.05
     assert (
         truth["models"]["network"]["brier"]
-        > exact.summary["ground_truth"]["models"]["network"]["brier"]
+        > exact.summary.ground_truth["models"]["network"]["brier"]
     )
 
 
@@ -218,7 +216,7 @@ def test_adaptation_corrects_a_miscalibrated_model_and_keeps_a_correct_one(world
             [world.drive], model, world.folder / f"adapt_{name}.mcap", options, force=False
         )
         assert result.adapted_model is not None
-        assert result.summary["adaptation"]["steps"] > 50
+        assert result.summary.adaptation["steps"] > 50
         after[name] = _brier(result.adapted_model, world.held_out)
         if name == "mis":
             save_model(world.folder / "adapted.npz", result.adapted_model, force=False)
@@ -246,7 +244,7 @@ def test_a_truncated_log_is_salvaged_and_strict_refuses_it(world: World, tmp_pat
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) // 2])
     result = convert_logs([cut], world.correct, tmp_path / "g.mcap", ConvertOptions(), force=False)
-    assert 50 < result.summary["converted"] < 300
+    assert 50 < result.summary.converted < 300
     assert any(w.startswith("damaged input") for w in result.warnings)
     model = tmp_path / "model.npz"
     save_model(model, world.correct, force=False)
@@ -273,7 +271,7 @@ def test_several_inputs_convert_as_one_recording(tmp_path: Path) -> None:
     )
     options = ConvertOptions(map_cells=16, reading_prior="0.5")
     result = convert_logs([first, second], model, tmp_path / "g.mcap", options, force=False)
-    assert result.summary["converted"] == 2
+    assert result.summary.converted == 2
     assert result.warnings == []  # the mount carried over to the second input
     final = read_messages(tmp_path / "g.mcap")["/sonarcal/map"][-1][1]
     assert grid_value(final, 0.25 + 0.375, -0.125) == 99  # two readings of 0.9: 0.9878

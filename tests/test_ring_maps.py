@@ -212,5 +212,5 @@ def test_a_simulated_ring_ranging_log_maps_with_every_transducer(tmp_path: Path)
         assert abs(t["readings"] - readings / FRONT) <= 1  # fired in turn
     options = ConvertOptions(range_topic=RING_RANGE_GLOB, fusion="plain")
     summary = convert_logs([log], _model(), tmp_path / "g.mcap", options, force=False).summary
-    assert summary["sensors"] == {f: placed[f]["readings"] for f in placed}
-    assert summary["converted"] == readings
+    assert summary.sensors == {f: placed[f]["readings"] for f in placed}
+    assert summary.converted == readings

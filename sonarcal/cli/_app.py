@@ -12,7 +12,7 @@ import functools
 import json
 import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from typing import Annotated, Any, ParamSpec, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, ParamSpec, TypeVar
 
 import typer
 from rich.console import Console
@@ -23,6 +23,9 @@ from rich.table import Table
 from .._version import __version__
 from ..core.progress import ProgressFn, no_progress
 from ..errors import SonarcalError
+
+if TYPE_CHECKING:  # a type only: importing the log readers would slow every command's start
+    from ..logs.stream import Dropped
 
 app = typer.Typer(
     name="sonarcal",
@@ -104,6 +107,16 @@ def friendly(command: Callable[P, R]) -> Callable[P, R]:
             raise typer.Exit(130) from None
 
     return wrapper
+
+
+def dropped_rows(dropped: Dropped) -> list[tuple[str, int]]:
+    """The summary table's rows of what was dropped, by reason (extract, convert)."""
+    return [
+        ("dropped: NaN", dropped.nan),
+        ("dropped: outside limits", dropped.out_of_limits),
+        ("dropped: no odometry", dropped.no_odometry),
+        ("dropped: out of order", dropped.out_of_order),
+    ]
 
 
 def warn(messages: Sequence[str]) -> None:

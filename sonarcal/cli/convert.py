@@ -13,12 +13,14 @@ from ..logs.topics import LOCAL_MAP_TOPIC, ODOM_TOPIC, RANGE_TOPIC, SENSOR_GRID_
 from ..maps.convert import ConvertOptions, convert_logs
 from ..maps.mapfusion import AdaptSettings
 from ..maps.serving import ModelSet
+from ..maps.summary import ConvertSummary
 from ..models.modelfile import load_model, save_model
 from ._app import (
     OdomTopicOption,
     RangeTopicsOption,
     RingOption,
     app,
+    dropped_rows,
     friendly,
     print_json,
     print_table,
@@ -200,42 +202,38 @@ def convert_command(
     if save_model_path is not None and result.adapted_model is not None:
         save_model(save_model_path, result.adapted_model, force=force)
     warn(result.warnings)
-    summary = {
-        **result.summary,
-        "npz": None if npz is None else str(npz),
-        "saved_model": None if save_model_path is None else str(save_model_path),
-    }
     if as_json:
-        print_json(summary)
+        print_json(
+            {
+                **result.summary.to_json(),
+                "npz": None if npz is None else str(npz),
+                "saved_model": None if save_model_path is None else str(save_model_path),
+            }
+        )
         return
-    print_table(f"converted {output}", _rows(summary))
+    print_table(f"converted {output}", _rows(result.summary))
 
 
-def _rows(summary: dict[str, Any]) -> list[tuple[str, Any]]:
-    dropped = summary["dropped"]
-    messages = summary["messages"]
-    odom = summary["odom_map"]
+def _rows(summary: ConvertSummary) -> list[tuple[str, Any]]:
+    messages, odom = summary.messages, summary.odom_map
     rows: list[tuple[str, Any]] = [
-        ("range readings", summary["readings"]),
-        ("readings converted", summary["converted"]),
-        ("sensors (transducers) fused", len(summary["sensors"])),
-        ("no-echo readings (+inf)", summary["no_echo"]),
-        ("too-close readings (-inf)", summary["too_close"]),
-        ("dropped: NaN", dropped["nan"]),
-        ("dropped: outside limits", dropped["out_of_limits"]),
-        ("dropped: no odometry", dropped["no_odometry"]),
-        ("dropped: out of order", dropped["out_of_order"]),
+        ("range readings", summary.readings),
+        ("readings converted", summary.converted),
+        ("sensors (transducers) fused", len(summary.sensors)),
+        ("no-echo readings (+inf)", summary.no_echo),
+        ("too-close readings (-inf)", summary.too_close),
+        *dropped_rows(summary.dropped),
         ("sensor grids written", messages.get(SENSOR_GRID_TOPIC, 0)),
         ("local maps written", messages.get(LOCAL_MAP_TOPIC, 0)),
-        ("odom maps written", summary["maps_written"]),
+        ("odom maps written", summary.maps_written),
         (
             "odom map",
-            f"{odom['width']}×{odom['height']} at {odom['resolution']:g} m, "
-            f"{odom['known_cells']:,} cells known",
+            f"{odom.width}×{odom.height} at {odom.resolution:g} m, "
+            f"{odom.known_cells:,} cells known",
         ),
-        ("chunks lost to damage", summary["damage"]["chunks_lost"]),
+        ("chunks lost to damage", summary.damage.chunks_lost),
     ]
-    adaptation = summary["adaptation"]
+    adaptation = summary.adaptation
     if adaptation is not None:
         rows.append(
             (
@@ -243,7 +241,7 @@ def _rows(summary: dict[str, Any]) -> list[tuple[str, Any]]:
                 f"{adaptation['steps']:,} on {adaptation['target_cells']:,} target cells",
             )
         )
-    truth = summary["ground_truth"]
+    truth = summary.ground_truth
     if truth is not None:
         drift = truth["odometry_drift"]
         if drift is not None:

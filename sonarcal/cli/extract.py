@@ -27,6 +27,7 @@ from ._app import (
     RangeTopicsOption,
     RingOption,
     app,
+    dropped_rows,
     friendly,
     print_json,
     print_table,
@@ -131,7 +132,6 @@ def extract_command(
     if as_json:
         print_json({"output": str(output), **summary.to_json()})
         return
-    dropped = summary.dropped
     print_table(
         f"extracted {output}",
         [
@@ -143,10 +143,7 @@ def extract_command(
             ("hit labels", summary.hit_labels),
             ("no-echo readings (+inf)", summary.no_echo),
             ("too-close readings (-inf)", summary.too_close),
-            ("dropped: NaN", dropped.nan),
-            ("dropped: outside limits", dropped.out_of_limits),
-            ("dropped: no odometry", dropped.no_odometry),
-            ("dropped: out of order", dropped.out_of_order),
+            *dropped_rows(summary.dropped),
             ("paths cut by odometry gaps", summary.paths_cut_by_gaps),
             ("chunks lost to damage", summary.damage.chunks_lost),
             ("recordings that failed", len(summary.failed)),

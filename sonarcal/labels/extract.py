@@ -27,7 +27,14 @@ from ..core.trainstats import TrainingStats, merge_stats
 from ..errors import LogError
 from ..logs.contacts import ContactInterpreter, check_contact_type
 from ..logs.rosio import LogFile
-from ..logs.stream import LogStream, StreamTotals, Window, read_logs
+from ..logs.stream import (
+    DamageSummary,
+    Dropped,
+    LogStream,
+    StreamTotals,
+    Window,
+    read_logs,
+)
 from ..logs.tf import StaticTree
 from ..logs.topics import CONTACT_TOPIC, ODOM_TOPIC, RANGE_TOPIC
 from .labelling import Footprint
@@ -57,25 +64,6 @@ class ExtractOptions:
         if self.ring is None:
             del out["ring"]
         return out
-
-
-@dataclass(frozen=True)
-class Dropped:
-    """Readings (NaN, outside the limits) and samples (no odometry, out of order) dropped."""
-
-    nan: int
-    out_of_limits: int
-    no_odometry: int
-    out_of_order: int
-
-
-@dataclass(frozen=True)
-class DamageSummary:
-    """What damage cost the inputs (``messages_lost`` None: unknown)."""
-
-    chunks_lost: int
-    messages_lost: int | None
-    notes: tuple[str, ...]
 
 
 @dataclass(frozen=True)
@@ -116,7 +104,7 @@ class ExtractSummary:
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
-        out["damage"]["notes"] = list(self.damage.notes)
+        out["damage"] = self.damage.to_json()
         out["failed"] = [asdict(f) for f in self.failed]
         return out
 
@@ -445,18 +433,9 @@ def _summary(
         no_echo=readings["no_echo"],
         too_close=readings["too_close"],
         max_as_no_echo=readings["max_as_no_echo"],
-        dropped=Dropped(
-            nan=readings["nan"],
-            out_of_limits=readings["out_of_limits"],
-            no_odometry=counts.get("no_odometry", 0),
-            out_of_order=streams.dropped_late,
-        ),
+        dropped=streams.dropped(counts.get("no_odometry", 0)),
         paths_cut_by_gaps=counts.get("paths_cut_by_gaps", 0),
-        damage=DamageSummary(
-            streams.chunks_lost,
-            None if streams.messages_lost_unknown else streams.messages_lost,
-            tuple(streams.damage_notes),
-        ),
+        damage=streams.damage(),
     )
     return summary, warnings, limits
 

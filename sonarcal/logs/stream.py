@@ -17,6 +17,7 @@ import fnmatch
 from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -319,6 +320,33 @@ def natural_key(name: str) -> tuple[str, int]:
     return head, int(name[len(head) :] or -1)
 
 
+@dataclass(frozen=True)
+class Dropped:
+    """Readings (NaN, outside the limits) and samples or readings (no odometry, out of order)
+    dropped, by reason."""
+
+    nan: int
+    out_of_limits: int
+    no_odometry: int
+    out_of_order: int
+
+
+@dataclass(frozen=True)
+class DamageSummary:
+    """What damage cost the inputs (``messages_lost`` None: unknown)."""
+
+    chunks_lost: int
+    messages_lost: int | None
+    notes: tuple[str, ...]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "chunks_lost": self.chunks_lost,
+            "messages_lost": self.messages_lost,
+            "notes": list(self.notes),
+        }
+
+
 @dataclass
 class StreamTotals:
     """What the input streams delivered and lost, summed over the inputs.
@@ -406,12 +434,15 @@ class StreamTotals:
             "out_of_limits": sum(x.out_of_limits for x in f),
         }
 
-    def damage_summary(self) -> dict[str, object]:
-        return {
-            "chunks_lost": self.chunks_lost,
-            "messages_lost": None if self.messages_lost_unknown else self.messages_lost,
-            "notes": self.damage_notes,
-        }
+    def damage(self) -> DamageSummary:
+        """What damage cost the inputs read so far."""
+        lost = None if self.messages_lost_unknown else self.messages_lost
+        return DamageSummary(self.chunks_lost, lost, tuple(self.damage_notes))
+
+    def dropped(self, no_odometry: int) -> Dropped:
+        """The drops of the readings read so far, with ``no_odometry`` counted by the caller."""
+        counts = self.reading_counts()
+        return Dropped(counts["nan"], counts["out_of_limits"], no_odometry, self.dropped_late)
 
     def warnings(self, kept: str) -> list[str]:
         """Damage (``kept`` says what was still made), unmounted sensors, dropped messages."""

@@ -57,18 +57,25 @@ from .mapfusion import Adaptation, MapFusion
 from .novelty import ReadingNovelty
 from .run import ConvertOptions, ConvertRun
 from .serving import ModelSet
-from .summary import adapted_model, grids_metadata, map_arrays, maps_meta, run_summary
+from .summary import (
+    ConvertSummary,
+    adapted_model,
+    grids_metadata,
+    map_arrays,
+    maps_meta,
+    run_summary,
+)
 
 __all__ = ["ConvertOptions", "ConvertResult", "convert_logs"]
 
 FloatArray = NDArray[np.float64]
 
 
-@dataclass
+@dataclass(frozen=True)
 class ConvertResult:
     """The summary, the warnings, and (with ``adapt``) the adapted model."""
 
-    summary: dict[str, Any]
+    summary: ConvertSummary
     warnings: list[str]
     adapted_model: TrainedModel | None
 

@@ -8,6 +8,7 @@ grids file's metadata record, the ``--npz`` arrays and meta, and the adapted mod
 from __future__ import annotations
 
 import json
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -15,7 +16,7 @@ import numpy as np
 
 from .._version import __version__
 from ..core.samples import file_sha256
-from ..logs.stream import natural_key
+from ..logs.stream import DamageSummary, Dropped, natural_key
 from ..logs.topics import MAP_TOPIC
 from ..models.modelfile import TrainedModel
 from .mapscore import score_map
@@ -68,7 +69,52 @@ def ground_truth_report(run: ConvertRun, warnings: list[str]) -> dict[str, Any] 
     }
 
 
-def run_summary(run: ConvertRun, output: Path) -> tuple[dict[str, Any], list[str]]:
+@dataclass(frozen=True)
+class OdomMapSummary:
+    """The fused ``odom`` map at the end: size (cells), resolution (m), origin (x, y, yaw)."""
+
+    frame: str
+    width: int
+    height: int
+    resolution: float
+    origin: tuple[float, ...]
+    known_cells: int
+    cells_not_mapped: int
+
+
+@dataclass(frozen=True)
+class ConvertSummary:
+    """What ``convert`` read, converted, wrote and scored (``convert --json``: :meth:`to_json`,
+    beside the CLI's own ``npz`` and ``saved_model``). ``fusion``, ``adaptation`` and
+    ``ground_truth`` are the JSON of what they report."""
+
+    output: str
+    readings: int
+    converted: int
+    sensors: dict[str, int]
+    no_echo: int
+    too_close: int
+    max_as_no_echo: int
+    dropped: Dropped
+    messages: dict[str, int]
+    maps_written: int
+    reading_prior: str
+    sensor_model: str
+    fusion: dict[str, Any]
+    odom_map: OdomMapSummary
+    adaptation: dict[str, Any] | None
+    ground_truth: dict[str, Any] | None
+    damage: DamageSummary
+
+    def to_json(self) -> dict[str, Any]:
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["dropped"] = asdict(self.dropped)
+        out["odom_map"] = {**asdict(self.odom_map), "origin": list(self.odom_map.origin)}
+        out["damage"] = self.damage.to_json()
+        return out
+
+
+def run_summary(run: ConvertRun, output: Path) -> tuple[ConvertSummary, list[str]]:
     totals, odom = run.totals, run.fusion.odom
     warnings = totals.warnings("every complete reading was converted")
     warnings += totals.frame_warnings()
@@ -85,38 +131,33 @@ def run_summary(run: ConvertRun, output: Path) -> tuple[dict[str, Any], list[str
             "readings are clipped onto the model's"
         )
     counts = totals.reading_counts()
-    summary: dict[str, Any] = {
-        "output": str(output),
-        "readings": totals.readings,
-        "converted": run.converted,
-        "sensors": dict(sorted(run.per_sensor.items(), key=lambda kv: natural_key(kv[0]))),
-        "no_echo": counts["no_echo"],
-        "too_close": counts["too_close"],
-        "max_as_no_echo": counts["max_as_no_echo"],
-        "dropped": {
-            "nan": counts["nan"],
-            "out_of_limits": counts["out_of_limits"],
-            "no_odometry": run.no_odometry,
-            "out_of_order": totals.dropped_late,
-        },
-        "messages": dict(sorted(run.grids.counts.items())),
-        "maps_written": run.grids.counts.get(MAP_TOPIC, 0),
-        "reading_prior": run.options.reading_prior,
-        "sensor_model": run.options.sensor_model,
-        "fusion": _fusion_summary(run),
-        "odom_map": {
-            "frame": run.frames[0],
-            "width": int(odom.logodds.shape[1]),
-            "height": int(odom.logodds.shape[0]),
-            "resolution": odom.resolution,
-            "origin": odom.origin.tolist(),
-            "known_cells": int(np.count_nonzero(odom.known)),
-            "cells_not_mapped": odom.cells_not_mapped,
-        },
-        "adaptation": None if run.adaptation is None else run.adaptation.to_json(),
-        "ground_truth": ground_truth_report(run, warnings),
-        "damage": totals.damage_summary(),
-    }
+    summary = ConvertSummary(
+        output=str(output),
+        readings=totals.readings,
+        converted=run.converted,
+        sensors=dict(sorted(run.per_sensor.items(), key=lambda kv: natural_key(kv[0]))),
+        no_echo=counts["no_echo"],
+        too_close=counts["too_close"],
+        max_as_no_echo=counts["max_as_no_echo"],
+        dropped=totals.dropped(run.no_odometry),
+        messages=dict(sorted(run.grids.counts.items())),
+        maps_written=run.grids.counts.get(MAP_TOPIC, 0),
+        reading_prior=run.options.reading_prior,
+        sensor_model=run.options.sensor_model,
+        fusion=_fusion_summary(run),
+        odom_map=OdomMapSummary(
+            frame=run.frames[0],
+            width=int(odom.logodds.shape[1]),
+            height=int(odom.logodds.shape[0]),
+            resolution=odom.resolution,
+            origin=tuple(odom.origin.tolist()),
+            known_cells=int(np.count_nonzero(odom.known)),
+            cells_not_mapped=odom.cells_not_mapped,
+        ),
+        adaptation=None if run.adaptation is None else run.adaptation.to_json(),
+        ground_truth=ground_truth_report(run, warnings),
+        damage=totals.damage(),
+    )
     return summary, warnings
 
 
@@ -159,7 +200,7 @@ def map_arrays(run: ConvertRun) -> dict[str, np.ndarray]:
     }
 
 
-def maps_meta(run: ConvertRun, summary: dict[str, Any]) -> dict[str, Any]:
+def maps_meta(run: ConvertRun, summary: ConvertSummary) -> dict[str, Any]:
     return {
         "kind": MAPS_KIND,
         "format_version": MAPS_FORMAT_VERSION,
@@ -169,8 +210,8 @@ def maps_meta(run: ConvertRun, summary: dict[str, Any]) -> dict[str, Any]:
         "body_frame": run.frames[1],
         "local_cells": run.fusion.local.grid.cells,
         "options": run.options.to_json(),
-        "converted": summary["converted"],
-        "ground_truth": summary["ground_truth"],
+        "converted": summary.converted,
+        "ground_truth": summary.ground_truth,
     }
 
 
