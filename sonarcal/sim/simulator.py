@@ -224,6 +224,23 @@ def _polylines(
     return dist.reshape(k, n), contact.reshape(k, n, 2), yaws, origins
 
 
+def _draw_segments(
+    cfg: SimConfig, count: int, rng: np.random.Generator
+) -> tuple[FloatArray, FloatArray]:
+    """The random paths of ``count`` episodes: each segment's turn (rad, uniform in ±π; the
+    first 0 with probability ``drive.straight_first``) and length (m, uniform), (count, segments)
+    each; turns and lengths too short to take ``MIN_DT`` are 0."""
+    drv = cfg.drive
+    u = rng.random((count, drv.segments, 2))
+    turns = (2.0 * u[..., 0] - 1.0) * math.pi
+    turns[np.abs(turns) < cfg.robot.turn_rate * MIN_DT] = 0.0
+    if drv.straight_first > 0.0:  # drawn only then: the default keeps its random stream
+        turns[rng.random(count) < drv.straight_first, 0] = 0.0
+    lengths = drv.segment_length_min + (drv.segment_length_max - drv.segment_length_min) * u[..., 1]
+    lengths[lengths < cfg.robot.speed * MIN_DT] = 0.0
+    return turns, lengths
+
+
 def _plan_chunk(
     cfg: SimConfig,
     world: World,
@@ -240,16 +257,9 @@ def _plan_chunk(
     (relocate) and are all tested at once up front; runs of episodes without a collision are
     tested as one long polyline of up to ``WINDOW`` episodes.
     """
-    radius, speed, turn_rate = cfg.robot.radius, cfg.robot.speed, cfg.robot.turn_rate
-    drv = cfg.drive
+    radius, drv = cfg.robot.radius, cfg.drive
     n_seg = drv.segments
-    u = path_rng.random((count, n_seg, 2))
-    turns = (2.0 * u[..., 0] - 1.0) * math.pi
-    turns[np.abs(turns) < turn_rate * MIN_DT] = 0.0
-    if drv.straight_first > 0.0:  # drawn only then: the default keeps its random stream
-        turns[path_rng.random(count) < drv.straight_first, 0] = 0.0
-    lengths = drv.segment_length_min + (drv.segment_length_max - drv.segment_length_min) * u[..., 1]
-    lengths[lengths < speed * MIN_DT] = 0.0
+    turns, lengths = _draw_segments(cfg, count, path_rng)
     relocate = drv.after_collision == "relocate"
     pool = (
         sample_free_poses(world, radius, CHUNK, rng=pose_rng, clearance=drv.clearance)
