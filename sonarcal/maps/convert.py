@@ -53,7 +53,7 @@ from .gridswriter import (
     Decimator,
     GridsWriter,
 )
-from .mapfusion import Adaptation, MapFusion
+from .mapfusion import Adaptation, FusedBatch, MapFusion
 from .novelty import ReadingNovelty
 from .run import ConvertOptions, ConvertRun
 from .serving import ModelSet
@@ -206,7 +206,7 @@ class _LogConversion:
         sensor: NDArray[np.int64],
         poses: FloatArray,
     ) -> None:
-        run, grid = self.run, self.run.model.grid
+        run = self.run
         mounts = self.stream.mounts()[sensor]
         route = run.models.route(sensor, self.stream.sensors.frames)
         novelty = None
@@ -239,6 +239,19 @@ class _LogConversion:
                 weights=weights,
             )
         run.converted += time_ns.size
+        self._publish(time_ns, sensor, poses, batch)
+
+    def _publish(
+        self,
+        time_ns: NDArray[np.int64],
+        sensor: NDArray[np.int64],
+        poses: FloatArray,
+        batch: FusedBatch,
+    ) -> None:
+        """A fused batch's messages: each reading's sensor grid in its transducer's frame, the
+        local maps, the odom maps due, ``odom`` → body on ``/tf`` (and ``map`` → ``odom`` once
+        the ground truth places the odometry)."""
+        run, grid = self.run, self.run.model.grid
         odom_frame, body = self._frames()
         known = run.truth.map_from_odom is not None
         run.truth.observe(time_ns, poses)
