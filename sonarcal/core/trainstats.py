@@ -176,14 +176,15 @@ class TrainingStats:
             if np.any(blocks & (owner < len(parts))):
                 raise ValueError("the parts of the statistics must be disjoint")
             owner[blocks] = index
-        bins = (len(parts) + 1) * size  # the last: blocks in no part
+        groups = int(owner.max(initial=0)) + 1  # len(parts) + 1 where some block is in no part
+        bins = groups * size
         key = owner[self.entries[:, 0]] * size + self.entries[:, 1] * cells * cells
         key += self.entries[:, 2]
         labelled = np.bincount(key, weights=self.labelled, minlength=bins).reshape(-1, size)
         hits = np.bincount(key, weights=self.hits, minlength=bins).reshape(-1, size)
         rows = owner[self.reading_samples[:, 0]] * u + self.reading_samples[:, 1]
         samples = np.bincount(
-            rows, weights=self.reading_samples[:, 2], minlength=(len(parts) + 1) * u
+            rows, weights=self.reading_samples[:, 2], minlength=groups * u
         ).reshape(-1, u)
         ranges = self.ranges.astype(np.float64)
         shape = (u, cells, cells)
