@@ -104,84 +104,102 @@ def _need_model(request: PlotRequest, kind: Kind) -> TrainedModel:
     return load_model(request.model)
 
 
+def _model_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
+    from .figures import model_figure  # noqa: PLC0415 (matplotlib only when drawing)
+
+    model = _need_model(request, "model")
+    ranges = panel_ranges(model, request)
+    fig = model_figure(
+        model,
+        ranges=ranges,
+        compare=request.compare,
+        robot_radius=request.robot_radius,
+        size=request.size,
+    )
+    return fig, {"ranges": list(ranges), "rows": ["network", *request.compare]}
+
+
+def _reliability_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
+    model = _need_model(request, "reliability")
+    if request.samples is None:
+        raise InputError("a reliability figure needs --samples SAMPLES.npz to score on")
+    from .figures import calibration, reliability_figure  # noqa: PLC0415 (matplotlib only when drawing)
+
+    cal = calibration(model, load_samples(request.samples))
+    fig = reliability_figure(
+        cal,
+        title=f"{request.model.name if request.model else 'model'} on "
+        f"{request.samples.name}: {cal.n_samples:,} samples, {cal.n_labels:,} labelled cells",
+        size=request.size,
+    )
+    brier = {name: _finite(values) for name, values in cal.brier.items()}
+    return fig, {"samples": str(request.samples), "brier": brier}
+
+
+def _curve_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
+    model = _need_model(request, "curve")
+    steps = model.meta.get("training_curve", {}).get("step", [])
+    from .figures import curve_figure  # noqa: PLC0415 (matplotlib only when drawing)
+
+    return curve_figure(model.meta, size=request.size), {"steps": len(steps)}
+
+
+def _world_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
+    if request.log is None:
+        raise InputError("a world figure needs --log LOG.mcap (a log written by simulate)")
+    view = read_world(request.log, index=request.world)
+    from .figures import world_figure  # noqa: PLC0415 (matplotlib only when drawing)
+
+    fig = world_figure(view, robot_radius=request.robot_radius, size=request.size)
+    return fig, {
+        "log": str(request.log),
+        "world": view.index,
+        "readings": view.readings,
+        "collisions": len(view.collisions),
+    }
+
+
+def _map_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
+    if request.grids is None:
+        raise InputError("a map figure needs --grids GRIDS.mcap (written by convert)")
+    grids = read_grids(request.grids)
+    from .figures import map_figure  # noqa: PLC0415 (matplotlib only when drawing)
+
+    fig = map_figure(grids.fused, grids.truth, truth_pose=grids.truth_pose, size=request.size)
+    return fig, {
+        "grids": str(request.grids),
+        "maps": grids.maps,
+        "fused": grids.fused.stats(),
+        "ground_truth": grids.truth is not None,
+        "aligned": grids.truth_pose is not None,
+    }
+
+
+_BUILDERS = {
+    "model": _model_figure,
+    "reliability": _reliability_figure,
+    "curve": _curve_figure,
+    "world": _world_figure,
+    "map": _map_figure,
+}
+
+
 def build_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
     """The figure a request asks for and a summary of what it shows.
 
     Raises:
         InputError, LogError: a missing or unreadable input, or inputs that do not fit the kind.
     """
-    from .figures import (  # noqa: PLC0415 (matplotlib only when drawing: the CLI imports this)
-        calibration,
-        curve_figure,
-        map_figure,
-        model_figure,
-        reliability_figure,
-        world_figure,
-    )
-
     kind = request.resolved_kind()
-    summary: dict[str, Any] = {"kind": kind}
-    if kind == "model":
-        model = _need_model(request, kind)
-        ranges = panel_ranges(model, request)
-        summary |= {"ranges": list(ranges), "rows": ["network", *request.compare]}
-        fig = model_figure(
-            model,
-            ranges=ranges,
-            compare=request.compare,
-            robot_radius=request.robot_radius,
-            size=request.size,
-        )
-    elif kind == "reliability":
-        model = _need_model(request, kind)
-        if request.samples is None:
-            raise InputError("a reliability figure needs --samples SAMPLES.npz to score on")
-        cal = calibration(model, load_samples(request.samples))
-        summary |= {
-            "samples": str(request.samples),
-            "brier": {name: _finite(values) for name, values in cal.brier.items()},
-        }
-        fig = reliability_figure(
-            cal,
-            title=f"{request.model.name if request.model else 'model'} on "
-            f"{request.samples.name}: {cal.n_samples:,} samples, {cal.n_labels:,} labelled cells",
-            size=request.size,
-        )
-    elif kind == "curve":
-        model = _need_model(request, kind)
-        steps = model.meta.get("training_curve", {}).get("step", [])
-        summary |= {"steps": len(steps)}
-        fig = curve_figure(model.meta, size=request.size)
-    elif kind == "world":
-        if request.log is None:
-            raise InputError("a world figure needs --log LOG.mcap (a log written by simulate)")
-        view = read_world(request.log, index=request.world)
-        summary |= {
-            "log": str(request.log),
-            "world": view.index,
-            "readings": view.readings,
-            "collisions": len(view.collisions),
-        }
-        fig = world_figure(view, robot_radius=request.robot_radius, size=request.size)
-    else:
-        if request.grids is None:
-            raise InputError("a map figure needs --grids GRIDS.mcap (written by convert)")
-        grids = read_grids(request.grids)
-        summary |= {
-            "grids": str(request.grids),
-            "maps": grids.maps,
-            "fused": grids.fused.stats(),
-            "ground_truth": grids.truth is not None,
-            "aligned": grids.truth_pose is not None,
-        }
-        fig = map_figure(grids.fused, grids.truth, truth_pose=grids.truth_pose, size=request.size)
+    fig, shown = _BUILDERS[kind](request)
     width, height = fig.get_size_inches()
-    summary |= {
+    return fig, {
+        "kind": kind,
+        **shown,
         "width_px": round(width * fig.dpi),
         "height_px": round(height * fig.dpi),
         "dpi": fig.dpi,
     }
-    return fig, summary
 
 
 def draw(request: PlotRequest, output: Path, *, force: bool) -> dict[str, Any]:
