@@ -217,6 +217,28 @@ def _jump_limit(config: dict[str, Any] | None) -> tuple[float, bool]:
     return 1.5 * speed / rate + 1e-3, bool(relocate)
 
 
+def _paths_and_collisions(
+    t: NDArray[np.int64],
+    pose: FloatArray,
+    contact_t: NDArray[np.int64],
+    contact_xy: FloatArray,
+    config: dict[str, Any] | None,
+) -> tuple[list[FloatArray], FloatArray]:
+    """A world's true paths ((k, 2) m each: the true poses (n, 3) at ``t`` cut where the robot
+    jumped, or was relocated after a collision) and its collisions (c, 2) m in the world."""
+    if not t.size:
+        return [], np.zeros((0, 2))
+    # the simulator logs a true pose exactly at each contact: the nearest earlier one is it
+    at = np.clip(np.searchsorted(t, contact_t, side="right") - 1, 0, t.size - 1)
+    collisions = se2.transform_points(pose[at], contact_xy)
+    jump, relocate = _jump_limit(config)
+    steps = np.hypot(*np.diff(pose[:, :2], axis=0).T)
+    breaks = np.flatnonzero(steps > jump) + 1
+    if relocate:
+        breaks = np.union1d(breaks, at + 1)
+    return [p for p in np.split(pose[:, :2], breaks) if len(p) > 0], collisions
+
+
 def read_world(path: Path, *, index: int = 0) -> WorldView:
     """World ``index`` (0 = the first) of a simulated log: its map, true paths and collisions.
 
@@ -272,19 +294,7 @@ def read_world(path: Path, *, index: int = 0) -> WorldView:
     ct = np.concatenate(contacts_t) if contacts_t else np.zeros(0, np.int64)
     cxy = np.concatenate(contacts_xy) if contacts_xy else np.zeros((0, 2))
     keep_c = (ct >= start) & (ct < end)
-    ct, cxy = ct[keep_c], cxy[keep_c]
-    collisions = np.zeros((0, 2))
-    breaks = np.zeros(0, np.int64)
-    if t.size:
-        # the simulator logs a true pose exactly at each contact: the nearest earlier one is it
-        at = np.clip(np.searchsorted(t, ct, side="right") - 1, 0, t.size - 1)
-        collisions = se2.transform_points(pose[at], cxy)
-        jump, relocate = _jump_limit(config)
-        steps = np.hypot(*np.diff(pose[:, :2], axis=0).T)
-        breaks = np.flatnonzero(steps > jump) + 1
-        if relocate:
-            breaks = np.union1d(breaks, at + 1)
-    paths = [p for p in np.split(pose[:, :2], breaks) if len(p) > 0]
+    paths, collisions = _paths_and_collisions(t, pose, ct[keep_c], cxy[keep_c], config)
     rt = np.concatenate(ranges_t) if ranges_t else np.zeros(0, np.int64)
     readings = int(np.count_nonzero((rt >= start) & (rt < end)))
     return WorldView(chosen, index, worlds, paths, collisions, readings)
