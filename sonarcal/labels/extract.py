@@ -93,15 +93,6 @@ class ExtractSummary:
     damage: DamageSummary
     failed: tuple[Failure, ...] = ()
 
-    def counts(self) -> dict[str, Any]:
-        """The samples file's ``meta.counts``: everything but damage and failures (the ring's
-        counts only for several transducers, as the samples record them)."""
-        return {
-            k: v
-            for k, v in self.to_json().items()
-            if k not in ("damage", "failed") and (k not in RING_COUNTS or self.transducers >= 2)
-        }
-
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
         out["damage"] = self.damage.to_json()
@@ -449,7 +440,12 @@ def samples_meta(
     return {
         "sources": [source for path in paths for source in _sources(path)],
         "options": options.to_json(),
-        "counts": result.summary.counts(),
+        "counts": {
+            k: v
+            for k, v in summary.items()
+            if k not in ("damage", "failed")
+            and (k not in RING_COUNTS or result.summary.transducers >= 2)
+        },
         "damage": summary["damage"],
         **({"failed": summary["failed"]} if summary["failed"] else {}),
     }

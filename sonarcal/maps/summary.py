@@ -8,7 +8,7 @@ grids file's metadata record, the ``--npz`` arrays and meta, and the adapted mod
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -107,9 +107,8 @@ class ConvertSummary:
     damage: DamageSummary
 
     def to_json(self) -> dict[str, Any]:
-        out = {f.name: getattr(self, f.name) for f in fields(self)}
-        out["dropped"] = asdict(self.dropped)
-        out["odom_map"] = {**asdict(self.odom_map), "origin": list(self.odom_map.origin)}
+        out = asdict(self)
+        out["odom_map"]["origin"] = list(self.odom_map.origin)
         out["damage"] = self.damage.to_json()
         return out
 

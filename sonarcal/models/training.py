@@ -118,7 +118,9 @@ def train_model(
         LabelTable.from_samples(train),
         samples.grid,
         samples.sensor,
-        fusion=(LabelTable.from_samples(fitted), len(samples.transducers)),
+        fusion=FusionPolicy.learned(
+            LabelTable.from_samples(fitted), transducers=len(samples.transducers)
+        ),
     )
     meta: dict[str, Any] = {"seed": seed, "samples_sha256": samples_sha256}
     meta["n_samples"] = len(samples)
@@ -178,7 +180,9 @@ def train_model_stats(
         tables["training"],
         stats.grid,
         stats.sensor,
-        fusion=(LabelTable.pooled([tables["training"], val_table]), len(stats.transducers)),
+        fusion=FusionPolicy.learned(
+            LabelTable.pooled([tables["training"], val_table]), transducers=len(stats.transducers)
+        ),
     )
     n_labels = sum(t.n_labels for t in tables.values())
     meta: dict[str, Any] = {"seed": seed, "inputs": inputs, "n_samples": stats.n_samples}
@@ -226,10 +230,10 @@ class _Fit:
         grid: Grid,
         sensor: SensorLimits,
         *,
-        fusion: tuple[LabelTable, int],
+        fusion: FusionPolicy,
     ) -> None:
-        """``table``: the training part's labels; ``fusion``: the labels before the test part
-        and the number of transducers pooled, for the fusion policy."""
+        """``table``: the training part's labels; ``fusion``: the policy learned from the
+        labels before the test part."""
         self.network, self.grid, self.sensor = network, grid, sensor
         self.gaussian = GaussianModel().fit_stats(stats, grid, sensor)
         self.histogram = HistogramModel().fit_stats(stats, grid, sensor)
@@ -239,7 +243,7 @@ class _Fit:
             "base_rate": BaseRateModel().fit_stats(stats, grid, sensor),
             "prior": PriorModel().fit_stats(stats, grid, sensor),
         }
-        self.fusion = FusionPolicy.learned(fusion[0], transducers=fusion[1])
+        self.fusion = fusion
         self.cone = fit_cone(table)
 
     def model(self) -> TrainedModel:
