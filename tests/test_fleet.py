@@ -6,9 +6,10 @@ import json
 import os
 import shutil
 import signal
-import threading
-from contextlib import nullcontext
+import subprocess
+import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -191,18 +192,47 @@ def _dies_on_doomed(paths: list[Path], _progress: object) -> str:
     return paths[0].name
 
 
+_FORKED_RUN = """
+import json, sys
+from pathlib import Path
+from sonarcal.core.progress import no_progress
+from sonarcal.labels.workers import LocalRunner
+from tests.test_fleet import _dies_on_doomed
+groups = [[Path(p)] for p in sys.argv[1:]]
+with LocalRunner(jobs=2).started() as active:
+    pool = active.pool is not None
+    outcomes = active.run(_dies_on_doomed, groups, no_progress)
+print(json.dumps([pool, [[o.value, o.error, [str(p) for p in o.paths]] for o in outcomes]]))
+"""
+
+
+def _killed_worker_run(groups: list[list[Path]], forked: bool) -> tuple[bool, list[Any]]:
+    """(a pool was started beforehand, [value, error, paths] per recording). Forked at start:
+    in a fresh process, single-threaded as the CLI is (this one may hold Dask's threads, and
+    then ``started()`` rightly falls back to the fork server)."""
+    if not forked:
+        outcomes = LocalRunner(jobs=2).run(_dies_on_doomed, groups, no_progress)
+        return False, [[o.value, o.error, [str(p) for p in o.paths]] for o in outcomes]
+    child = subprocess.run(
+        [sys.executable, "-c", _FORKED_RUN, *(str(g[0]) for g in groups)],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=Path(__file__).resolve().parents[1],
+    )
+    pool, outcomes = json.loads(child.stdout)
+    return pool, outcomes
+
+
 @pytest.mark.parametrize("forked", [False, True], ids=["fork-server", "forked-at-start"])
 def test_a_killed_worker_process_fails_its_recording_only(tmp_path: Path, forked: bool) -> None:
     names = ["a.mcap", "doomed.mcap", "b.mcap", "c.mcap"]
     groups = [[tmp_path / name] for name in names]
-    runner = LocalRunner(jobs=2)
-    single_threaded = threading.active_count() == 1
-    with runner.started() if forked else nullcontext(runner) as active:
-        assert (active.pool is not None) == (forked and single_threaded)
-        outcomes = active.run(_dies_on_doomed, groups, no_progress)
-    assert [o.value for o in outcomes] == ["a.mcap", None, "b.mcap", "c.mcap"]
-    assert outcomes[1].error == "its worker process died (killed or out of memory)"
-    assert [o.paths for o in outcomes] == [tuple(g) for g in groups]
+    pool, outcomes = _killed_worker_run(groups, forked)
+    assert pool == forked
+    assert [o[0] for o in outcomes] == ["a.mcap", None, "b.mcap", "c.mcap"]
+    assert outcomes[1][1] == "its worker process died (killed or out of memory)"
+    assert [o[2] for o in outcomes] == [[str(p) for p in g] for g in groups]
 
 
 def test_a_killed_dask_worker_fails_its_recording_only(tmp_path: Path) -> None:
