@@ -288,8 +288,12 @@ def _ring_models(
     pooled: TrainedModel, per_sensor: list[TrainedModel], map_tuned: ConeModel, temper: float
 ) -> dict[str, Scorer]:
     """Every model of the ring's runs: pooled (as stored, and at the calibration drives'
-    ``temper``), per transducer, the baselines."""
-    per = [(m.network, Fusing(policy=m.fusion)) for m in per_sensor]
+    ``temper``), per transducer, the baselines. The per-transducer models are fused at the
+    pooled model's temper (1/t: the ring reads each place t times as often whichever model
+    converts it; ``convert --temper``), each with its own mask, so that the two compare models,
+    not tempers."""
+    ring_temper = _policy(pooled).temper
+    per = [(m.network, Fusing(policy=replace(_policy(m), temper=ring_temper))) for m in per_sensor]
     tempered = Fusing(policy=replace(_policy(pooled), temper=temper))
     return {
         "ring-network": _scorer(pooled.network, pooled.grid, Fusing(policy=pooled.fusion)),
