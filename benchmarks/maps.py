@@ -73,8 +73,9 @@ from sonarcal.models.modelfile import Predictor, TrainedModel
 from sonarcal.models.support import FusionPolicy, information_mask
 from sonarcal.models.training import train_model
 from sonarcal.sim.config import EXACT_ODOMETRY, SimConfig, default_config, with_overrides
+from sonarcal.sim.files import load_world
 from sonarcal.sim.mapping import run_mapping_drive
-from sonarcal.sim.world import World, load_world, random_world
+from sonarcal.sim.world import World, random_world
 
 from .drivemaps import Drive, Fusing, drive_from_episodes, map_score, map_score_per_transducer
 

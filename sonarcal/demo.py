@@ -44,7 +44,8 @@ from .maps.convert import ConvertOptions, convert_logs
 from .models.modelfile import TrainedModel, save_model
 from .models.training import evaluate_model, train_model
 from .report.drawing import PlotRequest, draw
-from .sim.config import EXACT_ODOMETRY, SimConfig, default_config, load_config, with_overrides
+from .sim.config import EXACT_ODOMETRY, SimConfig, default_config, with_overrides
+from .sim.files import load_config
 
 ODOM_RATE_HZ = 2.0
 CALIBRATION_SEED = 0

@@ -12,9 +12,10 @@ from rosbags.highlevel import AnyReader
 from sonarcal.demo import data_file
 from sonarcal.errors import InputError
 from sonarcal.sim.config import EXACT_ODOMETRY, default_config, with_overrides
+from sonarcal.sim.files import load_world
 from sonarcal.sim.mapping import run_mapping_drive
 from sonarcal.sim.simulator import run_simulation
-from sonarcal.sim.world import load_world, random_world
+from sonarcal.sim.world import random_world
 from tests.conftest import run_sonarcal
 
 

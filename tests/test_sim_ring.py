@@ -21,9 +21,9 @@ from sonarcal.logs.simlog import START_TIME_NS
 from sonarcal.models.modelfile import load_model
 from sonarcal.sim import default_config, run_simulation
 from sonarcal.sim.config import with_overrides
+from sonarcal.sim.files import load_world
 from sonarcal.sim.firing import FIRING_PERIOD_S
 from sonarcal.sim.mapping import run_mapping_drive
-from sonarcal.sim.world import load_world
 from tests.conftest import assert_clean_error, run_sonarcal
 from tests.convert_support import read_messages
 

@@ -16,6 +16,7 @@ from sonarcal.sim import (
     SimConfig,
     SimulationStats,
     World,
+    configured_world,
     default_config,
     first_echoes,
     load_world,
@@ -30,6 +31,8 @@ EXAMPLE = Path(str(resources.files("sonarcal") / "data" / "example_world.toml"))
 
 
 def _run(cfg: SimConfig, episodes: int, seed: int = 0, world: World | None = None) -> list[Episode]:
+    """The episodes in ``world``, by default the one ``cfg`` names (read as the CLI reads it)."""
+    world = configured_world(cfg) if world is None else world
     return list(run_simulation(cfg, episodes=episodes, seed=seed, world=world))
 
 
@@ -308,12 +311,11 @@ def test_bad_arguments() -> None:
     with pytest.raises(InputError, match="episodes must be a non-negative integer"):
         list(run_simulation(default_config(), episodes=-1))
     assert list(run_simulation(default_config(), episodes=0)) == []
+    named = with_overrides(default_config(), world__file="/nonexistent.toml")
+    with pytest.raises(InputError, match=r"names the world file /nonexistent\.toml"):
+        list(run_simulation(named, episodes=1))  # the pure core reads no file
     with pytest.raises(InputError, match="cannot read world file"):
-        list(
-            run_simulation(
-                with_overrides(default_config(), world__file="/nonexistent.toml"), episodes=1
-            )
-        )
+        configured_world(named)
 
 
 def test_one_segment_episodes_and_slow_odometry() -> None:

@@ -14,7 +14,8 @@ from ..core.ring import load_ring
 from ..errors import InputError
 from ..logs.rosaria import write_rosaria_simulation
 from ..logs.simlog import write_simulation_log
-from ..sim.config import default_config, load_config, with_overrides
+from ..sim.config import default_config, with_overrides
+from ..sim.files import load_config
 from ._app import app, friendly, print_json, print_table, progress_bar
 
 FORMATS = ("mcap", "ros1-pointcloud")

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from ..core import se2
 from ..core.outputs import atomic_output
 from ..core.ring import Ring
-from ..sim import SimConfig, World, read_ranges, run_simulation
+from ..sim import SimConfig, World, configured_world, read_ranges, run_simulation
 from .rosio.encode import (
     ros_stamp,
     transform_values,
@@ -105,6 +105,7 @@ def write_ranging_log(
     rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(6)[5])  # the sonar's own
     mount = np.asarray(config.sonar.mount, dtype=np.float64)
     readings = 0
+    fixed = configured_world(config)
     with (
         atomic_output(Path(path), force=force) as tmp,
         tmp.open("wb") as stream,
@@ -116,7 +117,7 @@ def write_ranging_log(
         encoder.write_mounts()
         rings = encoder.ring
         world: World | None = None
-        for episode in run_simulation(config, episodes=episodes, seed=seed):
+        for episode in run_simulation(config, episodes=episodes, seed=seed, world=fixed):
             if episode.world is not None:
                 world = episode.world
                 map_ns = _ns(np.array([episode.reading_time]))

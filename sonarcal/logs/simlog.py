@@ -18,6 +18,7 @@ from ..core.outputs import atomic_output
 from ..core.progress import ProgressFn, no_progress
 from ..core.ring import Ring, transducer_frame
 from ..sim.config import SimConfig, config_to_dict
+from ..sim.files import configured_world
 from ..sim.mapping import mapping_readings, run_mapping_drive
 from ..sim.simulator import Episode, SimulationStats, run_simulation
 from ..sim.world import World, rasterise
@@ -332,6 +333,7 @@ def write_simulation_log(
     mounts = None if ring is None else ring.poses
     if mapping:
         episodes = mapping_readings(config)
+    world = configured_world(config)
     with (
         atomic_output(Path(path), force=force) as tmp,
         tmp.open("wb") as stream,
@@ -343,9 +345,9 @@ def write_simulation_log(
         encoder.write_mounts()
         next_flush = START_TIME_NS + FLUSH_EVERY_NS
         run = (
-            run_mapping_drive(config, seed=seed, ring=mounts)
+            run_mapping_drive(config, seed=seed, world=world, ring=mounts)
             if mapping
-            else run_simulation(config, episodes=episodes, seed=seed, ring=mounts)
+            else run_simulation(config, episodes=episodes, seed=seed, world=world, ring=mounts)
         )
         for episode in run:
             channels, times, payloads = encoder.episode(episode)

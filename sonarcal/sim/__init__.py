@@ -1,7 +1,8 @@
 """The simulator's pure numpy core: worlds, the disc robot, the acoustic sonar, sense-and-drive.
 
 ``run_simulation(config, episodes=…, seed=…)`` yields :class:`Episode` values that the log writer
-turns into ROS 2 messages; nothing here writes files or prints. See docs/simulator.md.
+turns into ROS 2 messages; nothing here prints, and only :mod:`.files` reads files (the TOML
+configuration and world files). See docs/simulator.md.
 """
 
 from .config import (
@@ -14,13 +15,13 @@ from .config import (
     config_from_dict,
     config_to_dict,
     default_config,
-    load_config,
     with_overrides,
 )
+from .files import configured_world, load_config, load_world
 from .motion import DriveResult, dead_reckon, drive, odometry_increments
 from .simulator import Episode, SimulationStats, run_simulation
 from .sonar import first_echoes, read_range, read_ranges, speed_of_sound
-from .world import World, load_world, random_world, rasterise, sample_free_pose, world_from_dict
+from .world import World, random_world, rasterise, require_world, sample_free_pose, world_from_dict
 
 __all__ = [
     "DriveConfig",
@@ -35,6 +36,7 @@ __all__ = [
     "WorldConfig",
     "config_from_dict",
     "config_to_dict",
+    "configured_world",
     "dead_reckon",
     "default_config",
     "drive",
@@ -46,6 +48,7 @@ __all__ = [
     "rasterise",
     "read_range",
     "read_ranges",
+    "require_world",
     "run_simulation",
     "sample_free_pose",
     "speed_of_sound",

@@ -12,14 +12,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, ClassVar, Literal
 
-from ..errors import ConfigError, InputError
+from ..errors import ConfigError
 
 AfterCollision = Literal["relocate", "reverse"]
 
@@ -406,37 +404,6 @@ def with_overrides(cfg: SimConfig, /, **dotted: Any) -> SimConfig:
             raise ConfigError(f"override {key!r} must be 'section.key'")
         nested.setdefault(section, {})[name] = value
     return config_from_dict(nested, base=cfg)
-
-
-def load_config(path: Path | str, base: SimConfig | None = None) -> SimConfig:
-    """Read a TOML configuration (sections ``[world] [robot] [sonar] [odometry] [drive]
-    [mapping]``).
-
-    A relative ``world.file`` is taken relative to the configuration file's folder.
-
-    Raises:
-        InputError: the file cannot be read.
-        ConfigError: it is not TOML or holds an invalid key or value.
-    """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"cannot read configuration {path}: {err}") from err
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path} is not valid TOML: {err}") from err
-    try:
-        cfg = config_from_dict(data, base=base)
-    except ConfigError as err:
-        raise ConfigError(f"{path}: {err}") from err
-    file = cfg.world.file
-    if file and not Path(file).is_absolute():
-        cfg = dataclasses.replace(
-            cfg, world=dataclasses.replace(cfg.world, file=str(path.parent / file))
-        )
-    return cfg
 
 
 def describe_fields() -> list[tuple[str, str, Any]]:

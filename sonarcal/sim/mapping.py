@@ -47,7 +47,7 @@ from . import geometry, motion, sonar
 from .config import SimConfig
 from .firing import FIRING_PERIOD_S
 from .simulator import Episode
-from .world import World, load_world, random_world, sample_free_pose
+from .world import World, random_world, require_world, sample_free_pose
 
 FloatArray = NDArray[np.float64]
 PROBE_ANGLE = math.radians(35.0)
@@ -144,21 +144,21 @@ def run_mapping_drive(
     Args:
         config: the simulator configuration (``mapping`` and the robot, sonar, odometry).
         seed: an int, a SeedSequence, or None for fresh entropy.
-        world: the world; default ``config.world.file`` if set, else one random world.
+        world: the world (required when ``config.world.file`` names one:
+            :func:`~sonarcal.sim.files.configured_world`); None: one random world.
         ring: (t, 3) a ring's transducer mounts in firing order (a ``Ring``'s ``poses``): the
             ring fires in turn at 25 Hz instead of the one sonar at ``mapping.sonar_rate_hz``.
 
     Raises:
-        InputError: a zero duration, an unreadable world file, a world without room for the
-            robot, a ring with steps faster than its firing period.
+        InputError: a zero duration, a world file named but no world given, a world without
+            room for the robot, a ring with steps faster than its firing period.
     """
     n = _check_drive(config, ring)
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     world_rng, pose_rng, path_rng, sonar_rng, odom_rng = (
         np.random.default_rng(s) for s in ss.spawn(5)
     )
-    if world is None and config.world.file:
-        world = load_world(config.world.file)
+    require_world(config.world, world)
     if world is None:
         world = random_world(config.world, rng=world_rng)
     radius = config.robot.radius

@@ -34,7 +34,7 @@ from ..errors import InputError
 from . import geometry, motion, sonar
 from .config import SimConfig
 from .firing import fire_ring, ring_pause
-from .world import World, load_world, random_world, sample_free_pose, sample_free_poses
+from .world import World, random_world, require_world, sample_free_pose, sample_free_poses
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -158,15 +158,16 @@ def run_simulation(
         episodes: how many (≥ 0).
         seed: an int, a SeedSequence, or None for fresh entropy. To record an unseeded run, make
             ``ss = SeedSequence()`` yourself and pass ``ss.entropy``: that reproduces it.
-        world: a fixed world for every episode; default: ``config.world.file`` if set, else a new
-            random world every ``config.world.world_every`` episodes.
+        world: a fixed world for every episode (required when ``config.world.file`` names one:
+            :func:`~sonarcal.sim.files.configured_world`); None: a new random world every
+            ``config.world.world_every`` episodes.
         ring: (t, 3) a ring's transducer mounts in firing order (a ``Ring``'s ``poses``): read
             the whole ring at every episode's start instead of the one sonar
             (:mod:`sonarcal.sim.firing`); the sonar noise stream then draws for every transducer.
 
     Raises:
-        InputError: a negative episode count, an unreadable world file, or a world without room
-            for the robot.
+        InputError: a negative episode count, a world file named but no world given, or a world
+            without room for the robot.
     """
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 0:
         raise InputError(f"episodes must be a non-negative integer, got {episodes!r}")
@@ -174,8 +175,7 @@ def run_simulation(
     world_rng, pose_rng, path_rng, sonar_rng, odom_rng = (
         np.random.default_rng(s) for s in ss.spawn(5)
     )
-    if world is None and config.world.file:
-        world = load_world(config.world.file)
+    require_world(config.world, world)
     every = episodes if world is not None else config.world.world_every
     state = _State(time=0.0, odom=np.zeros(3), pose=np.zeros(3))
     for w_start in range(0, episodes, max(every, 1)):

@@ -3,16 +3,15 @@
 A world is a closed room outline (free inside) plus obstacles: closed polygons (occupied inside)
 and open polylines (free-standing walls). Each edge has a reflection coefficient in [0, 1] and is
 either specular (smooth: echoes only near normal incidence) or rough (diffuse). Worlds come from
-:func:`random_world` or from a TOML world file (:func:`load_world`, format in docs/simulator.md).
+:func:`random_world` or from a world file's parsed contents (:func:`world_from_dict`; the file
+itself is read by :func:`sonarcal.sim.files.load_world`, format in docs/simulator.md).
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -373,23 +372,15 @@ def world_from_dict(data: Mapping[str, Any]) -> World:
     return World.from_surfaces(room, obstacles)
 
 
-def load_world(path: Path | str) -> World:
-    """Read a TOML world file: a ``[room]`` outline and ``[[obstacle]]`` polygons or walls.
+def require_world(config: WorldConfig, world: World | None) -> None:
+    """Refuse to run without the world a configuration's ``world.file`` names (the pure core
+    reads no files: the caller reads it, :func:`sonarcal.sim.files.configured_world`).
 
     Raises:
-        InputError: the file cannot be read.
-        ConfigError: it is not TOML, has an unknown key, or a bad vertex list or value.
+        InputError: ``config.file`` is set and ``world`` is None.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"cannot read world file {path}: {err}") from err
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path} is not valid TOML: {err}") from err
-    try:
-        return world_from_dict(data)
-    except InputError as err:
-        raise type(err)(f"{path}: {err}") from err
+    if world is None and config.file:
+        raise InputError(
+            f"the configuration names the world file {config.file}: read it with "
+            "sonarcal.sim.files.configured_world(config) and pass it as world="
+        )
