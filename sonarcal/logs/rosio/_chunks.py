@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import lz4.frame
 import numpy as np
 import zstandard
+from mcap.records import Channel, Schema
 
 from ...errors import OutOfMemoryError
 from ._records import (
@@ -26,12 +27,9 @@ from ._records import (
     OP_SCHEMA,
     RECORD_HEADER,
     Buf,
-    Channel,
     ChunkRef,
     MalformedError,
-    Schema,
-    read_channel,
-    read_schema,
+    parse,
 )
 
 # opcode, record length, channel id, sequence, log time, publish time: the 31 bytes before a payload
@@ -138,9 +136,9 @@ def walk(data: bytes, start: int, end: int, on_record: OnRecord | None) -> Found
                 offs.append(body + 22)
                 lens.append(length - 22)
             elif on_record is not None and opcode == OP_SCHEMA:
-                on_record(read_schema(data, body, nxt))
+                on_record(parse(Schema, data, body, nxt))
             elif on_record is not None and opcode == OP_CHANNEL:
-                on_record(read_channel(data, body, nxt))
+                on_record(parse(Channel, data, body, nxt))
             pos = nxt
     except struct.error as err:  # pragma: no cover - the bounds checks above come first
         raise MalformedError(str(err)) from err

@@ -12,6 +12,17 @@ import mmap
 import zlib
 from pathlib import Path
 
+from mcap.records import (
+    Channel,
+    ChunkIndex,
+    Footer,
+    Header,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+)
+
 from ...errors import LogError
 from ._chunks import MAX_CHUNK, ChunkError
 from ._damage import DamageLog
@@ -31,21 +42,12 @@ from ._records import (
     OP_SCHEMA,
     OP_STATISTICS,
     Block,
-    Channel,
     ChunkRef,
     MalformedError,
     RunRef,
-    Schema,
-    Statistics,
-    read_channel,
+    chunk_ref,
+    parse,
     read_chunk_header,
-    read_chunk_index,
-    read_footer,
-    read_header,
-    read_metadata,
-    read_metadata_index,
-    read_schema,
-    read_statistics,
     record_header,
 )
 
@@ -96,7 +98,7 @@ class McapLayout:
             opcode, body, end = record_header(mm, len(MAGIC), size)
             if opcode != OP_HEADER:
                 raise LogError(f"{self.path} is not a valid MCAP file (no header record)")
-            profile, _library = read_header(mm, body, end)
+            profile = parse(Header, mm, body, end).profile
         except MalformedError:
             self._cut_before_data(size)
             return
@@ -145,7 +147,8 @@ class McapLayout:
             opcode, body, end = record_header(mm, footer, size - len(MAGIC))
             if opcode != OP_FOOTER or end != size - len(MAGIC):
                 return None, "its footer is damaged"
-            summary_start, _offsets, crc = read_footer(mm, body, end)
+            footer_record = parse(Footer, mm, body, end)
+            summary_start, crc = footer_record.summary_start, footer_record.summary_crc
         except MalformedError:
             return None, "its footer is damaged"
         if summary_start == 0:
@@ -192,19 +195,19 @@ class McapLayout:
         while pos < stop:
             opcode, body, end = record_header(mm, pos, stop)
             if opcode == OP_SCHEMA:
-                self._register(read_schema(mm, body, end))
+                self._register(parse(Schema, mm, body, end))
             elif opcode == OP_CHANNEL:
-                self._register(read_channel(mm, body, end))
+                self._register(parse(Channel, mm, body, end))
             elif opcode == OP_STATISTICS:
-                self.statistics = read_statistics(mm, body, end)
+                self.statistics = parse(Statistics, mm, body, end)
             elif opcode == OP_CHUNK_INDEX:
-                chunks.append(read_chunk_index(mm, body, end))
+                chunks.append(chunk_ref(parse(ChunkIndex, mm, body, end)))
             elif opcode == OP_METADATA_INDEX:
-                offset, length = read_metadata_index(mm, body, end)
-                op2, b2, e2 = record_header(mm, offset, offset + length)
+                where = parse(MetadataIndex, mm, body, end)
+                op2, b2, e2 = record_header(mm, where.offset, where.offset + where.length)
                 if op2 == OP_METADATA:
-                    name, values = read_metadata(mm, b2, e2)
-                    self._metadata[name] = values
+                    metadata = parse(Metadata, mm, b2, e2)
+                    self._metadata[metadata.name] = metadata.metadata
             pos = end
         return chunks
 
@@ -266,9 +269,10 @@ class McapLayout:
                 last_chunk = None
                 if opcode in (OP_SCHEMA, OP_CHANNEL) and not from_summary:
                     try:
-                        record = (read_schema if opcode == OP_SCHEMA else read_channel)(
-                            mm, body, end
+                        kind_type: type[Schema | Channel] = (
+                            Schema if opcode == OP_SCHEMA else Channel
                         )
+                        record = parse(kind_type, mm, body, end)
                     except MalformedError as err:
                         kind = "schema" if opcode == OP_SCHEMA else "channel"
                         self.damage.lose(
@@ -280,8 +284,8 @@ class McapLayout:
                         self._register(record)
                 elif opcode == OP_METADATA:
                     try:
-                        name, values = read_metadata(mm, body, end)
-                        self._metadata[name] = values
+                        metadata = parse(Metadata, mm, body, end)
+                        self._metadata[metadata.name] = metadata.metadata
                     except MalformedError:
                         pass
                 elif opcode in (OP_DATA_END, OP_FOOTER):

@@ -1,146 +1,60 @@
-"""MCAP records read straight from a buffer (an ``mmap`` of the file or a decompressed chunk).
+"""MCAP records in a buffer (an ``mmap`` of the file or a decompressed chunk), parsed by the
+``mcap`` library (:func:`parse`) inside bounds this module checks first.
 
-Only what the reader needs, parsed with :mod:`struct` against explicit bounds so that a damaged
-file raises one exception, :class:`MalformedError`, instead of the mix that ``mcap`` raises.
+The reader finds records by their headers (:func:`record_header`) and hands each body to the
+library's record types (``mcap.records``); whatever the library raises on a malformed body becomes
+one exception, :class:`MalformedError`. Two records are read here instead, for the same-run
+reasons in docs/architecture.md: a chunk's header without copying its data (the library's
+``Chunk.read`` copies the whole chunk), and a message index as the bounds of its entries, which
+the reader turns into arrays at once (the library builds one tuple per message).
 Offsets are byte positions in the buffer; record layouts follow the MCAP specification, version 0.
 """
 
 from __future__ import annotations
 
+import io
 import mmap
 import struct
 from dataclasses import dataclass, field
+from typing import TypeVar
+
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.records import ChunkIndex
+from mcap.writer import MCAP0_MAGIC
 
 Buf = bytes | memoryview | mmap.mmap
 
-MAGIC = b"\x89MCAP0\r\n"
+MAGIC = MCAP0_MAGIC
 
-OP_HEADER = 0x01
-OP_FOOTER = 0x02
-OP_SCHEMA = 0x03
-OP_CHANNEL = 0x04
-OP_MESSAGE = 0x05
-OP_CHUNK = 0x06
-OP_MESSAGE_INDEX = 0x07
-OP_CHUNK_INDEX = 0x08
-OP_STATISTICS = 0x0B
-OP_METADATA = 0x0C
-OP_METADATA_INDEX = 0x0D
-OP_DATA_END = 0x0F
+OP_HEADER = int(Opcode.HEADER)
+OP_FOOTER = int(Opcode.FOOTER)
+OP_SCHEMA = int(Opcode.SCHEMA)
+OP_CHANNEL = int(Opcode.CHANNEL)
+OP_MESSAGE = int(Opcode.MESSAGE)
+OP_CHUNK = int(Opcode.CHUNK)
+OP_MESSAGE_INDEX = int(Opcode.MESSAGE_INDEX)
+OP_CHUNK_INDEX = int(Opcode.CHUNK_INDEX)
+OP_STATISTICS = int(Opcode.STATISTICS)
+OP_METADATA = int(Opcode.METADATA)
+OP_METADATA_INDEX = int(Opcode.METADATA_INDEX)
+OP_DATA_END = int(Opcode.DATA_END)
 
 RECORD_HEADER = struct.Struct("<BQ")  # opcode, body length
 MESSAGE_HEADER = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 FOOTER_SIZE = 1 + 8 + 20  # a footer record: opcode, length, 8 + 8 + 4 bytes
 
-_U16 = struct.Struct("<H")
-_U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
+_CHUNK_FIXED = struct.Struct("<QQQII")  # start, end, uncompressed size, CRC, compression length
+_INDEX_FIXED = struct.Struct("<HI")  # channel id, entries length
+R = TypeVar("R")
 
-KIND = {
-    OP_HEADER: "header",
-    OP_FOOTER: "footer",
-    OP_SCHEMA: "schema",
-    OP_CHANNEL: "channel",
-    OP_MESSAGE: "message",
-    OP_CHUNK: "chunk",
-    OP_MESSAGE_INDEX: "message index",
-    OP_CHUNK_INDEX: "chunk index",
-    0x09: "attachment",
-    0x0A: "attachment index",
-    OP_STATISTICS: "statistics",
-    OP_METADATA: "metadata",
-    OP_METADATA_INDEX: "metadata index",
-    0x0E: "summary offset",
-    OP_DATA_END: "data end",
-}
+KIND = {int(op): op.name.lower().replace("_", " ") for op in Opcode}
 
 
 class MalformedError(Exception):
     """A record that does not parse inside its bounds (internal to :mod:`sonarcal.logs.rosio`)."""
-
-
-class Cursor:
-    """Reads little-endian fields from ``buf[pos:end]``; MalformedError past ``end``."""
-
-    __slots__ = ("buf", "end", "pos")
-
-    def __init__(self, buf: Buf, pos: int, end: int) -> None:
-        self.buf, self.pos, self.end = buf, pos, min(end, len(buf))
-
-    def _take(self, n: int) -> int:
-        start = self.pos
-        if n < 0 or start + n > self.end:
-            raise MalformedError(f"a field runs past the end of its record at byte {start}")
-        self.pos = start + n
-        return start
-
-    def u16(self) -> int:
-        value: int = _U16.unpack_from(self.buf, self._take(2))[0]
-        return value
-
-    def u32(self) -> int:
-        value: int = _U32.unpack_from(self.buf, self._take(4))[0]
-        return value
-
-    def u64(self) -> int:
-        value: int = _U64.unpack_from(self.buf, self._take(8))[0]
-        return value
-
-    def raw(self, n: int) -> bytes:
-        start = self._take(n)
-        return bytes(self.buf[start : start + n])
-
-    def string(self) -> str:
-        try:
-            return self.raw(self.u32()).decode()
-        except UnicodeDecodeError as err:
-            raise MalformedError(f"a string that is not UTF-8 at byte {self.pos}") from err
-
-    def string_map(self) -> dict[str, str]:
-        end = self.u32() + self.pos
-        if end > self.end:
-            raise MalformedError(f"a map runs past the end of its record at byte {self.pos}")
-        out: dict[str, str] = {}
-        while self.pos < end:
-            key = self.string()
-            out[key] = self.string()
-        return out
-
-    def u16_u64_map(self) -> dict[int, int]:
-        n = self.u32()
-        if n % 10:
-            raise MalformedError(f"a map of {n} bytes is not made of 10-byte entries")
-        out: dict[int, int] = {}
-        for _ in range(n // 10):
-            key = self.u16()
-            out[key] = self.u64()
-        return out
-
-
-@dataclass(frozen=True)
-class Schema:
-    id: int
-    name: str
-    encoding: str
-    data: bytes = field(repr=False)
-
-
-@dataclass(frozen=True)
-class Channel:
-    id: int
-    schema_id: int
-    topic: str
-    message_encoding: str
-    metadata: dict[str, str]
-
-
-@dataclass(frozen=True)
-class Statistics:
-    message_count: int
-    chunk_count: int
-    message_start_time: int
-    message_end_time: int
-    channel_message_counts: dict[int, int]
 
 
 @dataclass
@@ -194,98 +108,66 @@ def record_header(buf: Buf, pos: int, end: int) -> tuple[int, int, int]:
     return opcode, body, body + length
 
 
-def read_header(buf: Buf, body: int, end: int) -> tuple[str, str]:
-    cur = Cursor(buf, body, end)
-    return cur.string(), cur.string()
+def parse(kind: type[R], buf: Buf, body: int, end: int) -> R:
+    """The ``mcap.records`` record ``kind`` whose body is ``buf[body:end]``, parsed by the library.
+
+    Raises:
+        MalformedError: the body does not parse (a field past its end, a string not UTF-8).
+    """
+    stream = ReadDataStream(io.BytesIO(buf[body:end]))
+    try:
+        record: R = kind.read(stream)  # type: ignore[attr-defined]
+    except (McapError, struct.error) as err:  # a read past the end: the library's or struct's
+        raise MalformedError(f"a field runs past the end of its record at byte {body - 9}") from err
+    except UnicodeDecodeError as err:
+        raise MalformedError(
+            f"a string that is not UTF-8 in the record at byte {body - 9}"
+        ) from err
+    return record
 
 
-def read_schema(buf: Buf, body: int, end: int) -> Schema:
-    cur = Cursor(buf, body, end)
-    sid = cur.u16()
-    name = cur.string()
-    encoding = cur.string()
-    data = cur.raw(cur.u32())
-    return Schema(sid, name, encoding, data)
-
-
-def read_channel(buf: Buf, body: int, end: int) -> Channel:
-    cur = Cursor(buf, body, end)
-    cid = cur.u16()
-    sid = cur.u16()
-    topic = cur.string()
-    encoding = cur.string()
-    return Channel(cid, sid, topic, encoding, cur.string_map())
-
-
-def read_statistics(buf: Buf, body: int, end: int) -> Statistics:
-    cur = Cursor(buf, body, end)
-    message_count = cur.u64()
-    cur.u16()  # schema count
-    cur.u32()  # channel count
-    cur.u32()  # attachment count
-    cur.u32()  # metadata count
-    chunk_count = cur.u32()
-    start, stop = cur.u64(), cur.u64()
-    return Statistics(message_count, chunk_count, start, stop, cur.u16_u64_map())
-
-
-def read_chunk_index(buf: Buf, body: int, end: int) -> ChunkRef:
-    cur = Cursor(buf, body, end)
-    start, stop = cur.u64(), cur.u64()
-    offset, length = cur.u64(), cur.u64()
-    indexes = cur.u16_u64_map()
-    index_length = cur.u64()
-    compression = cur.string()
-    compressed, uncompressed = cur.u64(), cur.u64()
-    header = 9 + 8 + 8 + 8 + 4 + 4 + len(compression.encode()) + 8
+def chunk_ref(index: ChunkIndex) -> ChunkRef:
+    """Where the summary's chunk index says its chunk lies (its CRC is in the chunk's header)."""
+    offset = index.chunk_start_offset
+    header = 9 + 8 + 8 + 8 + 4 + 4 + len(index.compression.encode()) + 8
     return ChunkRef(
         record_offset=offset,
-        record_end=offset + length,
-        start_time=start,
-        end_time=stop,
-        compression=compression,
+        record_end=offset + index.chunk_length,
+        start_time=index.message_start_time,
+        end_time=index.message_end_time,
+        compression=index.compression,
         data_offset=offset + header,
-        data_length=compressed,
-        uncompressed_size=uncompressed,
+        data_length=index.compressed_size,
+        uncompressed_size=index.uncompressed_size,
         crc=-1,  # not in the index: read from the chunk's own header
-        indexes=indexes,
-        index_end=offset + length + index_length,
+        indexes=dict(index.message_index_offsets),
+        index_end=offset + index.chunk_length + index.message_index_length,
     )
 
 
 def read_chunk_header(buf: Buf, pos: int, body: int, end: int) -> ChunkRef:
     """The chunk record at ``pos`` (body ``[body, end)``), without touching its data."""
-    cur = Cursor(buf, body, end)
-    start, stop = cur.u64(), cur.u64()
-    uncompressed = cur.u64()
-    crc = cur.u32()
-    compression = cur.string()
-    length = cur.u64()
-    data = cur._take(length)
+    if body + _CHUNK_FIXED.size + 4 > end:
+        raise MalformedError(f"a chunk header runs past the end of its record at byte {pos}")
+    start, stop, uncompressed, crc, name_length = _CHUNK_FIXED.unpack_from(buf, body)
+    data = body + _CHUNK_FIXED.size + name_length + 8
+    if data > end:
+        raise MalformedError(f"a chunk header runs past the end of its record at byte {pos}")
+    try:
+        compression = bytes(buf[data - 8 - name_length : data - 8]).decode()
+    except UnicodeDecodeError as err:
+        raise MalformedError(f"a chunk's compression name is not UTF-8 at byte {pos}") from err
+    (length,) = _U64.unpack_from(buf, data - 8)
+    if data + length > end:
+        raise MalformedError(f"a chunk's data runs past the end of its record at byte {pos}")
     return ChunkRef(pos, end, start, stop, compression, data, length, uncompressed, crc)
 
 
 def read_message_index(buf: Buf, body: int, end: int) -> tuple[int, int, int]:
     """``(channel_id, entries_start, entries_end)``: 16-byte (log time, offset) entries."""
-    cur = Cursor(buf, body, end)
-    channel_id = cur.u16()
-    n = cur.u32()
-    if n % 16:
-        raise MalformedError(f"a message index of {n} bytes is not made of 16-byte entries")
-    start = cur._take(n)
-    return channel_id, start, start + n
-
-
-def read_metadata(buf: Buf, body: int, end: int) -> tuple[str, dict[str, str]]:
-    cur = Cursor(buf, body, end)
-    return cur.string(), cur.string_map()
-
-
-def read_metadata_index(buf: Buf, body: int, end: int) -> tuple[int, int]:
-    cur = Cursor(buf, body, end)
-    return cur.u64(), cur.u64()
-
-
-def read_footer(buf: Buf, body: int, end: int) -> tuple[int, int, int]:
-    cur = Cursor(buf, body, end)
-    return cur.u64(), cur.u64(), cur.u32()
+    if body + 6 > end:
+        raise MalformedError(f"a message index runs past the end of its record at byte {body}")
+    channel_id, n = _INDEX_FIXED.unpack_from(buf, body)
+    if n % 16 or body + 6 + n > end:
+        raise MalformedError(f"a message index of {n} bytes does not fit its record")
+    return channel_id, body + 6, body + 6 + n
