@@ -3,10 +3,12 @@
 ``mcap.writer.Writer.add_message`` costs ~10 µs per message in Python, three quarters of what
 ``sonarcal simulate`` spent. Here a batch's 31-byte message record headers are one numpy
 structured array and the records one ``bytes.join``; message indexes are offsets computed with
-``cumsum``. The file is a standard MCAP (spec version 0): header; schemas, channels and metadata
-in the data section; zstd chunks each followed by its message indexes; data end with the data
-CRC; a summary with schemas, channels, statistics, metadata and chunk indexes, summary offsets
-and the footer with the summary CRC. Tests read it back with ``mcap``, rosbags and sonarcal.
+``cumsum`` and written as one array each. Every other record is the ``mcap`` library's own
+(``mcap.records``, encoded by its ``RecordBuilder``). The file is a standard MCAP (spec version
+0): header; schemas, channels and metadata in the data section; zstd chunks each followed by its
+message indexes; data end with the data CRC; a summary with schemas, channels, statistics,
+metadata and chunk indexes, summary offsets and the footer with the summary CRC. Tests read it
+back with ``mcap``, rosbags and sonarcal.
 """
 
 from __future__ import annotations
@@ -14,30 +16,29 @@ from __future__ import annotations
 import struct
 import zlib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from typing import IO
 
 import numpy as np
 import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Header,
+    McapRecord,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
 from numpy.typing import NDArray
 
-from ._records import (
-    MAGIC,
-    OP_CHANNEL,
-    OP_CHUNK,
-    OP_CHUNK_INDEX,
-    OP_DATA_END,
-    OP_FOOTER,
-    OP_HEADER,
-    OP_MESSAGE,
-    OP_MESSAGE_INDEX,
-    OP_METADATA,
-    OP_METADATA_INDEX,
-    OP_SCHEMA,
-    OP_STATISTICS,
-)
+from ._records import MAGIC, OP_FOOTER, OP_MESSAGE, OP_MESSAGE_INDEX
 
-OP_SUMMARY_OFFSET = 0x0E
 _MESSAGE_RECORD = np.dtype(
     [
         ("op", "u1"),
@@ -51,30 +52,16 @@ _MESSAGE_RECORD = np.dtype(
 _MESSAGE_OVERHEAD = _MESSAGE_RECORD.itemsize - 9  # body bytes before the data
 
 
-def _string(text: str) -> bytes:
-    data = text.encode()
-    return struct.pack("<I", len(data)) + data
+def _encoded(record: McapRecord) -> bytes:
+    """One record's bytes, as the mcap library writes it."""
+    builder = RecordBuilder()
+    record.write(builder)
+    return bytes(builder.end())
 
 
-def _string_map(items: Mapping[str, str]) -> bytes:
-    body = b"".join(_string(k) + _string(v) for k, v in sorted(items.items()))
-    return struct.pack("<I", len(body)) + body
-
-
-def _record(opcode: int, body: bytes) -> bytes:
-    return struct.pack("<BQ", opcode, len(body)) + body
-
-
-@dataclass
-class _ChunkIndex:
-    start_time: int
-    end_time: int
-    offset: int
-    length: int
-    index_offsets: dict[int, int]
-    index_length: int
-    compressed_size: int
-    uncompressed_size: int
+def _sorted(items: Mapping[str, str]) -> dict[str, str]:
+    """A string map in key order (the files do not depend on the caller's dict order)."""
+    return dict(sorted(items.items()))
 
 
 class BatchMcapWriter:
@@ -90,8 +77,8 @@ class BatchMcapWriter:
         self._channels: list[bytes] = []
         self._channel_ids: list[int] = []
         self._sequence: dict[int, int] = {}
-        self._metadata: list[tuple[int, int, str]] = []
-        self._chunks: list[_ChunkIndex] = []
+        self._metadata: list[MetadataIndex] = []
+        self._chunks: list[ChunkIndex] = []
         self._counts: dict[int, int] = {}
         self._time_range: tuple[int, int] | None = None
         self._pending: list[bytes] = []
@@ -107,12 +94,11 @@ class BatchMcapWriter:
         self._position += len(data)
 
     def start(self, profile: str, library: str) -> None:
-        self._write(MAGIC + _record(OP_HEADER, _string(profile) + _string(library)))
+        self._write(MAGIC + _encoded(Header(profile, library)))
 
     def register_schema(self, name: str, encoding: str, data: bytes) -> int:
         schema_id = len(self._schemas) + 1
-        body = struct.pack("<H", schema_id) + _string(name) + _string(encoding)
-        record = _record(OP_SCHEMA, body + struct.pack("<I", len(data)) + data)
+        record = _encoded(Schema(id=schema_id, data=data, encoding=encoding, name=name))
         self._schemas.append(record)
         self._write(record)
         return schema_id
@@ -121,10 +107,15 @@ class BatchMcapWriter:
         self, topic: str, message_encoding: str, schema_id: int, metadata: Mapping[str, str]
     ) -> int:
         channel_id = len(self._channels) + 1
-        body = (
-            struct.pack("<HH", channel_id, schema_id) + _string(topic) + _string(message_encoding)
+        record = _encoded(
+            Channel(
+                id=channel_id,
+                topic=topic,
+                message_encoding=message_encoding,
+                metadata=_sorted(metadata),
+                schema_id=schema_id,
+            )
         )
-        record = _record(OP_CHANNEL, body + _string_map(metadata))
         self._channels.append(record)
         self._channel_ids.append(channel_id)
         self._sequence[channel_id] = 0
@@ -134,8 +125,8 @@ class BatchMcapWriter:
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         self.flush()  # keep chunks and metadata apart, in order
-        record = _record(OP_METADATA, _string(name) + _string_map(data))
-        self._metadata.append((self._position, len(record), name))
+        record = _encoded(Metadata(name=name, metadata=_sorted(data)))
+        self._metadata.append(MetadataIndex(offset=self._position, length=len(record), name=name))
         self._write(record)
 
     def add_messages(
@@ -188,10 +179,19 @@ class BatchMcapWriter:
         records = b"".join(self._pending)
         compressed = self._compressor.compress(records)
         start, end = self._pending_times
-        body = struct.pack("<QQQI", start, end, len(records), zlib.crc32(records))
-        body += _string("zstd") + struct.pack("<Q", len(compressed)) + compressed
         chunk_offset = self._position
-        self._write(_record(OP_CHUNK, body))
+        self._write(
+            _encoded(
+                Chunk(
+                    compression="zstd",
+                    data=compressed,
+                    message_end_time=end,
+                    message_start_time=start,
+                    uncompressed_crc=zlib.crc32(records),
+                    uncompressed_size=len(records),
+                )
+            )
+        )
         chunk_length = self._position - chunk_offset
         channels = np.concatenate([c for c, _, _ in self._pending_index])
         times = np.concatenate([t for _, t, _ in self._pending_index])
@@ -204,19 +204,19 @@ class BatchMcapWriter:
             pairs = np.column_stack([times[mine][order], offsets[mine][order]]).astype("<u8")
             entries = pairs.tobytes()
             index_offsets[channel] = self._position
-            self._write(
-                _record(OP_MESSAGE_INDEX, struct.pack("<HI", channel, len(entries)) + entries)
-            )
+            head = struct.pack("<BQHI", OP_MESSAGE_INDEX, 6 + len(entries), channel, len(entries))
+            self._write(head + entries)
         self._chunks.append(
-            _ChunkIndex(
-                start,
-                end,
-                chunk_offset,
-                chunk_length,
-                index_offsets,
-                self._position - index_start,
-                len(compressed),
-                len(records),
+            ChunkIndex(
+                chunk_length=chunk_length,
+                chunk_start_offset=chunk_offset,
+                compression="zstd",
+                compressed_size=len(compressed),
+                message_end_time=end,
+                message_index_length=self._position - index_start,
+                message_index_offsets=dict(sorted(index_offsets.items())),
+                message_start_time=start,
+                uncompressed_size=len(records),
             )
         )
         old = self._time_range
@@ -228,58 +228,38 @@ class BatchMcapWriter:
     def finish(self) -> None:
         """Write the last chunk, the summary and the footer."""
         self.flush()
-        self._write(_record(OP_DATA_END, struct.pack("<I", self._crc)))
+        self._write(_encoded(DataEnd(data_section_crc=self._crc)))
         self._crc = 0  # from here the running CRC is the summary's
         summary_start = self._position
-        groups: list[tuple[int, int, int]] = []
+        groups: list[SummaryOffset] = []
 
-        def group(opcode: int, records: list[bytes]) -> None:
+        def group(opcode: Opcode, records: list[bytes]) -> None:
             if records:
                 start = self._position
                 for record in records:
                     self._write(record)
-                groups.append((opcode, start, self._position - start))
+                groups.append(SummaryOffset(opcode, start, self._position - start))
 
-        group(OP_SCHEMA, self._schemas)
-        group(OP_CHANNEL, self._channels)
         start, end = self._time_range or (0, 0)
-        counts = b"".join(struct.pack("<HQ", c, n) for c, n in sorted(self._counts.items()))
-        statistics = (
-            struct.pack(
-                "<QHIIIIQQ",
-                sum(self._counts.values()),
-                len(self._schemas),
-                len(self._channels),
-                0,
-                len(self._metadata),
-                len(self._chunks),
-                start,
-                end,
-            )
-            + struct.pack("<I", len(counts))
-            + counts
+        statistics = Statistics(
+            attachment_count=0,
+            channel_count=len(self._channels),
+            channel_message_counts=dict(sorted(self._counts.items())),
+            chunk_count=len(self._chunks),
+            message_count=sum(self._counts.values()),
+            message_end_time=end,
+            message_start_time=start,
+            metadata_count=len(self._metadata),
+            schema_count=len(self._schemas),
         )
-        group(OP_STATISTICS, [_record(OP_STATISTICS, statistics)])
-        group(
-            OP_METADATA_INDEX,
-            [
-                _record(OP_METADATA_INDEX, struct.pack("<QQ", o, n) + _string(name))
-                for o, n, name in self._metadata
-            ],
-        )
-        chunk_records = []
-        for c in self._chunks:
-            offsets = b"".join(
-                struct.pack("<HQ", ch, off) for ch, off in sorted(c.index_offsets.items())
-            )
-            body = struct.pack("<QQQQ", c.start_time, c.end_time, c.offset, c.length)
-            body += struct.pack("<I", len(offsets)) + offsets + struct.pack("<Q", c.index_length)
-            body += _string("zstd") + struct.pack("<QQ", c.compressed_size, c.uncompressed_size)
-            chunk_records.append(_record(OP_CHUNK_INDEX, body))
-        group(OP_CHUNK_INDEX, chunk_records)
+        group(Opcode.SCHEMA, self._schemas)
+        group(Opcode.CHANNEL, self._channels)
+        group(Opcode.STATISTICS, [_encoded(statistics)])
+        group(Opcode.METADATA_INDEX, [_encoded(m) for m in self._metadata])
+        group(Opcode.CHUNK_INDEX, [_encoded(c) for c in self._chunks])
         summary_offset_start = self._position
-        for opcode, start_at, length in groups:
-            self._write(_record(OP_SUMMARY_OFFSET, struct.pack("<BQQ", opcode, start_at, length)))
+        for offset in groups:
+            self._write(_encoded(offset))
         footer_head = struct.pack("<BQQQ", OP_FOOTER, 20, summary_start, summary_offset_start)
         crc = zlib.crc32(footer_head, self._crc)
         self._stream.write(footer_head + struct.pack("<I", crc) + MAGIC)
