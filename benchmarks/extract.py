@@ -8,6 +8,11 @@ more; no segmentation or labelling. sonarcal's figure includes reading, decoding
 and labelling (not writing the npz). Both rates count the messages of those topics (the messages
 read); ratio = sonarcal's rate over the baseline's. ``walk_every_message`` is the bare walk of the
 whole file, decoding nothing, for scale.
+
+``container`` keeps the hand-written MCAP reader honest (issue 15): sonarcal's reader alone
+(``open_log(…).iter_windows`` of the same topics, every message located and its CDR bytes in
+hand, nothing decoded) against the mcap library's ``iter_messages`` of the same topics; ratio =
+the library's time over sonarcal's.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from benchmarks._timing import median_seconds
 from sonarcal.core.ring import pioneer3dx_front
 from sonarcal.labels.extract import ExtractOptions, extract_samples
+from sonarcal.logs.rosio import open_log
 from sonarcal.logs.simlog import write_simulation_log
 from sonarcal.logs.topics import (
     CONTACT_TOPIC,
@@ -58,6 +64,19 @@ def _iterate_and_decode(path: Path, topics: tuple[str, ...] = READ_TOPICS) -> in
             store.deserialize_cdr(message.data, schema.name)
             count += 1
     return count
+
+
+def _iterate_topics(path: Path) -> int:
+    """The mcap library's seeking reader over extract's topics, each message's bytes in hand."""
+    with path.open("rb") as stream:
+        messages = make_reader(stream).iter_messages(topics=list(READ_TOPICS), log_time_order=False)
+        return sum(1 for _ in messages)
+
+
+def _read_windows(path: Path) -> int:
+    """sonarcal's reader over extract's topics: raw batches, nothing decoded."""
+    with open_log(path) as log:
+        return sum(len(b) for w in log.iter_windows(READ_TOPICS) for b in w.values())
 
 
 _PEAK_RSS = """
@@ -102,10 +121,13 @@ def run(quick: bool = False) -> dict[str, Any]:
         walk_seconds, counted = median_seconds(lambda: _iterate(path), repeats)
         base_seconds, read = median_seconds(lambda: _iterate_and_decode(path), repeats)
         seconds, result = median_seconds(lambda: extract_samples([path], ExtractOptions()), repeats)
+        library_s, library_read = median_seconds(lambda: _iterate_topics(path), repeats)
+        reader_s, reader_read = median_seconds(lambda: _read_windows(path), repeats)
         size = path.stat().st_size
         rss = memory(Path(folder), 250 if quick else 1000)
         ring = ring_log(Path(folder) / "ring.mcap", episodes // 4, repeats)
     assert counted == messages
+    assert library_read == reader_read == read
     return {
         "messages_per_s": read / seconds,
         "samples_per_s": len(result.samples) / seconds,
@@ -117,6 +139,15 @@ def run(quick: bool = False) -> dict[str, Any]:
         "walk_every_message": {
             "name": "mcap iter_messages(log_time_order=False) of every message, no decoding",
             "messages_per_s": messages / walk_seconds,
+        },
+        "container": {
+            "name": "sonarcal's MCAP reader alone (raw batches of the same topics)",
+            "messages_per_s": read / reader_s,
+            "baseline": {
+                "name": "mcap iter_messages of the same topics, no decoding",
+                "messages_per_s": read / library_s,
+            },
+            "ratio": library_s / reader_s,
         },
         "input": {
             "episodes": episodes,
