@@ -19,7 +19,7 @@ from sonarcal.core import se2
 from sonarcal.demo import FILES, DemoOptions, DemoResult, bundle_profile, check_outdir, run_demo
 from sonarcal.errors import OutputError
 from sonarcal.logs.rosio import open_log
-from sonarcal.report.info import describe
+from sonarcal.report.info import LogDescription, describe
 from sonarcal.report.views import read_grids
 
 
@@ -33,7 +33,7 @@ def demo(tmp_path_factory: pytest.TempPathFactory) -> DemoResult:
 def test_it_makes_every_file_it_lists(demo: DemoResult) -> None:
     assert set(demo.files) == set(FILES)
     assert sorted(p.name for p in demo.outdir.iterdir()) == sorted(FILES)
-    kinds = {n: describe(demo.outdir / n)["kind"] for n in FILES if n.endswith((".mcap", ".npz"))}
+    kinds = {n: describe(demo.outdir / n).kind for n in FILES if n.endswith((".mcap", ".npz"))}
     assert kinds["calibration.mcap"] == kinds["test_drive.mcap"] == "log"
     assert kinds["mapping_drive.mcap"] == "log"
     assert kinds["calibration.npz"] == kinds["test_drive.npz"] == "samples"
@@ -148,19 +148,20 @@ def test_the_cli_prints_the_table_the_files_and_what_to_open(
 
 def test_the_grids_file_holds_the_maps_and_the_map_figure_aligns_them(demo: DemoResult) -> None:
     info = describe(demo.outdir / "grids.mcap")
-    maps = {m["topic"]: m for m in info["maps"]}
-    assert maps["/sonarcal/map"]["frames"] == ["odom"]
-    assert maps["/sonarcal/local_map"]["frames"] == ["base_link"]
-    assert maps["/sonarcal/sensor_grid"]["frames"] == ["sonar"]
-    assert maps["/sonarcal/sensor_grid"]["count"] == demo.convert["converted"] > 500  # per reading
+    assert isinstance(info, LogDescription)
+    maps = {m.topic: m for m in info.maps}
+    assert maps["/sonarcal/map"].frames == ("odom",)
+    assert maps["/sonarcal/local_map"].frames == ("base_link",)
+    assert maps["/sonarcal/sensor_grid"].frames == ("sonar",)
+    assert maps["/sonarcal/sensor_grid"].count == demo.convert["converted"] > 500  # per reading
     assert set(demo.convert["ground_truth"]["models"]) == {
         "network", "gaussian", "cone", "range-sensor-layer", "tuned-cone",
     }  # fmt: skip
-    assert maps["/ground_truth/map"]["count"] == 1
+    assert maps["/ground_truth/map"].count == 1
     view = read_grids(demo.outdir / "grids.mcap")
     assert view.truth is not None
     assert view.truth_pose is not None
-    assert view.maps == maps["/sonarcal/map"]["count"]
+    assert view.maps == maps["/sonarcal/map"].count
     # the truth is placed right: the drive's first true pose lands on the odom origin ...
     with open_log(demo.outdir / "grids.mcap") as grids:
         batch = next(w for w in grids.iter_windows(["/ground_truth/pose"]) if w)[

@@ -17,7 +17,14 @@ from sonarcal.logs.simlog import write_simulation_log
 from sonarcal.models.modelfile import save_model
 from sonarcal.models.synthetic import synthetic_samples
 from sonarcal.models.training import train_model
-from sonarcal.report.info import describe, detect_kind
+from sonarcal.report.description import TransformEntry
+from sonarcal.report.info import (
+    LogDescription,
+    ModelDescription,
+    SamplesDescription,
+    describe,
+    detect_kind,
+)
 from sonarcal.sim.config import default_config, with_overrides
 from tests.conftest import run_sonarcal
 
@@ -38,41 +45,69 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     return paths
 
 
+def _log(path: Path) -> LogDescription:
+    info = describe(path)
+    assert isinstance(info, LogDescription)
+    return info
+
+
 def test_a_simulated_log_counts_what_simulate_wrote(files: dict[str, Any]) -> None:
-    info = describe(files["log"])
+    info = _log(files["log"])
     stats = files["stats"]
-    assert info["kind"] == detect_kind(files["log"]) == "log"
-    counts = {t["topic"]: t["count"] for t in info["topics"]}
+    assert info.kind == detect_kind(files["log"]) == "log"
+    counts = {t.topic: t.count for t in info.topics}
     assert counts["/sonar/range"] == 60
     assert counts["/bumper/contact"] == stats.collisions
     assert counts["/ground_truth/map"] == stats.worlds == 2
     assert sum(counts.values()) == files["messages"]
-    assert info["duration_s"] == pytest.approx(stats.duration, abs=0.2)
-    (sensor,) = info["sensors"]
-    assert (sensor["frame_id"], sensor["min_range"], sensor["max_range"]) == ("sonar", 0.15, 5.0)
-    assert sensor["readings"] == sensor["valid"] + sensor["no_echo"] == 60
-    assert sensor["no_echo"] == stats.no_echo
-    assert info["tf_static"] == [
+    assert info.duration_s == pytest.approx(stats.duration, abs=0.2)
+    (sensor,) = info.sensors
+    assert (sensor.frame_id, sensor.min_range, sensor.max_range) == ("sonar", 0.15, 5.0)
+    assert sensor.readings == sensor.valid + sensor.no_echo == 60
+    assert sensor.no_echo == stats.no_echo
+    assert info.tf_static == (
+        TransformEntry(parent="base_link", child="sonar", x=0.0, y=0.0, z=0.0, yaw=0.0),
+    )
+    assert info.odometry[0].child_frame_id == "base_link"
+    assert [m.topic for m in info.maps] == ["/ground_truth/map"]
+    last = info.maps[0].last
+    assert last is not None
+    assert last.resolution == 0.05
+    assert info.simulated is not None
+    assert info.simulated.fields["episodes"] == 60
+    assert info.simulated.fields["seed"] == 5
+    assert not info.damage.found
+    assert info.extract_command == f"sonarcal extract {files['log']} -o samples.npz"
+
+
+def test_info_json_prints_the_descriptions_to_json(files: dict[str, Any]) -> None:
+    info = _log(files["log"])
+    result = run_sonarcal("info", files["log"], "--json")
+    assert result.returncode == 0, result.stderr
+    data = info.to_json()
+    assert json.loads(result.stdout) == json.loads(json.dumps(data))
+    assert list(data)[:3] == ["kind", "path", "files"]
+    assert data["tf_static"] == [
         {"parent": "base_link", "child": "sonar", "x": 0.0, "y": 0.0, "z": 0.0, "yaw": 0.0}
     ]
-    assert info["odometry"][0]["child_frame_id"] == "base_link"
-    assert [m["topic"] for m in info["maps"]] == ["/ground_truth/map"]
-    assert info["maps"][0]["last"]["resolution"] == 0.05
-    assert info["simulated"]["episodes"] == 60
-    assert info["simulated"]["seed"] == 5
-    assert not info["damage"]["found"]
-    assert info["extract_command"] == f"sonarcal extract {files['log']} -o samples.npz"
+    largest = info.maps[0].largest
+    assert data["maps"][0]["largest"] == {"width": largest.width, "height": largest.height}
+    assert list(data["damage"]) == [
+        "found", "chunks_lost", "messages_lost", "messages_lost_by_topic", "bytes_unread", "notes",
+    ]  # fmt: skip
+    assert data["simulated"]["episodes"] == 60
+    assert "config_error" not in data["simulated"]
 
 
 def test_a_cut_log_reports_its_damage(files: dict[str, Any], tmp_path: Path) -> None:
     data = files["log"].read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: len(data) * 2 // 3])
-    info = describe(cut)
-    assert info["damage"]["found"]
-    assert info["damage"]["chunks_lost"] >= 1
-    assert "cut.mcap" in info["damage"]["notes"][0]
-    readings = {t["topic"]: t["count"] for t in info["topics"]}["/sonar/range"]
+    info = _log(cut)
+    assert info.damage.found
+    assert info.damage.chunks_lost >= 1
+    assert "cut.mcap" in info.damage.notes[0]
+    readings = {t.topic: t.count for t in info.topics}["/sonar/range"]
     assert 0 < readings < 60
     result = run_sonarcal("info", cut)
     assert result.returncode == 0, result.stderr
@@ -84,25 +119,32 @@ def test_a_folder_of_mcap_files_is_a_log(files: dict[str, Any], tmp_path: Path) 
     bag = tmp_path / "bag"
     bag.mkdir()
     shutil.copy(files["log"], bag / "bag_0.mcap")
-    info = describe(bag)
-    assert info["kind"] == "log"
-    assert info["files"] == [str(bag / "bag_0.mcap")]
-    assert any("metadata.yaml" in note for note in info["damage"]["notes"])
+    info = _log(bag)
+    assert info.kind == "log"
+    assert info.files == (str(bag / "bag_0.mcap"),)
+    assert any("metadata.yaml" in note for note in info.damage.notes)
 
 
 def test_samples_counts_and_label_statistics(files: dict[str, Any]) -> None:
     info = describe(files["samples"])
     samples = files["samples_object"]
-    assert info["kind"] == "samples"
-    assert info["samples"] == 500
-    assert info["labels"]["free"] == int((samples.labels == 0).sum())
-    assert info["labels"]["hit"] == int((samples.labels == 1).sum())
-    total = info["labels"]["free"] + info["labels"]["hit"] + info["labels"]["unknown"]
+    assert isinstance(info, SamplesDescription)
+    assert info.kind == "samples"
+    assert info.samples == 500
+    assert info.labels.free == int((samples.labels == 0).sum())
+    assert info.labels.hit == int((samples.labels == 1).sum())
+    total = info.labels.free + info.labels.hit + info.labels.unknown
     assert total == samples.labels.size
-    assert info["no_echo"] == int(np.isposinf(samples.ranges).sum())
-    assert sum(b["samples"] for b in info["per_range_bin"]) == 500
-    assert sum(b["hit"] for b in info["per_range_bin"]) == info["labels"]["hit"]
-    assert info["sources"] == [{"path": "x.mcap"}]
+    assert info.no_echo == int(np.isposinf(samples.ranges).sum())
+    assert sum(b.samples for b in info.per_range_bin) == 500
+    assert sum(b.hit for b in info.per_range_bin) == info.labels.hit
+    assert info.sources == [{"path": "x.mcap"}]
+    data = info.to_json()
+    assert (data["kind"], data["grid"], data["labels"]["free"]) == (
+        "samples",
+        samples.grid.to_json(),
+        info.labels.free,
+    )
 
 
 def test_model_hyper_parameters_and_scores(
@@ -118,6 +160,10 @@ def test_model_hyper_parameters_and_scores(
     assert info["training_data"]["test_samples"] == 100
     scores = info["scores"]["test"]
     assert scores["network"]["brier"] < scores["prior"]["brier"] == 0.25
+    model = describe(files["model"])
+    assert isinstance(model, ModelDescription)
+    assert info == json.loads(json.dumps(model.to_json()))
+    assert model.training_data.training_samples == 320
     text = invoke("info", files["model"]).stdout
     assert "20 hidden units, fast optimiser" in text
     assert "test scores" in text
@@ -166,7 +212,13 @@ def test_a_malformed_simulator_config_is_reported(files: dict[str, Any], tmp_pat
                 metadata["config"] = '{"robot": {"speed": 0.3'  # cut short
             writer.add_metadata(record.name, metadata)
         writer.finish()
-    assert describe(files["log"])["simulated"].get("config_error") is None
+    simulated = _log(files["log"]).simulated
+    assert simulated is not None
+    assert simulated.config_error is None
+    broken = _log(copy).simulated
+    assert broken is not None
+    assert broken.config_error is not None
+    assert "is not a JSON object" in broken.config_error
     result = run_sonarcal("info", copy)
     assert result.returncode == 0, result.stderr
     assert (

@@ -12,7 +12,7 @@ import pytest
 
 from sonarcal.core.ring import pioneer3dx
 from sonarcal.models.modelfile import load_model
-from sonarcal.report.info import describe
+from sonarcal.report.info import LogDescription, describe
 from tests.conftest import assert_clean_error, run_sonarcal
 from tests.ring_logs import FRONT, READ_TIMES_S, range_of, write_ring_logs
 
@@ -56,15 +56,16 @@ def test_info_json_lists_the_rosaria_rings_transducers(logs: dict[str, Path]) ->
 
 def test_transforms_place_the_ros2_rings_transducers(logs: dict[str, Path]) -> None:
     info = describe(logs["ros2"])
-    entries = info["transducers"]
-    assert [t["topic"] for t in entries] == [f"/sonar/{i}" for i in range(FRONT)]
-    assert {t["pose_from"] for t in entries} == {"tf"}
+    assert isinstance(info, LogDescription)
+    entries = info.transducers
+    assert [t.topic for t in entries] == [f"/sonar/{i}" for i in range(FRONT)]
+    assert {t.pose_from for t in entries} == {"tf"}
     np.testing.assert_allclose(
-        [[t["pose"]["x"], t["pose"]["y"], t["pose"]["heading"]] for t in entries],
+        [[t.pose.x, t.pose.y, t.pose.heading] for t in entries],
         pioneer3dx().poses[:FRONT],
         atol=1e-12,
     )
-    assert entries[7]["no_echo_share"] == 1.0
+    assert entries[7].no_echo_share == 1.0
 
 
 def test_the_table_and_another_ring(logs: dict[str, Path], tmp_path: Path) -> None:

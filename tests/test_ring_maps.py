@@ -20,7 +20,7 @@ from sonarcal.maps.convert import ConvertOptions, convert_logs
 from sonarcal.maps.fusion import LOGODDS_LIMIT
 from sonarcal.maps.serving import ModelSet
 from sonarcal.models.modelfile import TrainedModel
-from sonarcal.report.info import describe
+from sonarcal.report.info import LogDescription, describe
 from sonarcal.sim import load_config
 from tests.conftest import assert_clean_error, run_sonarcal
 from tests.convert_support import known_grid_model, read_messages
@@ -202,15 +202,19 @@ def test_a_simulated_ring_ranging_log_maps_with_every_transducer(tmp_path: Path)
     readings = write_ranging_log(log, config, episodes=4, seed=1, ring=pioneer3dx_front())
     assert readings == single
     info = describe(log)
-    placed = {t["frame_id"]: t for t in info["transducers"]}
+    assert isinstance(info, LogDescription)
+    placed = {t.frame_id: t for t in info.transducers}
     assert sorted(placed) == sorted(f"sonar_{i}" for i in range(FRONT))
     for i in range(FRONT):
         t = placed[f"sonar_{i}"]
-        assert t["topic"] == f"/sonar/{i}"
-        assert t["pose_from"] == "tf"
-        np.testing.assert_allclose(list(t["pose"].values()), pioneer3dx().poses[i], atol=1e-12)
-        assert abs(t["readings"] - readings / FRONT) <= 1  # fired in turn
+        assert t.topic == f"/sonar/{i}"
+        assert t.pose_from == "tf"
+        assert t.pose is not None
+        np.testing.assert_allclose(
+            [t.pose.x, t.pose.y, t.pose.heading], pioneer3dx().poses[i], atol=1e-12
+        )
+        assert abs(t.readings - readings / FRONT) <= 1  # fired in turn
     options = ConvertOptions(range_topic=RING_RANGE_GLOB, fusion="plain")
     summary = convert_logs([log], _model(), tmp_path / "g.mcap", options, force=False).summary
-    assert summary.sensors == {f: placed[f]["readings"] for f in placed}
+    assert summary.sensors == {f: placed[f].readings for f in placed}
     assert summary.converted == readings

@@ -13,7 +13,7 @@ import pytest
 from sonarcal.labels.extract import ExtractOptions, extract_samples
 from sonarcal.logs.stream import SensorFrames
 from sonarcal.logs.tf import StaticTree
-from sonarcal.report.info import describe
+from sonarcal.report.info import LogDescription, describe
 from tests.test_extract import FREE_1, FREE_2, HIT_1, _cells, write_robot_bag
 
 S = 10**9
@@ -84,11 +84,12 @@ def test_a_constant_tf_mount_gives_the_same_samples_as_tf_static(tmp_path: Path)
 
 def test_info_lists_the_constant_tf_transforms(tmp_path: Path) -> None:
     info = describe(write_robot_bag(tmp_path / "tf", edit=_mount_on_tf()))
-    assert [(e["parent"], e["child"], e["x"]) for e in info["tf_constant"]] == [
+    assert isinstance(info, LogDescription)
+    assert [(e.parent, e.child, e.x) for e in info.tf_constant] == [
         ("sonar_mount", "sonar_front", 0.05),
         ("base_link", "sonar_mount", 0.1),
     ]  # by child; not odom → base_link, which moves
-    assert info["tf_static"] == []
+    assert info.tf_static == ()
 
 
 def test_a_tf_mount_that_changes_is_not_static(tmp_path: Path) -> None:

@@ -11,7 +11,8 @@ from rich.markup import escape
 from rich.table import Table
 
 from ..core.ring import load_ring
-from ..report.info import describe
+from ..report.description import LogDamage, TransducerEntry
+from ..report.info import LogDescription, ModelDescription, SamplesDescription, describe
 from ._app import RingOption, app, friendly, print_json, print_table, stdout, warn
 
 
@@ -32,17 +33,15 @@ def info_command(
 ) -> None:
     """Say what a file holds: a log's topics, sensors, transducers and damage; samples' labels; a
     model's hyper-parameters and scores; a grids file's maps."""
-    info = describe(path, ring=load_ring(ring) if ring else None)
+    description = describe(path, ring=load_ring(ring) if ring else None)
     if json_output:
-        print_json(info)
-        return
-    kind = info["kind"]
-    if kind == "samples":
-        _print_samples(info)
-    elif kind == "model":
-        _print_model(info)
+        print_json(description.to_json())
+    elif isinstance(description, SamplesDescription):
+        _print_samples(description)
+    elif isinstance(description, ModelDescription):
+        _print_model(description)
     else:
-        _print_log(info)
+        _print_log(description)
 
 
 def _table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
@@ -67,46 +66,45 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
-def _print_log(info: Mapping[str, Any]) -> None:
-    what = "grids file" if info["kind"] == "grids" else "log"
-    print_table(f"{info['path']}: a {what}", _log_rows(info))
+def _print_log(log: LogDescription) -> None:
+    what = "grids file" if log.kind == "grids" else "log"
+    print_table(f"{log.path}: a {what}", _log_rows(log))
     _table(
         "topics",
         ("topic", "type", "messages", "rate [Hz]"),
-        [(t["topic"], t["type"], t["count"], t["rate_hz"]) for t in info["topics"]],
+        [(t.topic, t.type, t.count, t.rate_hz) for t in log.topics],
     )
-    _print_streams(info)
-    _print_maps(info)
-    _print_damage(info["damage"])
-    sim = info["simulated"]
-    warn(info["notices"])
-    if sim and "config_error" in sim:
-        warn([sim["config_error"]])
-    if info.get("extract_command"):
-        stdout.print(f"to extract samples: {info['extract_command']}", markup=False)
+    _print_streams(log)
+    _print_maps(log)
+    _print_damage(log.damage)
+    warn(log.notices)
+    if log.simulated and log.simulated.config_error is not None:
+        warn([log.simulated.config_error])
+    if log.extract_command:
+        stdout.print(f"to extract samples: {log.extract_command}", markup=False)
 
 
-def _log_rows(info: Mapping[str, Any]) -> list[tuple[str, Any]]:
+def _log_rows(log: LogDescription) -> list[tuple[str, Any]]:
     rows: list[tuple[str, Any]] = [
-        ("files", ", ".join(info["files"])),
-        ("size [bytes]", info["size_bytes"]),
-        ("start (log time)", info["start"] or "–"),
-        ("duration [s]", info["duration_s"]),
+        ("files", ", ".join(log.files)),
+        ("size [bytes]", log.size_bytes),
+        ("start (log time)", log.start or "–"),
+        ("duration [s]", log.duration_s),
     ]
-    sim = info["simulated"]
-    if sim:
+    if log.simulated and (log.simulated.fields or log.simulated.config_error):
+        record = log.simulated.fields
         rows.append(
             (
                 "written by",
-                f"sonarcal {sim.get('sonarcal_version', '?')} {sim.get('command', '')} "
-                + " ".join(f"{k}={sim[k]}" for k in ("episodes", "seed") if k in sim),
+                f"sonarcal {record.get('sonarcal_version', '?')} {record.get('command', '')} "
+                + " ".join(f"{k}={record[k]}" for k in ("episodes", "seed") if k in record),
             )
         )
     return rows
 
 
-def _print_streams(info: Mapping[str, Any]) -> None:
-    if info["sensors"]:
+def _print_streams(log: LogDescription) -> None:
+    if log.sensors:
         _table(
             "range sensors",
             (
@@ -121,62 +119,61 @@ def _print_streams(info: Mapping[str, Any]) -> None:
             ),
             [
                 (
-                    s["topic"],
-                    s["frame_id"],
-                    s["readings"],
-                    f"{s['min_range']:g}–{s['max_range']:g}",
-                    round(s["field_of_view"] * 57.29577951308232, 1),
-                    s["no_echo"],
-                    s["too_close"],
-                    s["nan"] + s["outside_limits"],
+                    s.topic,
+                    s.frame_id,
+                    s.readings,
+                    f"{s.min_range:g}–{s.max_range:g}",
+                    round(s.field_of_view * 57.29577951308232, 1),
+                    s.no_echo,
+                    s.too_close,
+                    s.nan + s.outside_limits,
                 )
-                for s in info["sensors"]
+                for s in log.sensors
             ],
         )
-    _print_transducers(info)
-    if info["odometry"] or info["contacts"]:
+    _print_transducers(log.transducers, log.empty_ring_messages)
+    if log.odometry or log.contacts:
         _table(
             "odometry and bumpers",
             ("topic", "what", "messages"),
             [
-                (o["topic"], f"odometry {o['frame_id']} → {o['child_frame_id']}", o["count"])
-                for o in info["odometry"]
+                (o.topic, f"odometry {o.frame_id} → {o.child_frame_id}", o.count)
+                for o in log.odometry
             ]
-            + [(c["topic"], f"contacts ({c['type']})", c["count"]) for c in info["contacts"]],
+            + [(c.topic, f"contacts ({c.type})", c.count) for c in log.contacts],
         )
-    if info["tf_static"]:
+    if log.tf_static:
         _table(
             "static transforms (/tf_static)",
             ("child", "parent", "x [m]", "y [m]", "yaw [rad]"),
-            [(t["child"], t["parent"], t["x"], t["y"], t["yaw"]) for t in info["tf_static"]],
+            [(t.child, t.parent, t.x, t.y, t.yaw) for t in log.tf_static],
         )
-    if info["tf_constant"]:
+    if log.tf_constant:
         _table(
             "constant transforms on /tf (static for sonarcal)",
             ("child", "parent", "x [m]", "y [m]", "yaw [rad]"),
-            [(t["child"], t["parent"], t["x"], t["y"], t["yaw"]) for t in info["tf_constant"]],
+            [(t.child, t.parent, t.x, t.y, t.yaw) for t in log.tf_constant],
         )
 
 
-def _print_transducers(info: Mapping[str, Any]) -> None:
+def _print_transducers(
+    transducers: Sequence[TransducerEntry], empty_ring_messages: Mapping[str, int]
+) -> None:
     """Each range source's transducers: pose, rate, no-echo share, empty readings."""
     rows = []
-    for t in info["transducers"]:
-        pose = t["pose"]
-        placed = "–" if pose is None else f"{pose['x']:.3f}, {pose['y']:.3f}"
-        heading = None if pose is None else round(pose["heading"] * 57.29577951308232, 1)
-        share = t["no_echo_share"]
+    for t in transducers:
+        pose, share = t.pose, t.no_echo_share
         rows.append(
             (
-                t["topic"],
-                t["frame_id"],
-                placed,
-                heading,
-                t["pose_from"] or "nothing (body origin)",
-                t["readings"],
-                t["rate_hz"],
+                t.topic,
+                t.frame_id,
+                "–" if pose is None else f"{pose.x:.3f}, {pose.y:.3f}",
+                None if pose is None else round(pose.heading * 57.29577951308232, 1),
+                t.pose_from or "nothing (body origin)",
+                t.readings,
+                t.rate_hz,
                 None if share is None else f"{100 * share:.0f}%",
-                t["empty_readings"],
+                t.empty_readings,
             )
         )
     if rows:
@@ -186,116 +183,111 @@ def _print_transducers(info: Mapping[str, Any]) -> None:
              "no echo", "empty"),
             rows,
         )  # fmt: skip
-    for topic, count in info["empty_ring_messages"].items():
+    for topic, count in empty_ring_messages.items():
         stdout.print(f"{topic}: {count:,} message(s) without ranges (no reading)", markup=False)
 
 
-def _print_maps(info: Mapping[str, Any]) -> None:
-    if info["maps"]:
+def _print_maps(log: LogDescription) -> None:
+    if log.maps:
         _table(
             "occupancy grids",
             ("topic", "maps", "frame", "last size [cells]", "resolution [m]", "known"),
             [
                 (
-                    m["topic"],
-                    m["count"],
-                    ", ".join(m["frames"]),
-                    "–" if m["last"] is None else f"{m['last']['width']}×{m['last']['height']}",
-                    ", ".join(f"{r:g}" for r in m["resolutions"]),
-                    "–" if m["last"] is None else f"{m['last']['known_fraction']:.0%}",
+                    m.topic,
+                    m.count,
+                    ", ".join(m.frames),
+                    "–" if m.last is None else f"{m.last.width}×{m.last.height}",
+                    ", ".join(f"{r:g}" for r in m.resolutions),
+                    "–" if m.last is None else f"{m.last.known_fraction:.0%}",
                 )
-                for m in info["maps"]
+                for m in log.maps
             ],
         )
 
 
-def _print_damage(damage: Mapping[str, Any]) -> None:
-    if damage["found"]:
-        lost = damage["messages_lost"]
+def _print_damage(damage: LogDamage) -> None:
+    if damage.found:
+        lost = damage.messages_lost
         stdout.print(
-            f"damage: {damage['chunks_lost']:,} chunk(s) lost, "
+            f"damage: {damage.chunks_lost:,} chunk(s) lost, "
             f"{'an unknown number of' if lost is None else f'{lost:,}'} message(s) lost",
             markup=False,
         )
-        warn(damage["notes"])
+        warn(damage.notes)
     else:
         stdout.print("damage: none found (every chunk was read and checked)", markup=False)
 
 
-def _print_samples(info: Mapping[str, Any]) -> None:
-    labels = info["labels"]
-    ranges = info["ranges_m"]
-    grid = info["grid"]
+def _print_samples(samples: SamplesDescription) -> None:
+    labels, ranges, grid, sensor = samples.labels, samples.ranges_m, samples.grid, samples.sensor
     print_table(
-        f"{info['path']}: samples",
+        f"{samples.path}: samples",
         [
-            ("samples", info["samples"]),
-            ("grid", f"{grid['cells']}×{grid['cells']} cells of {grid['resolution']:g} m"),
-            (
-                "sensor limits [m]",
-                f"{info['sensor']['min_range']:g}–{info['sensor']['max_range']:g}",
-            ),
-            ("free labels", labels["free"]),
-            ("hit labels", labels["hit"]),
-            ("samples ending in a hit", info["samples_with_hit"]),
+            ("samples", samples.samples),
+            ("grid", f"{grid.cells}×{grid.cells} cells of {grid.resolution:g} m"),
+            ("sensor limits [m]", f"{sensor.min_range:g}–{sensor.max_range:g}"),
+            ("free labels", labels.free),
+            ("hit labels", labels.hit),
+            ("samples ending in a hit", samples.samples_with_hit),
             (
                 "labelled cells per sample (mean, max)",
-                f"{labels['per_sample_mean']:.1f}, {labels['per_sample_max']}",
+                f"{labels.per_sample_mean:.1f}, {labels.per_sample_max}",
             ),
-            ("hits among labelled cells", f"{labels['hit_fraction_of_labelled']:.1%}"),
-            ("no-echo readings (+inf)", info["no_echo"]),
-            ("too-close readings (-inf)", info["too_close"]),
+            ("hits among labelled cells", f"{labels.hit_fraction_of_labelled:.1%}"),
+            ("no-echo readings (+inf)", samples.no_echo),
+            ("too-close readings (-inf)", samples.too_close),
             (
                 "finite ranges [m] (min, median, max)",
                 "–"
                 if ranges is None
-                else f"{ranges['min']:.2f}, {ranges['median']:.2f}, {ranges['max']:.2f}",
+                else f"{ranges.min:.2f}, {ranges.median:.2f}, {ranges.max:.2f}",
             ),
-            ("time span [s]", info["time_span_s"]),
-            ("sources", ", ".join(s["path"] for s in info["sources"]) or "–"),
+            ("time span [s]", samples.time_span_s),
+            ("sources", ", ".join(s["path"] for s in samples.sources) or "–"),
         ],
     )
     _table(
         "per range bin",
         ("range", "samples", "free labels", "hit labels"),
-        [(b["range"], b["samples"], b["free"], b["hit"]) for b in info["per_range_bin"]],
+        [(b.range, b.samples, b.free, b.hit) for b in samples.per_range_bin],
     )
 
 
-def _print_model(info: Mapping[str, Any]) -> None:
-    hyper = info["hyper_parameters"]
-    data = info["training_data"]
-    grid = info["grid"]
+def _print_model(model: ModelDescription) -> None:
+    hyper, data, grid, sensor = (
+        model.hyper_parameters,
+        model.training_data,
+        model.grid,
+        model.sensor,
+    )
     rows: list[tuple[str, Any]] = [
-        ("grid", f"{grid['cells']}×{grid['cells']} cells of {grid['resolution']:g} m"),
-        ("sensor limits [m]", f"{info['sensor']['min_range']:g}–{info['sensor']['max_range']:g}"),
+        ("grid", f"{grid.cells}×{grid.cells} cells of {grid.resolution:g} m"),
+        ("sensor limits [m]", f"{sensor.min_range:g}–{sensor.max_range:g}"),
         ("network", f"{hyper.get('hidden')} hidden units, {hyper.get('optimizer')} optimiser"),
         (
             "ridge, steps",
-            f"{info['ridge']:.4g}, {info['steps']}"
-            if info["ridge"] is not None
-            else f"–, {info['steps']}",
+            f"{model.ridge:.4g}, {model.steps}" if model.ridge is not None else f"–, {model.steps}",
         ),
-        ("training samples", data["samples"]),
-        ("labelled cells", data["labelled_cells"]),
+        ("training samples", data.samples),
+        ("labelled cells", data.labelled_cells),
         (
             "training / validation / test samples",
-            f"{data['training_samples']:,} / {data['validation_samples']:,} / "
-            f"{data.get('test_samples') or 0:,}"
-            if data["training_samples"] is not None
+            f"{data.training_samples:,} / {data.validation_samples:,} / {data.test_samples or 0:,}"
+            if data.training_samples is not None
             else "–",
         ),
-        ("serves", _served(info["transducers"])),
-        ("seed", data["seed"]),
-        ("samples sha256", (data["samples_sha256"] or "–")[:16]),
-        ("written by", f"sonarcal {info['sonarcal_version']}"),
+        ("serves", _served(model.transducers)),
+        ("seed", data.seed),
+        ("samples sha256", (data.samples_sha256 or "–")[:16]),
+        ("written by", f"sonarcal {model.sonarcal_version}"),
     ]
-    if info.get("adaptation"):
+    if model.adaptation:
         rows.append(("adapted at run time", "yes (see --json)"))
-    print_table(f"{info['path']}: a model", rows)
+    print_table(f"{model.path}: a model", rows)
     # the test part is held out from everything (model files since format 2 have one)
-    which = next((k for k in ("test", "validation", "training") if info["scores"].get(k)), "")
-    scores = info["scores"].get(which) or {}
+    which = next((k for k in ("test", "validation", "training") if model.scores.get(k)), "")
+    scores = model.scores.get(which) or {}
     if scores:
         _table(
             f"{which} scores (lower is better)",
@@ -304,7 +296,7 @@ def _print_model(info: Mapping[str, Any]) -> None:
         )
 
 
-def _served(transducers: list[Mapping[str, Any]]) -> str:
+def _served(transducers: Sequence[Mapping[str, Any]]) -> str:
     """Which transducers a model was trained on (pooled), or that its samples did not say."""
     if not transducers:
         return "one sensor (the samples name no transducers)"

@@ -21,6 +21,7 @@ from ..logs.sources import SUPPORTED, RangeSource
 from ..logs.stream import SensorFrames, natural_key
 from ..logs.tf import StaticTree
 from ..logs.topics import RANGE_TYPE
+from .description import TransducerEntry, TransducerPose
 
 
 class TransducerTable:
@@ -52,7 +53,7 @@ class TransducerTable:
         """Decoded ``TFMessage``\\ s of ``/tf_static`` or (``on_tf``) ``/tf``."""
         add_static_transforms(self.tree, messages, on_tf=on_tf)
 
-    def entries(self, body: str) -> list[dict[str, Any]]:
+    def entries(self, body: str) -> list[TransducerEntry]:
         """One entry per transducer frame of each topic, frames in natural order (``sonar_2``
         before ``sonar_10``): its pose in ``body`` (x, y m, heading rad) and where it came from
         (``tf``, ``ring NAME`` or None: unplaced), its readings, rate (Hz, over its own first to
@@ -70,7 +71,7 @@ class TransducerTable:
 
     def _topic_entries(
         self, topic: str, ranges: RangeBatch, source: RangeSource, body: str
-    ) -> list[dict[str, Any]]:
+    ) -> list[TransducerEntry]:
         frames = SensorFrames(ring=self.ring)
         frames.index(np.asarray([*ranges.frame_id.tolist(), *source.empty], dtype=str))
         mounts = frames.resolve(self.tree, body)
@@ -85,16 +86,16 @@ class TransducerTable:
             span = float(times.max() - times.min()) / 1e9 if times.size > 1 else 0.0
             where = "tf" if frame in from_tf else (None if frame in unplaced else ring_name)
             out.append(
-                {
-                    "topic": topic,
-                    "frame_id": frame,
-                    "pose": None if where is None else _pose(mount),
-                    "pose_from": where,
-                    "readings": int(times.size),
-                    "rate_hz": round((times.size - 1) / span, 3) if span > 0 else None,
-                    "no_echo_share": float(np.mean(values == np.inf)) if values.size else None,
-                    "empty_readings": source.empty.get(frame, 0),
-                }
+                TransducerEntry(
+                    topic=topic,
+                    frame_id=frame,
+                    pose=None if where is None else _pose(mount),
+                    pose_from=where,
+                    readings=int(times.size),
+                    rate_hz=round((times.size - 1) / span, 3) if span > 0 else None,
+                    no_echo_share=float(np.mean(values == np.inf)) if values.size else None,
+                    empty_readings=source.empty.get(frame, 0),
+                )
             )
         return out
 
@@ -103,6 +104,6 @@ class TransducerTable:
         return {t: s.empty_messages for t, s in self.sources.items() if s.empty_messages}
 
 
-def _pose(mount: np.ndarray) -> dict[str, float]:
+def _pose(mount: np.ndarray) -> TransducerPose:
     x, y, heading = (float(v) for v in mount)
-    return {"x": x, "y": y, "heading": heading}
+    return TransducerPose(x, y, heading)
