@@ -12,7 +12,7 @@ from rosbags.highlevel import AnyReader
 
 from sonarcal.core.grid import Grid
 from sonarcal.core.samples import SensorLimits
-from sonarcal.logs.rosio.writer import LogWriter
+from sonarcal.logs.rosio.mcap.writer import LogWriter
 from sonarcal.models.baselines import GaussianModel, GaussianParameters, HistogramModel, PriorModel
 from sonarcal.models.modelfile import Predictor, TrainedModel
 from sonarcal.models.network import RBFNetwork

@@ -31,7 +31,7 @@ from matplotlib.image import imread
 from mcap.reader import make_reader
 
 from sonarcal import load_model
-from sonarcal.logs.rosio.schemas import typestore_from_schema
+from sonarcal.logs.rosio.cdr.schemas import typestore_from_schema
 from tests.conftest import REPO
 
 SAMPLES = REPO / "data_samples"

@@ -268,7 +268,7 @@ def test_a_full_disk_is_a_clear_error_and_leaves_nothing(
     from typer.testing import CliRunner
 
     from sonarcal.cli import app
-    from sonarcal.logs.rosio import _mcapwriter
+    from sonarcal.logs.rosio.mcap import batchwriter as _mcapwriter
 
     written = {"bytes": 0}
     original = _mcapwriter.BatchMcapWriter._write

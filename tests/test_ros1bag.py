@@ -14,7 +14,7 @@ from rosbags.rosbag1 import Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from sonarcal.logs.rosio import open_log
-from sonarcal.logs.rosio.schemas import typestore_from_schema
+from sonarcal.logs.rosio.cdr.schemas import typestore_from_schema
 from sonarcal.logs.simlog import write_simulation_log
 from sonarcal.sim.config import default_config, with_overrides
 from tests.conftest import assert_clean_error, run_sonarcal

@@ -458,7 +458,7 @@ def test_running_out_of_memory_while_decompressing_is_not_damage(
     intact: Facts, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     from sonarcal.errors import OutOfMemoryError
-    from sonarcal.logs.rosio import _chunks
+    from sonarcal.logs.rosio.mcap import chunks as _chunks
 
     class Exhausted:
         def decompress(self, raw: bytes, max_output_size: int = 0) -> bytes:

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from rosbags.typesys import Stores, get_typestore
 
-from sonarcal.logs.rosio.encode import BatchEncoder, yaw_quaternion
+from sonarcal.logs.rosio.cdr.encode import BatchEncoder, yaw_quaternion
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 T = TYPESTORE.types

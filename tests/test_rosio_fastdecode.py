@@ -21,7 +21,7 @@ from rosbags.typesys.store import Typestore
 
 from sonarcal.errors import LogError
 from sonarcal.logs.rosio import RawBatch, decode_fields, leaf_fields
-from sonarcal.logs.rosio.fastdecode import needs_rosbags
+from sonarcal.logs.rosio.cdr.decode import needs_rosbags
 
 from .test_rosio_support import BOOL, HUMBLE, JAZZY, ODOM, POINT, POSE, RANGE, TF
 

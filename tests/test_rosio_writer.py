@@ -10,7 +10,7 @@ from mcap.stream_reader import StreamReader
 from rosbags.highlevel import AnyReader
 
 from sonarcal.logs.rosio import open_log
-from sonarcal.logs.rosio.writer import LogWriter
+from sonarcal.logs.rosio.mcap.writer import LogWriter
 
 
 def _write(path: Path) -> list[tuple[str, int, bytes]]:

@@ -25,12 +25,12 @@ from ..core import se2
 from ..core.outputs import atomic_output
 from ..core.ring import Ring
 from ..sim import SimConfig, World, configured_world, read_ranges, run_simulation
-from .rosio.encode import (
+from .rosio.cdr.encode import (
     ros_stamp,
     transform_values,
     yaw_quaternion,
 )
-from .rosio.writer import LogWriter
+from .rosio.mcap.writer import LogWriter
 from .simlog import RingRangeEncoder, _EpisodeEncoder, _ns, simulation_metadata
 
 FloatArray = NDArray[np.float64]

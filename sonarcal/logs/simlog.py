@@ -2,7 +2,7 @@
 
 Topics, types and frames are SPEC §3's. ``header.stamp`` equals the log time; log time is the
 simulation clock plus :data:`START_TIME_NS`. Messages of one episode are encoded in batches with
-numpy (:class:`~sonarcal.logs.rosio.encode.BatchEncoder`) and written in log-time order.
+numpy (:class:`~sonarcal.logs.rosio.cdr.encode.BatchEncoder`) and written in log-time order.
 """
 
 from __future__ import annotations
@@ -22,14 +22,14 @@ from ..sim.files import configured_world
 from ..sim.mapping import mapping_readings, run_mapping_drive
 from ..sim.simulator import Episode, SimulationStats, run_simulation
 from ..sim.world import World, rasterise
-from .rosio.encode import (
+from .rosio.cdr.encode import (
     BatchEncoder,
     ros_stamp,
     transform_encoder,
     transform_values,
     yaw_quaternion,
 )
-from .rosio.writer import LogWriter
+from .rosio.mcap.writer import LogWriter
 from .topics import (
     BASE_FRAME,
     CONTACT_TOPIC,

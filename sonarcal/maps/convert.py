@@ -30,7 +30,7 @@ from ..core.ring import Ring, load_ring
 from ..errors import InputError, LogError
 from ..logs.poses import PoseTrack
 from ..logs.rosio import LogFile
-from ..logs.rosio.writer import LogWriter
+from ..logs.rosio.mcap.writer import LogWriter
 from ..logs.stream import LogStream, StreamTotals, read_logs
 from ..logs.tf import StaticTree
 from ..logs.topics import (

@@ -1,9 +1,10 @@
 """The grids file of SPEC §3: occupancy grids, transforms and copied ground truth as ROS 2 MCAP.
 
 Written like the simulated log (:mod:`sonarcal.logs.simlog`): the plain ``mcap`` writer with
-rosbags' schemas (:class:`~sonarcal.logs.rosio.writer.LogWriter`), every message batch-encoded with
-numpy (:class:`~sonarcal.logs.rosio.encode.BatchEncoder`). ``header.stamp`` equals the log time.
-Messages are queued and written per window in log-time order (:meth:`GridsWriter.flush`).
+rosbags' schemas (:class:`~sonarcal.logs.rosio.mcap.writer.LogWriter`), every message
+batch-encoded with numpy (:class:`~sonarcal.logs.rosio.cdr.encode.BatchEncoder`).
+``header.stamp`` equals the log time. Messages are queued and written per window in log-time
+order (:meth:`GridsWriter.flush`).
 
 Topics (all OccupancyGrids axis-aligned in their frame, ``info.origin`` the corner of cell (0, 0)):
 
@@ -22,13 +23,13 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ..logs.rosio.encode import (
+from ..logs.rosio.cdr.encode import (
     BatchEncoder,
     ros_stamp,
     transform_encoder,
     transform_values,
 )
-from ..logs.rosio.writer import LogWriter
+from ..logs.rosio.mcap.writer import LogWriter
 from ..logs.topics import (
     GRID_TYPE,
     LOCAL_MAP_TOPIC,

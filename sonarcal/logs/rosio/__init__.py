@@ -6,8 +6,9 @@ into numpy arrays of chosen fields. ``docs/logs.md`` describes what is accepted 
 
 from ._damage import Damage
 from ._source import TopicInfo
-from .fastdecode import decode_fields, leaf_fields
-from .reader import LOG_SIGNATURES, LogFile, RawBatch, open_log, require_topics
+from .batch import RawBatch
+from .cdr.decode import decode_fields, leaf_fields
+from .reader import LOG_SIGNATURES, LogFile, open_log, require_topics
 
 __all__ = [
     "LOG_SIGNATURES",

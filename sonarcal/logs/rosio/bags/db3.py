@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ...errors import LogError
-from ._damage import DamageLog
-from ._source import Advance, SchemaText, TopicInfo, Window
+from ....errors import LogError
+from .._damage import DamageLog
+from .._source import Advance, SchemaText, TopicInfo, Window
 
 BATCH = 20_000  # rows per window
 MAGIC = b"SQLite format 3\x00"

@@ -1,4 +1,4 @@
-"""A ROS 1 bag (format 2.0: uncompressed, bz2 or lz4 chunks) as a :class:`~._source.Source`.
+"""A ROS 1 bag (format 2.0: uncompressed, bz2 or lz4 chunks) as a log ``Source``.
 
 An intact bag's topics, counts and time range come from its index through rosbags' ``rosbag1``
 ``Reader``. Messages are read chunk by chunk with rosbags' record parsing (``Header``, its
@@ -21,10 +21,10 @@ from rosbags.rosbag1 import Reader, ReaderError
 from rosbags.rosbag1.reader import Header, RecordType, decompressors, read_uint32
 from rosbags.typesys import TypesysError
 
-from ...errors import LogError
-from ._damage import DamageLog
-from ._source import Advance, SchemaText, TopicInfo, Window
-from .schemas import DECODE_ERRORS, typestore_from_schema
+from ....errors import LogError
+from .._damage import DamageLog
+from .._source import Advance, SchemaText, TopicInfo, Window
+from ..cdr.schemas import DECODE_ERRORS, typestore_from_schema
 
 MAGIC = b"#ROSBAG V2.0\n"
 BATCH = 20_000  # messages per window, at least (whole chunks)

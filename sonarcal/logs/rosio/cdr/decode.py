@@ -1,4 +1,4 @@
-"""Decoding chosen fields of a whole :class:`~sonarcal.logs.rosio.reader.RawBatch` at once with
+"""Decoding chosen fields of a whole :class:`~sonarcal.logs.rosio.batch.RawBatch` at once with
 numpy.
 
 The walk follows the type's field definitions from the typestore exactly as rosbags' generated CDR
@@ -22,10 +22,10 @@ import numpy as np
 from rosbags.interfaces import Nodetype
 from rosbags.typesys.store import Typestore
 
-from ...errors import LogError
-from ._cdrwalk import DTYPE, SIZE, UnsupportedError, Walk, fields_of, strings
-from .reader import RawBatch
+from ....errors import LogError
+from ..batch import RawBatch
 from .schemas import DECODE_ERRORS, undefined_types
+from .walk import DTYPE, SIZE, UnsupportedError, Walk, fields_of, strings
 
 
 @dataclass(frozen=True)

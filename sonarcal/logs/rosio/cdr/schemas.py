@@ -25,7 +25,7 @@ from rosbags.typesys import (
 )
 from rosbags.typesys.store import Typestore
 
-from ...errors import LogError
+from ....errors import LogError
 
 FALLBACK_DISTROS = ("ros2_jazzy", "ros2_humble")
 DECODE_ERRORS = (SerdeError, struct.error, UnicodeDecodeError, KeyError, ValueError, IndexError)

@@ -19,8 +19,8 @@ import numpy as np
 import zstandard
 from mcap.records import Channel, Schema
 
-from ...errors import OutOfMemoryError
-from ._records import (
+from ....errors import OutOfMemoryError
+from .records import (
     MESSAGE_HEADER,
     OP_CHANNEL,
     OP_MESSAGE,

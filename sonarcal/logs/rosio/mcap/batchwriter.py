@@ -37,7 +37,7 @@ from mcap.records import (
 )
 from numpy.typing import NDArray
 
-from ._records import MAGIC, OP_FOOTER, OP_MESSAGE, OP_MESSAGE_INDEX
+from .records import MAGIC, OP_FOOTER, OP_MESSAGE, OP_MESSAGE_INDEX
 
 _MESSAGE_RECORD = np.dtype(
     [

@@ -16,8 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 from rosbags.typesys import Stores, get_typestore
 
-from ..._version import __version__
-from ._mcapwriter import BatchMcapWriter
+from ...._version import __version__
+from .batchwriter import BatchMcapWriter
 
 _QOS = (
     "- history: 1\n  depth: {depth}\n  reliability: 1\n  durability: {durability}\n"

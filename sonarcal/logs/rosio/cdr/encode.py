@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..topics import TF_TYPE
+from ...topics import TF_TYPE
 from .layout import FixedLayout, fixed_layout
 
 _CDR_LE = b"\x00\x01\x00\x00"

@@ -9,7 +9,7 @@ from pathlib import Path
 from ruamel.yaml import YAML
 from ruamel.yaml.error import YAMLError
 
-from ...errors import LogError
+from ....errors import LogError
 
 STORAGE_SUFFIX = {"mcap": ".mcap", "sqlite3": ".db3"}
 

@@ -1,6 +1,6 @@
 """One MCAP file as a :class:`~sonarcal.logs.rosio._source.Source`: what it holds, and its messages.
 
-Read through the chunk index when :class:`~sonarcal.logs.rosio._mcaplayout.McapLayout` found the
+Read through the chunk index when :class:`~sonarcal.logs.rosio.mcap.layout.McapLayout` found the
 file intact: chunks in order of their first log time, and only the chunks that hold a wanted channel
 are decompressed. Otherwise the blocks the linear scan found, in file order. Each chunk is
 decompressed and checked (size, CRC when set) on its own; one that fails is skipped and counted.
@@ -12,9 +12,10 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from ._chunks import ChunkError, Found, from_indexes, index_entries, inflate, walk
-from ._mcaplayout import McapLayout
-from ._records import (
+from .._source import Advance, SchemaText, TopicInfo, Window, merge_topic_info
+from .chunks import ChunkError, Found, from_indexes, index_entries, inflate, walk
+from .layout import McapLayout
+from .records import (
     OP_MESSAGE_INDEX,
     Block,
     ChunkRef,
@@ -23,7 +24,6 @@ from ._records import (
     read_message_index,
     record_header,
 )
-from ._source import Advance, SchemaText, TopicInfo, Window, merge_topic_info
 
 WINDOW_CAP = 128 * 2**20  # bytes of decompressed chunks merged into one window at most
 

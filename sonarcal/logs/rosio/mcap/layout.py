@@ -23,10 +23,10 @@ from mcap.records import (
     Statistics,
 )
 
-from ...errors import LogError
-from ._chunks import MAX_CHUNK, ChunkError
-from ._damage import DamageLog
-from ._records import (
+from ....errors import LogError
+from .._damage import DamageLog
+from .chunks import MAX_CHUNK, ChunkError
+from .records import (
     FOOTER_SIZE,
     MAGIC,
     OP_CHANNEL,
