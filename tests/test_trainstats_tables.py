@@ -81,7 +81,13 @@ def test_statistics_files_round_trip_with_narrow_counts_and_key_steps(tmp_path: 
         np.testing.assert_array_equal(np.cumsum(stored["entry_steps"]), stats.keys)
     loaded = load_stats(tmp_path / "s.npz")
     _stats_equal(loaded, stats)
-    assert loaded.keys.dtype == loaded.labelled.dtype == np.int64
+    assert loaded.keys.dtype == np.int64
+    assert loaded.labelled.dtype == np.int32  # as stored: widening would copy them
+    mixed = merge_stats([loaded, TrainingStats.from_samples(_samples(seed=3))])
+    parts = split_blocks(mixed, 0.2, 0.2)
+    exact = merge_stats([stats, TrainingStats.from_samples(_samples(seed=3))]).tables(parts)
+    for name, table in mixed.tables(parts).items():
+        _same(table, exact[name])
 
 
 def test_format_1_statistics_files_are_read(tmp_path: Path) -> None:

@@ -21,8 +21,9 @@ consecutive samples of one recording, with the block's first and last stamp:
 Merging statistics files concatenates their blocks (exact: the tables hold integer counts).
 Arrays: ``ranges`` (U,) float32 metres (±inf kept), ``block_stamps`` (B, 2) float64 s,
 ``block_samples`` (B,) int64, ``keys`` (E,) int64 strictly ascending, each entry's
-``(block · U + reading) · C + cell`` (C cells of the grid) with ``labelled`` and ``hits`` (E,)
-int64, ``reading_samples`` (R, 3) int64 ``[block, reading, n]``.
+``(block · U + reading) · C + cell`` (C cells of the grid; a block's entries are contiguous) with
+``labelled`` and ``hits`` (E,) int32 or int64 (as a file stores them), ``reading_samples`` (R, 3)
+int64 ``[block, reading, n]``.
 
 On disk (format 2) the keys are stored as their steps (``entry_steps``: the first key, then the
 differences) and the counts in the narrowest of int32 / int64 that holds them: 10 M samples'
@@ -34,6 +35,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +53,8 @@ RANGE_STEP_M = 0.001
 BLOCKS_PER_RECORDING = 20
 DEFAULT_FRACTION = 0.2  # train's default test and validation fractions
 IntArray = NDArray[np.int64]
+CountArray = NDArray[np.int32] | NDArray[np.int64]  # int32 as stored when the counts fit
+_ENTRIES_PER_PASS = 1 << 20  # entries summed per bincount: temporaries of 8 MB, not of every entry
 FloatArray = NDArray[np.float64]
 
 
@@ -125,8 +129,8 @@ class TrainingStats:
     block_stamps: FloatArray
     block_samples: IntArray
     keys: IntArray
-    labelled: IntArray
-    hits: IntArray
+    labelled: CountArray
+    hits: CountArray
     reading_samples: IntArray
     grid: Grid
     sensor: SensorLimits
@@ -183,15 +187,18 @@ class TrainingStats:
             if np.any(blocks & (owner < len(parts))):
                 raise ValueError("the parts of the statistics must be disjoint")
             owner[blocks] = index
-        groups = int(owner.max(initial=0)) + 1  # len(parts) + 1 where some block is in no part
-        bins = groups * size
-        block, within = np.divmod(self.keys, size)
-        key = owner[block] * size + within
-        labelled = np.bincount(key, weights=self.labelled, minlength=bins).reshape(-1, size)
-        hits = np.bincount(key, weights=self.hits, minlength=bins).reshape(-1, size)
+        labelled, hits = np.zeros((len(parts), size)), np.zeros((len(parts), size))
+        for part, first, last in self._entry_runs(owner):
+            if part == len(parts):
+                continue  # blocks in no part
+            for lo in range(first, last, _ENTRIES_PER_PASS):
+                hi = min(lo + _ENTRIES_PER_PASS, last)
+                cell = self.keys[lo:hi] % size  # reading · C + cell
+                labelled[part] += np.bincount(cell, self.labelled[lo:hi], minlength=size)
+                hits[part] += np.bincount(cell, self.hits[lo:hi], minlength=size)
         rows = owner[self.reading_samples[:, 0]] * u + self.reading_samples[:, 1]
         samples = np.bincount(
-            rows, weights=self.reading_samples[:, 2], minlength=groups * u
+            rows, weights=self.reading_samples[:, 2], minlength=(len(parts) + 1) * u
         ).reshape(-1, u)
         ranges = self.ranges.astype(np.float64)
         shape = (u, cells, cells)
@@ -207,6 +214,15 @@ class TrainingStats:
                 self.sensor,
             )
         return made
+
+    def _entry_runs(self, owner: IntArray) -> list[tuple[int, int, int]]:
+        """``(owner, first, last)`` per run of consecutive blocks with one owner: the entries
+        ``[first, last)`` (the keys ascend, so a block's entries are contiguous)."""
+        size = self.ranges.shape[0] * self.grid.cells**2
+        n = owner.shape[0]
+        starts = np.searchsorted(self.keys, np.arange(n + 1, dtype=np.int64) * size)
+        edges = [0, *(np.flatnonzero(np.diff(owner)) + 1).tolist(), n]
+        return [(int(owner[a]), int(starts[a]), int(starts[b])) for a, b in pairwise(edges)]
 
 
 def _nearest_edge(cumulative: IntArray, target: int) -> int:
@@ -298,7 +314,7 @@ def _split_keys(stats: TrainingStats) -> tuple[IntArray, IntArray, IntArray]:
     return block, reading, cell
 
 
-def _narrowest(counts: IntArray) -> NDArray[np.signedinteger[Any]]:
+def _narrowest(counts: CountArray) -> CountArray:
     """``counts`` as int32 when they fit (smaller to inflate on loading), else int64."""
     fits = counts.size == 0 or (counts.min() >= 0 and counts.max() < 2**31)
     return counts.astype(np.int32) if fits else counts
@@ -353,8 +369,8 @@ def load_stats(path: Path) -> TrainingStats:
         arrays["block_stamps"].astype(np.float64, copy=False),
         arrays["block_samples"].astype(np.int64, copy=False),
         _keys(path, arrays, grid.cells**2),
-        arrays["labelled"].astype(np.int64, copy=False),
-        arrays["hits"].astype(np.int64, copy=False),
+        _counts(path, arrays["labelled"]),
+        _counts(path, arrays["hits"]),
         arrays["reading_samples"].astype(np.int64, copy=False),
         grid,
         SensorLimits.from_json(meta.get("sensor")),
@@ -387,6 +403,13 @@ def _keys(path: Path, arrays: Mapping[str, np.ndarray], cells: int) -> IntArray:
     if keys.size and keys[-1] >= blocks * readings * cells:
         raise inconsistent
     return keys
+
+
+def _counts(path: Path, counts: np.ndarray) -> CountArray:
+    """A file's labelled or hit counts as stored (int32 or int64: widening would copy them)."""
+    if counts.dtype not in (np.int32, np.int64):
+        raise InputError(f"{path}: statistics file's counts are not int32 or int64")
+    return counts
 
 
 def _check(path: Path, stats: TrainingStats) -> None:
