@@ -213,87 +213,104 @@ class McapLayout:
 
     def _scan_data(self, start: int, stop: int, *, from_summary: bool) -> str:
         """Find the blocks of the data section by reading record headers only; how it ended."""
-        mm = self._mm
         pos = start
         last_chunk: ChunkRef | None = None
         run: RunRef | None = None
         while pos < stop:
             try:
-                opcode, body, end = record_header(mm, pos, stop)
+                opcode, body, end = record_header(self._mm, pos, stop)
                 if opcode == 0:  # reserved in MCAP: zeros or garbage, not a record
                     raise MalformedError("opcode 0")
             except MalformedError:
-                again = self._resync(pos, stop)
+                again = self._skip_unparsable(pos, stop)
                 if again is None:
-                    self._cut_inside(pos, stop)
                     return "cut"
-                self.damage.lose(
-                    f"bytes {pos:,}–{again:,} do not parse as records (a damaged record header?) "
-                    f"and were skipped; reading resumed at the chunk at byte {again:,}",
-                    key=pos, chunks=1, nbytes=again - pos, messages=None,
-                )  # fmt: skip
                 last_chunk, run, pos = None, None, again
                 continue
             if opcode == OP_CHUNK:
-                run = None
-                try:
-                    last_chunk = read_chunk_header(mm, pos, body, end)
-                except MalformedError:
-                    last_chunk = None
-                    self.damage.lose(
-                        f"the chunk at byte {pos:,} has an unreadable header and was skipped",
-                        key=pos,
-                        chunks=1,
-                        nbytes=end - pos,
-                        messages=None,
-                    )
-                else:
-                    last_chunk.index_end = end
-                    self.blocks.append(last_chunk)
+                run, last_chunk = None, self._scan_chunk(pos, body, end)
             elif opcode == OP_MESSAGE_INDEX:
                 if last_chunk is not None and end - body >= 6:
-                    channel_id = int.from_bytes(mm[body : body + 2], "little")
+                    channel_id = int.from_bytes(self._mm[body : body + 2], "little")
                     last_chunk.indexes[channel_id] = pos
                     last_chunk.index_end = end
             elif opcode == OP_MESSAGE and end - body >= 22:
-                last_chunk = None
-                log_time = int.from_bytes(mm[body + 6 : body + 14], "little")
-                if run is None or run.record_end - run.record_offset > RUN_CAP:
-                    run = RunRef(pos, end, log_time, log_time, 0)
-                    self.blocks.append(run)
-                run.record_end = end
-                run.start_time = min(run.start_time, log_time)
-                run.end_time = max(run.end_time, log_time)
-                run.count += 1
+                last_chunk, run = None, self._scan_message(run, pos, body, end)
+            elif opcode in (OP_DATA_END, OP_FOOTER):
+                return "data end"
             else:
                 last_chunk = None
-                if opcode in (OP_SCHEMA, OP_CHANNEL) and not from_summary:
-                    try:
-                        kind_type: type[Schema | Channel] = (
-                            Schema if opcode == OP_SCHEMA else Channel
-                        )
-                        record = parse(kind_type, mm, body, end)
-                    except MalformedError as err:
-                        kind = "schema" if opcode == OP_SCHEMA else "channel"
-                        self.damage.lose(
-                            f"the {kind} record at byte {pos:,} is malformed ({err}) and was "
-                            f"skipped: the messages of its {kind} cannot be decoded",
-                            key=pos, chunks=0, nbytes=end - pos, messages=None,
-                        )  # fmt: skip
-                    else:
-                        self._register(record)
-                elif opcode == OP_METADATA:
-                    try:
-                        metadata = parse(Metadata, mm, body, end)
-                        self._metadata[metadata.name] = metadata.metadata
-                    except MalformedError:
-                        pass
-                elif opcode in (OP_DATA_END, OP_FOOTER):
-                    return "data end"
-                if opcode not in (OP_SCHEMA, OP_CHANNEL, OP_METADATA):
+                if opcode in (OP_SCHEMA, OP_CHANNEL, OP_METADATA):
+                    if opcode == OP_METADATA or not from_summary:
+                        self._scan_definition(opcode, pos, body, end)
+                else:
                     run = None
             pos = end
         return "end of file"
+
+    def _skip_unparsable(self, pos: int, stop: int) -> int | None:
+        """Where reading resumes after bytes at ``pos`` that do not parse (the loss noted), or
+        None when nothing after them does (the file is cut there)."""
+        again = self._resync(pos, stop)
+        if again is None:
+            self._cut_inside(pos, stop)
+            return None
+        self.damage.lose(
+            f"bytes {pos:,}–{again:,} do not parse as records (a damaged record header?) "
+            f"and were skipped; reading resumed at the chunk at byte {again:,}",
+            key=pos, chunks=1, nbytes=again - pos, messages=None,
+        )  # fmt: skip
+        return again
+
+    def _scan_chunk(self, pos: int, body: int, end: int) -> ChunkRef | None:
+        """The chunk record at ``pos`` as a block (None, the loss noted, if its header is bad)."""
+        try:
+            chunk = read_chunk_header(self._mm, pos, body, end)
+        except MalformedError:
+            self.damage.lose(
+                f"the chunk at byte {pos:,} has an unreadable header and was skipped",
+                key=pos, chunks=1, nbytes=end - pos, messages=None,
+            )  # fmt: skip
+            return None
+        chunk.index_end = end
+        self.blocks.append(chunk)
+        return chunk
+
+    def _scan_message(self, run: RunRef | None, pos: int, body: int, end: int) -> RunRef:
+        """The top-level message at ``pos`` added to ``run`` (a new run, a new block, after
+        :data:`RUN_CAP` bytes or when there is none)."""
+        log_time = int.from_bytes(self._mm[body + 6 : body + 14], "little")
+        if run is None or run.record_end - run.record_offset > RUN_CAP:
+            run = RunRef(pos, end, log_time, log_time, 0)
+            self.blocks.append(run)
+        run.record_end = end
+        run.start_time = min(run.start_time, log_time)
+        run.end_time = max(run.end_time, log_time)
+        run.count += 1
+        return run
+
+    def _scan_definition(self, opcode: int, pos: int, body: int, end: int) -> None:
+        """A schema, channel or metadata record of the data section, registered (a malformed
+        schema or channel is a loss: its messages cannot be decoded; bad metadata is ignored)."""
+        if opcode == OP_METADATA:
+            try:
+                metadata = parse(Metadata, self._mm, body, end)
+            except MalformedError:
+                return
+            self._metadata[metadata.name] = metadata.metadata
+            return
+        kind_type: type[Schema | Channel] = Schema if opcode == OP_SCHEMA else Channel
+        try:
+            record = parse(kind_type, self._mm, body, end)
+        except MalformedError as err:
+            kind = "schema" if opcode == OP_SCHEMA else "channel"
+            self.damage.lose(
+                f"the {kind} record at byte {pos:,} is malformed ({err}) and was "
+                f"skipped: the messages of its {kind} cannot be decoded",
+                key=pos, chunks=0, nbytes=end - pos, messages=None,
+            )  # fmt: skip
+            return
+        self._register(record)
 
     def _resync(self, pos: int, stop: int) -> int | None:
         """The next offset after ``pos`` where a whole, plausible chunk record starts, if any.
