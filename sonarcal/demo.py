@@ -41,8 +41,9 @@ from .errors import OutputError
 from .labels.extract import ExtractOptions, extract_samples, samples_meta
 from .logs.simlog import write_simulation_log
 from .maps.convert import ConvertOptions, convert_logs
+from .models.evaluation import evaluate_model
 from .models.modelfile import TrainedModel, save_model
-from .models.training import evaluate_model, train_model
+from .models.training import train_model
 from .report.drawing import PlotRequest, draw
 from .sim.config import EXACT_ODOMETRY, SimConfig, default_config, with_overrides
 from .sim.files import load_config
@@ -275,7 +276,7 @@ class _Workflow:
         return model
 
     def evaluate(self, model: TrainedModel, test: Samples) -> dict[str, Any]:
-        report = evaluate_model(model, test)
+        report = evaluate_model(model, test).to_json()
         _write_json(self.path["evaluation.json"], report, force=self.force)
         return report
 

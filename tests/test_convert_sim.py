@@ -21,8 +21,9 @@ from sonarcal.core.samples import Samples
 from sonarcal.labels.extract import ExtractOptions, extract_samples
 from sonarcal.logs.simlog import write_simulation_log
 from sonarcal.maps.convert import ConvertOptions, ConvertResult, convert_logs
+from sonarcal.models.evaluation import evaluate_model
 from sonarcal.models.modelfile import TrainedModel, load_model, save_model
-from sonarcal.models.training import evaluate_model, train_model
+from sonarcal.models.training import train_model
 from sonarcal.sim import load_config
 from sonarcal.sim.config import EXACT_ODOMETRY, SimConfig, with_overrides
 from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
@@ -88,7 +89,7 @@ def converted(world: World) -> tuple[ConvertResult, dict[str, list[tuple[int, An
 
 
 def _brier(model: TrainedModel, samples: Samples) -> float:
-    return float(evaluate_model(model, samples)["models"]["network"]["brier"])
+    return evaluate_model(model, samples).models["network"].brier
 
 
 def test_output_topics_frames_origins_and_values(

@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from sonarcal import Grid, load_model
+from sonarcal.cli._app import _jsonable
 from sonarcal.core.npzfile import write_npz
-from sonarcal.core.samples import Samples, save_samples
+from sonarcal.core.samples import Samples, load_samples, save_samples
+from sonarcal.models.evaluation import evaluate_model
 from sonarcal.models.synthetic import synthetic_samples
 from tests.conftest import assert_clean_error, run_sonarcal
 
@@ -115,6 +117,14 @@ def test_evaluate_json_has_exactly_the_spec_keys(files: dict[str, Path]) -> None
     assert report["n_samples"] == 1000
     assert report["models"]["prior"]["brier"] == pytest.approx(0.25)
     assert report["models"]["network"]["brier"] < report["models"]["prior"]["brier"]
+
+
+def test_evaluate_json_is_the_evaluations_to_json(files: dict[str, Path]) -> None:
+    """``evaluate --json`` prints the very object the text tables render (issue 15)."""
+    result = run_sonarcal("evaluate", files["model"], files["test"], "--json")
+    assert result.returncode == 0, result.stderr
+    report = evaluate_model(load_model(files["model"]), load_samples(files["test"]))
+    assert result.stdout == json.dumps(_jsonable(report.to_json())) + "\n"
 
 
 def test_clean_errors(files: dict[str, Path], tmp_path: Path) -> None:

@@ -21,12 +21,14 @@ from sonarcal.models.baselines import (
     PriorModel,
     gaussian_probability,
 )
+from sonarcal.models.evaluation import evaluate_model, range_bin_index
 from sonarcal.models.fieldofview import in_beam_cells
+from sonarcal.models.metrics import Score
 from sonarcal.models.modelfile import TrainedModel, save_model
 from sonarcal.models.network import RBFNetwork, time_split
 from sonarcal.models.rangestats import InputAxis
 from sonarcal.models.synthetic import synthetic_samples
-from sonarcal.models.training import evaluate_model, range_bin_index, train_model
+from sonarcal.models.training import train_model
 from tests.conftest import assert_same_bytes
 
 SPEC_KEYS = {"n_samples", "n_labels", "models"}
@@ -89,8 +91,8 @@ def test_scores_are_those_of_the_validation_and_the_held_out_test_split(
 ) -> None:
     fitted, test = time_split(samples, 0.2)
     train, validation = time_split(fitted, 0.2)
-    assert model.meta["scores"]["validation"] == evaluate_model(model, validation)["models"]
-    assert model.meta["scores"]["test"] == evaluate_model(model, test)["models"]
+    assert model.meta["scores"]["validation"] == evaluate_model(model, validation).models_json()
+    assert model.meta["scores"]["test"] == evaluate_model(model, test).models_json()
     assert model.meta["network"]["n_validation"] == len(validation) == 1280
     assert model.meta["n_test"] == len(test) == 1600
     assert model.meta["network"]["n_train"] == len(train) == 5120
@@ -115,8 +117,8 @@ def test_held_out_scores_in_and_off_the_beam(model: TrainedModel) -> None:
     """On a cone-shaped truth the fitted cone is hard to beat; every model beats 0.5 in the beam."""
     held_out = synthetic_samples(4000, rng=np.random.default_rng(99), grid=GRID)
     report = evaluate_model(model, held_out)
-    brier = {name: report["models"][name]["brier"] for name in MODELS}
-    beam = {name: report["models"][name]["in_beam"]["brier"] for name in MODELS}
+    brier = {name: report.models[name].brier for name in MODELS}
+    beam = {name: report.models[name].in_beam.brier for name in MODELS}
     assert brier["gaussian"] < brier["base_rate"] < brier["prior"] == pytest.approx(0.25)
     assert brier["network"] < brier["histogram"]
     assert beam["gaussian"] < beam["network"] < beam["base_rate"] < beam["prior"]
@@ -124,14 +126,15 @@ def test_held_out_scores_in_and_off_the_beam(model: TrainedModel) -> None:
 
 def test_evaluate_report_keys(model: TrainedModel, samples: Samples) -> None:
     report = evaluate_model(model, samples.select(slice(0, 500)))
-    assert set(report) == SPEC_KEYS | {"per_range_bin"}
-    assert set(report["models"]) == MODELS
-    assert all(set(m) == METRICS | {"in_beam"} for m in report["models"].values())
-    assert all(set(m["in_beam"]) == METRICS | {"n_labels"} for m in report["models"].values())
-    bins = report["per_range_bin"]
-    assert [b["range"] for b in bins[-2:]] == ["too close", "no echo"]
-    assert sum(b["n_samples"] for b in bins) == 500
-    assert sum(b["n_labels"] for b in bins) == report["n_labels"]
+    as_json = report.to_json()
+    assert set(as_json) == SPEC_KEYS | {"per_range_bin"}
+    assert set(report.models) == MODELS
+    assert all(set(m) == METRICS | {"in_beam"} for m in as_json["models"].values())
+    assert all(set(m["in_beam"]) == METRICS | {"n_labels"} for m in as_json["models"].values())
+    bins = report.per_range_bin
+    assert [b.range for b in bins[-2:]] == ["too close", "no echo"]
+    assert sum(b.n_samples for b in bins) == 500
+    assert sum(b.n_labels for b in bins) == report.n_labels
 
 
 def _fixed_model(grid: Grid, sensor: SensorLimits) -> TrainedModel:
@@ -162,21 +165,21 @@ def test_evaluate_by_hand_on_a_tiny_input() -> None:
         np.array([1.0, np.inf], dtype=np.float32), labels, np.array([0.0, 1.0]), grid, sensor
     )
     report = evaluate_model(model, tiny)
-    assert report["n_samples"] == 2
-    assert report["n_labels"] == 3
-    network = report["models"]["network"]
-    assert network["brier"] == pytest.approx(0.25)
-    assert network["log_loss"] == pytest.approx(math.log(2))
-    assert network["ece"] == pytest.approx(abs(2 / 3 - 0.5))
-    histogram = report["models"]["histogram"]
-    assert histogram["brier"] == pytest.approx((0.2**2 + 0.2**2 + 0.1**2) / 3)
-    assert histogram["log_loss"] == pytest.approx(-(2 * math.log(0.8) + math.log(0.9)) / 3)
+    assert report.n_samples == 2
+    assert report.n_labels == 3
+    network = report.models["network"]
+    assert network.brier == pytest.approx(0.25)
+    assert network.log_loss == pytest.approx(math.log(2))
+    assert network.ece == pytest.approx(abs(2 / 3 - 0.5))
+    histogram = report.models["histogram"]
+    assert histogram.brier == pytest.approx((0.2**2 + 0.2**2 + 0.1**2) / 3)
+    assert histogram.log_loss == pytest.approx(-(2 * math.log(0.8) + math.log(0.9)) / 3)
     # bins: [0.8, 0.9) two hits at 0.8 (gap 0.2 each), [0.1, 0.2) one free at 0.1 (gap 0.1)
-    assert histogram["ece"] == pytest.approx((0.2 + 0.2 + 0.1) / 3)
-    bins = {b["range"]: b for b in report["per_range_bin"]}
-    assert bins["no echo"]["models"]["histogram"]["brier"] == pytest.approx(0.01)
-    assert bins["0.76–1.32 m"]["models"]["histogram"]["brier"] == pytest.approx(0.04)
-    assert bins["too close"]["models"]["network"] is None  # no labels there
+    assert histogram.ece == pytest.approx((0.2 + 0.2 + 0.1) / 3)
+    bins = {b.range: b.models for b in report.per_range_bin}
+    assert _brier(bins["no echo"]["histogram"]) == pytest.approx(0.01)
+    assert _brier(bins["0.76–1.32 m"]["histogram"]) == pytest.approx(0.04)
+    assert bins["too close"]["network"] is None  # no labels there
 
 
 def test_in_beam_scores_count_the_cells_in_the_field_of_view_by_hand() -> None:
@@ -199,12 +202,12 @@ def test_in_beam_scores_count_the_cells_in_the_field_of_view_by_hand() -> None:
         grid, sensor, network, {"base_rate": BaseRateModel.from_parameters(base, grid)}
     )
     report = evaluate_model(model, samples)
-    beam = report["models"]["base_rate"]["in_beam"]
-    assert beam["n_labels"] == 3 == report["models"]["network"]["in_beam"]["n_labels"]
-    assert beam["brier"] == pytest.approx((0.8**2 + 0.2**2 + 0.8**2) / 3)
-    assert report["models"]["base_rate"]["brier"] == pytest.approx((3 * 0.8**2 + 3 * 0.2**2) / 6)
+    beam = report.models["base_rate"].in_beam
+    assert beam.n_labels == 3 == report.models["network"].in_beam.n_labels
+    assert beam.brier == pytest.approx((0.8**2 + 0.2**2 + 0.8**2) / 3)
+    assert report.models["base_rate"].brier == pytest.approx((3 * 0.8**2 + 3 * 0.2**2) / 6)
     unknown = Samples(samples.ranges, labels, samples.stamps, grid, SensorLimits(0.2, 3.0))
-    assert evaluate_model(model, unknown)["models"]["network"]["in_beam"]["n_labels"] == 0
+    assert evaluate_model(model, unknown).models["network"].in_beam.n_labels == 0
 
 
 def test_a_format_1_model_file_loads_without_a_base_rate(
@@ -225,13 +228,18 @@ def test_a_format_1_model_file_loads_without_a_base_rate(
         gaussian_probability(ranges, GRID, model.sensor, gaussian.params_),
     )
     report = evaluate_model(back, samples.select(slice(0, 200)))
-    assert set(report["models"]) == MODELS - {"base_rate"}
+    assert set(report.models) == MODELS - {"base_rate"}
     save_model(tmp_path / "again.npz", back, force=False)  # e.g. convert --adapt --save-model
     assert sonarcal.load_model(tmp_path / "again.npz").meta["format_version"] == 1
     broken = tmp_path / "broken.npz"
     _rewrite(current, broken, drop="base_rate_probabilities")
     with pytest.raises(InputError, match="base_rate_probabilities"):
         sonarcal.load_model(broken)
+
+
+def _brier(score: Score | None) -> float:
+    assert score is not None
+    return score.brier
 
 
 def test_range_bins() -> None:

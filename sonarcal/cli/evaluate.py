@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 from rich.table import Table
 
 from ..core.samples import load_samples
+from ..models.evaluation import Evaluation, evaluate_model
 from ..models.modelfile import load_model
-from ..models.training import evaluate_model
 from ._app import METRICS, app, friendly, print_json, stdout, warn
 
 
@@ -43,7 +43,7 @@ def evaluate_command(
         )
     report = evaluate_model(model, samples)
     if json_output:
-        print_json(report)
+        print_json(report.to_json())
         return
     _print_report(report, samples_path)
 
@@ -52,20 +52,20 @@ def _number(value: float | None) -> str:
     return "–" if value is None else f"{value:.4f}"
 
 
-def _print_report(report: dict[str, Any], samples_path: Path) -> None:
-    models = list(report["models"])
+def _print_report(report: Evaluation, samples_path: Path) -> None:
+    models = list(report.models)
     overall = Table(
-        title=f"{samples_path}: {report['n_samples']:,} samples, {report['n_labels']:,} labelled "
+        title=f"{samples_path}: {report.n_samples:,} samples, {report.n_labels:,} labelled "
         "cells (lower is better)",
         title_justify="left",
     )
     overall.add_column("model", style="bold")
     for _, heading in METRICS:
         overall.add_column(heading, justify="right")
-    for name in models:
-        overall.add_row(name, *(_number(report["models"][name][key]) for key, _ in METRICS))
+    for name, scores in report.models.items():
+        overall.add_row(name, *(_number(getattr(scores, key)) for key, _ in METRICS))
     stdout.print(overall)
-    _print_in_beam(report, models)
+    _print_in_beam(report)
     for key, heading in METRICS:
         table = Table(title=f"{heading} per range bin", title_justify="left")
         table.add_column("range", style="bold")
@@ -73,18 +73,18 @@ def _print_report(report: dict[str, Any], samples_path: Path) -> None:
         table.add_column("labels", justify="right")
         for name in models:
             table.add_column(name, justify="right")
-        for row in report["per_range_bin"]:
+        for row in report.per_range_bin:
             values = [
-                None if row["models"][name] is None else row["models"][name][key] for name in models
+                None if (s := row.models[name]) is None else getattr(s, key) for name in models
             ]
             table.add_row(
-                row["range"], f"{row['n_samples']:,}", f"{row['n_labels']:,}", *map(_number, values)
+                row.range, f"{row.n_samples:,}", f"{row.n_labels:,}", *map(_number, values)
             )
         stdout.print(table)
 
 
-def _print_in_beam(report: dict[str, Any], models: list[str]) -> None:
-    n_labels = report["models"]["network"]["in_beam"]["n_labels"]
+def _print_in_beam(report: Evaluation) -> None:
+    n_labels = report.models["network"].in_beam.n_labels
     table = Table(
         title=f"in the beam (cells in the sensor's field of view): {n_labels:,} labelled cells",
         title_justify="left",
@@ -92,9 +92,9 @@ def _print_in_beam(report: dict[str, Any], models: list[str]) -> None:
     table.add_column("model", style="bold")
     for _, heading in METRICS:
         table.add_column(heading, justify="right")
-    for name in models:
-        scores = report["models"][name]["in_beam"]
-        table.add_row(name, *(_number(_finite(scores[key])) for key, _ in METRICS))
+    for name, scores in report.models.items():
+        beam = scores.in_beam
+        table.add_row(name, *(_number(_finite(getattr(beam, key))) for key, _ in METRICS))
     stdout.print(table)
 
 

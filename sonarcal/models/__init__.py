@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from .baselines import BaseRateModel, GaussianModel, HistogramModel, PriorModel
+from .evaluation import evaluate_model
 from .metrics import Score, ScoreAccumulator, score
 from .modelfile import Predictor, TrainedModel, load_model, save_model
 from .network import RBFNetwork
 from .rangestats import InputAxis, RangeStats
-from .training import evaluate_model, train_model
+from .training import train_model
 
 __all__ = [
     "BaseRateModel",

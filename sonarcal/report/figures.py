@@ -35,9 +35,9 @@ from ..core import se2
 from ..core.outputs import atomic_output
 from ..errors import InputError
 from ..models.baselines import PRIOR
+from ..models.evaluation import range_bin_index, range_bins
 from ..models.metrics import ECE_BINS, ScoreAccumulator
 from ..models.modelfile import TrainedModel
-from ..models.training import range_bin_index, range_bins
 from .size import DEFAULT_SIZE, FigureSize
 from .views import OccupancyMap, WorldView
 

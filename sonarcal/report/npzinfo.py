@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from ..core.samples import FREE, HIT, UNKNOWN, Samples, load_samples
+from ..models.evaluation import range_bin_index, range_bins
 from ..models.modelfile import load_model
-from ..models.training import range_bin_index, range_bins
 from .description import (
     LabelCounts,
     ModelDescription,
