@@ -284,29 +284,15 @@ def _plan_chunk(
             first = e
         else:
             w = min(WINDOW, count - e)
-            dist, cont, yaws, origins = (
-                a[0]
-                for a in _polylines(
-                    world,
-                    pose[None],
-                    turns[e : e + w].reshape(1, -1),
-                    lengths[e : e + w].reshape(1, -1),
-                    radius,
-                )
+            dist, cont, yaws, origins = _window_polyline(
+                world, pose, turns[e : e + w], lengths[e : e + w], radius, start=start[e : e + w]
             )
             seg_of = np.repeat(np.arange(w), n_seg)
             first = e
-            for j in range(w):
-                i = j * n_seg
-                start[e + j] = (origins[i, 0], origins[i, 1], yaws[i] - turns[e + j, 0])
         hits = np.flatnonzero(np.isfinite(dist))
         if not hits.size:  # the whole polyline is free
             done = int(seg_of[-1]) + 1
-            end_yaw = float(motion.wrap_angle(yaws[-1]))
-            last = lengths[first + done - 1, -1]
-            pose = np.array([origins[-1, 0], origins[-1, 1], 0.0])
-            pose[:2] += last * np.array([math.cos(yaws[-1]), math.sin(yaws[-1])])
-            pose[2] = end_yaw
+            pose = _polyline_end(origins[-1], yaws[-1], lengths[first + done - 1, -1])
             e = first + done
             continue
         g = int(hits[0])
@@ -331,6 +317,36 @@ def _plan_chunk(
         contact=contact,
         back=back,
     )
+
+
+def _window_polyline(
+    world: World,
+    pose: FloatArray,
+    turns: FloatArray,
+    lengths: FloatArray,
+    radius: float,
+    *,
+    start: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The episodes ``turns``/``lengths`` (w, segments) driven on from ``pose`` as one polyline
+    (``_polylines``' per-segment arrays); ``start`` (w, 3) gets each episode's start pose."""
+    dist, cont, yaws, origins = (
+        a[0]
+        for a in _polylines(world, pose[None], turns.reshape(1, -1), lengths.reshape(1, -1), radius)
+    )
+    n_seg = turns.shape[1]
+    for j in range(turns.shape[0]):
+        i = j * n_seg
+        start[j] = (origins[i, 0], origins[i, 1], yaws[i] - turns[j, 0])
+    return dist, cont, yaws, origins
+
+
+def _polyline_end(origin: FloatArray, yaw: float, length: float) -> FloatArray:
+    """(3,) the pose after the last segment (from ``origin`` heading ``yaw``, ``length`` m)."""
+    pose = np.array([origin[0], origin[1], 0.0])
+    pose[:2] += length * np.array([math.cos(yaw), math.sin(yaw)])
+    pose[2] = float(motion.wrap_angle(np.asarray(yaw)))
+    return pose
 
 
 def _back_off(cfg: SimConfig, world: World, stop: FloatArray) -> float:
