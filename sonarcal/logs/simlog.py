@@ -24,6 +24,8 @@ from ..sim.simulator import Episode, SimulationStats, run_simulation
 from ..sim.world import World, rasterise
 from .rosio.cdr.encode import (
     BatchEncoder,
+    grid_encoder,
+    grid_values,
     ros_stamp,
     transform_encoder,
     transform_values,
@@ -167,27 +169,8 @@ class _EpisodeEncoder:
     def ground_truth_map(self, world: World, time_s: float) -> bytes:
         resolution = self.config.world.map_resolution
         data, origin = rasterise(world, resolution)
-        height, width = data.shape
-        encoder = BatchEncoder(
-            self.writer.typestore,
-            GRID_TYPE,
-            strings={"header.frame_id": MAP_FRAME},
-            sequences={"data": data.size},
-        )
-        stamp = ros_stamp(_ns(np.array([time_s])))
-        values = {
-            "header.stamp.sec": stamp["sec"],
-            "header.stamp.nanosec": stamp["nanosec"],
-            "info.map_load_time.sec": stamp["sec"],
-            "info.map_load_time.nanosec": stamp["nanosec"],
-            "info.resolution": resolution,
-            "info.width": width,
-            "info.height": height,
-            "info.origin.position.x": origin[0],
-            "info.origin.position.y": origin[1],
-            "info.origin.orientation.w": 1.0,
-            "data": data.reshape(1, -1),
-        }
+        encoder = grid_encoder(self.writer.typestore, MAP_FRAME, data.size)
+        values = grid_values(_ns(np.array([time_s])), resolution, data[None], origin)
         return encoder.encode(1, values)[0]
 
     def _readings(

@@ -25,7 +25,8 @@ from numpy.typing import NDArray
 
 from ..logs.rosio.cdr.encode import (
     BatchEncoder,
-    ros_stamp,
+    grid_encoder,
+    grid_values,
     transform_encoder,
     transform_values,
 )
@@ -110,29 +111,9 @@ class GridsWriter:
             return
         key = (frame, height * width)
         if key not in self._grid_encoders:
-            self._grid_encoders[key] = BatchEncoder(
-                self.writer.typestore,
-                GRID_TYPE,
-                strings={"header.frame_id": frame},
-                sequences={"data": height * width},
-                constants={"info.origin.orientation.w": 1.0},
-            )
-        stamp = ros_stamp(time_ns)
-        origin = np.broadcast_to(np.asarray(origin, dtype=np.float64), (k, 2))
+            self._grid_encoders[key] = grid_encoder(self.writer.typestore, frame, height * width)
         payloads = self._grid_encoders[key].encode(
-            k,
-            {
-                "header.stamp.sec": stamp["sec"],
-                "header.stamp.nanosec": stamp["nanosec"],
-                "info.map_load_time.sec": stamp["sec"],
-                "info.map_load_time.nanosec": stamp["nanosec"],
-                "info.resolution": resolution,
-                "info.width": width,
-                "info.height": height,
-                "info.origin.position.x": origin[:, 0],
-                "info.origin.position.y": origin[:, 1],
-                "data": values.reshape(k, -1),
-            },
+            k, grid_values(time_ns, resolution, values, origin)
         )
         self._queue(topic, time_ns, payloads)
 

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ...topics import TF_TYPE
+from ...topics import GRID_TYPE, TF_TYPE
 from .layout import FixedLayout, fixed_layout
 
 _CDR_LE = b"\x00\x01\x00\x00"
@@ -102,4 +102,37 @@ def transform_values(time_ns: NDArray[np.int64], poses: NDArray[np.float64]) -> 
         "transforms.0.transform.translation.y": poses[:, 1],
         "transforms.0.transform.rotation.z": qz,
         "transforms.0.transform.rotation.w": qw,
+    }
+
+
+def grid_encoder(typestore: Any, frame: str, cells: int) -> BatchEncoder:
+    """An encoder of axis-aligned OccupancyGrids of ``cells`` cells in ``frame``."""
+    return BatchEncoder(
+        typestore,
+        GRID_TYPE,
+        strings={"header.frame_id": frame},
+        sequences={"data": cells},
+        constants={"info.origin.orientation.w": 1.0},
+    )
+
+
+def grid_values(
+    time_ns: NDArray[np.int64], resolution: float, grids: NDArray[np.int8], origin: ArrayLike
+) -> dict[str, Any]:
+    """What :func:`grid_encoder`'s messages carry: grids (k, height, width) of 0–100 / -1 at times
+    (k,) ns, cells of ``resolution`` m, corners ``origin`` (k, 2) or (2,) m."""
+    k, height, width = grids.shape
+    corner = np.broadcast_to(np.asarray(origin, dtype=np.float64), (k, 2))
+    stamp = ros_stamp(time_ns)
+    return {
+        "header.stamp.sec": stamp["sec"],
+        "header.stamp.nanosec": stamp["nanosec"],
+        "info.map_load_time.sec": stamp["sec"],
+        "info.map_load_time.nanosec": stamp["nanosec"],
+        "info.resolution": resolution,
+        "info.width": width,
+        "info.height": height,
+        "info.origin.position.x": corner[:, 0],
+        "info.origin.position.y": corner[:, 1],
+        "data": grids.reshape(k, -1),
     }
