@@ -19,6 +19,7 @@ from ..errors import InputError
 from ..models.modelfile import TrainedModel, save_model
 from ..models.network import Optimizer
 from ..models.training import train_model, train_model_stats
+from ..models.trainsummary import TrainSummary
 from ._app import app, friendly, print_json, print_table, progress_bar
 
 
@@ -145,9 +146,9 @@ def train_command(
             )
     seconds = time.perf_counter() - start
     save_model(output, model, force=force)
-    summary = _summary(model, output, seconds)
+    summary = TrainSummary.of(model, output, seconds)
     if json_output:
-        print_json(summary)
+        print_json(summary.to_json())
         return
     print_table("sonarcal train", _rows(summary))
 
@@ -186,52 +187,50 @@ def _train_per_sensor(
         with progress_bar(f"training {frame}") as progress:
             model = fit(part, samples_sha256=digest, progress=progress)
         save_model(path, model, force=force)
-        summaries.append(
-            {"transducer": frame, **_summary(model, path, time.perf_counter() - start)}
-        )
+        summaries.append(TrainSummary.of(model, path, time.perf_counter() - start, frame))
     if json_output:
-        print_json({"models": summaries})
+        print_json({"models": [summary.to_json() for summary in summaries]})
         return
     for summary in summaries:
-        print_table(f"sonarcal train: {summary['transducer']}", _rows(summary))
+        print_table(f"sonarcal train: {summary.transducer}", _rows(summary))
 
 
-def _rows(summary: dict[str, Any]) -> list[tuple[str, Any]]:
+def _rows(summary: TrainSummary) -> list[tuple[str, Any]]:
     """The printed summary: the split, what training chose, and the least flattering scores."""
-    split = f"{summary['n_train']:,} / {summary['n_validation']:,} / {summary['n_test']:,}"
+    split = f"{summary.n_train:,} / {summary.n_validation:,} / {summary.n_test:,}"
     rows: list[tuple[str, Any]] = [
-        ("output", summary["output"]),
-        ("samples", summary["n_samples"]),
-        ("labelled cells", summary["n_labels"]),
+        ("output", summary.output),
+        ("samples", summary.n_samples),
+        ("labelled cells", summary.n_labels),
         ("training / validation / test samples", split),
-        ("optimizer", f"{summary['optimizer']}, {summary['hidden']} hidden units"),
-        ("steps", summary["steps"]),
-        ("ridge", summary["ridge"]),
-        ("best validation loss", summary["validation_loss"] or "– (no validation part)"),
-        ("seconds", summary["seconds"]),
+        ("optimizer", f"{summary.optimizer}, {summary.hidden} hidden units"),
+        ("steps", summary.steps),
+        ("ridge", summary.ridge),
+        ("best validation loss", summary.validation_loss or "– (no validation part)"),
+        ("seconds", summary.seconds),
     ]
-    fusion = summary["fusion"]
+    fusion = summary.fusion
     if fusion is not None:
-        pooled = summary["transducers"]
+        pooled = summary.transducers
         rows.append(
             (
                 "fusion policy (convert applies it)",
-                f"{fusion['mask_cells']} cells informed ({fusion['bin_width']:g} m range bins), "
-                f"temper {fusion['temper']:g}"
+                f"{fusion.mask_cells} cells informed ({fusion.bin_width:g} m range bins), "
+                f"temper {fusion.temper:g}"
                 + (f" ({pooled} transducers pooled)" if pooled > 1 else ""),
             )
         )
     # the test part is held out from everything; the validation part chose the ridge and the stop
-    which = next(key for key in ("test", "validation", "training") if summary[key])
+    which = next(key for key in ("test", "validation", "training") if summary.scores(key))
+    scores = summary.scores(which) or {}
     rows.append(("scores on", _SCORED_ON[which]))
-    rows.append(("labelled cells in the beam", summary[which]["network"]["in_beam"]["n_labels"]))
-    for name, values in summary[which].items():
-        beam = values["in_beam"]
+    rows.append(("labelled cells in the beam", scores["network"].in_beam.n_labels))
+    for name, values in scores.items():
         rows.append(
             (
                 f"{which} {name}",
-                f"Brier {values['brier']:.4f}  log-loss {values['log_loss']:.4f}  "
-                f"ECE {values['ece']:.4f}  in beam: Brier {_score(beam['brier'])}",
+                f"Brier {values.brier:.4f}  log-loss {values.log_loss:.4f}  "
+                f"ECE {values.ece:.4f}  in beam: Brier {_score(values.in_beam.brier)}",
             )
         )
     return rows
@@ -239,27 +238,3 @@ def _rows(summary: dict[str, Any]) -> list[tuple[str, Any]]:
 
 def _score(value: float | None) -> str:
     return "–" if value is None or math.isnan(value) else f"{value:.4f}"
-
-
-def _summary(model: TrainedModel, output: Path, seconds: float) -> dict[str, Any]:
-    meta = model.meta
-    net = meta["network"]
-    return {
-        "output": str(output),
-        "n_samples": meta["n_samples"],
-        "n_labels": meta["n_labels"],
-        "n_train": net["n_train"],
-        "n_validation": net["n_validation"],
-        "n_test": meta["n_test"],
-        "optimizer": net["hyper_parameters"]["optimizer"],
-        "hidden": net["hyper_parameters"]["hidden"],
-        "steps": net["steps"],
-        "ridge": net["ridge"],
-        "validation_loss": net["best_validation_loss"],
-        "seconds": round(seconds, 3),
-        "fusion": None if model.fusion is None else model.fusion.to_json(),
-        "transducers": len(meta.get("transducers", [])),
-        "training": meta["scores"]["training"],
-        "validation": meta["scores"]["validation"],
-        "test": meta["scores"]["test"],
-    }

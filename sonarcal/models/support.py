@@ -139,6 +139,11 @@ class FusionPolicy:
         """(cells, cells) the factor on each cell's evidence: ``temper`` in the mask, else 0."""
         return np.where(self.mask, self.temper, 0.0)
 
+    @property
+    def mask_cells(self) -> int:
+        """How many cells the mask lets a reading change."""
+        return int(np.count_nonzero(self.mask))
+
     def to_json(self) -> dict[str, Any]:
         """What the model file's meta records (the mask is an array of its own)."""
         return {
@@ -146,5 +151,5 @@ class FusionPolicy:
             "no_echo": self.no_echo,
             "bin_width": self.bin_width,
             "novelty_window": self.novelty_window,
-            "mask_cells": int(np.count_nonzero(self.mask)),
+            "mask_cells": self.mask_cells,
         }
