@@ -366,6 +366,41 @@ def fusion_policy(model: TrainedModel, options: ConvertOptions) -> FusionPolicy 
     return policy
 
 
+def _evidence(
+    name: str,
+    models: ModelSet,
+    options: ConvertOptions,
+    bases: dict[str, list[FloatArray | None]],
+    predictor: Any = None,
+    *,
+    fused: bool = True,
+) -> RoutedEvidence:
+    """The evidence of sensor model ``name`` for every model of ``models`` (a classical model:
+    plain log-odds with prior 0.5, see :mod:`sonarcal.maps.classical`; a learned one against its
+    base rate in ``bases``, fused by its policy unless ``fused`` is False; ``predictor`` replaces
+    the learned model, e.g. the adapted network)."""
+    model = models.first
+    if name in CLASSICAL:
+        tuned = model.meta.get("tuned_cone")
+        if name == "tuned-cone" and tuned is None:
+            raise InputError(
+                "tuned-cone: the model file holds no tuned cone (train it again with this sonarcal)"
+            )
+        cone = classical_model(name, model.grid, model.sensor.cone_width(), tuned=tuned)
+        return RoutedEvidence([Evidence(cone, None)])
+    base = bases.get(name, [None] * len(models.models))
+    return RoutedEvidence(
+        [
+            Evidence(
+                predictor or _learned(m, name),
+                base[index],
+                fusion_policy(m, options) if fused else None,
+            )
+            for index, m in enumerate(models.models)
+        ]
+    )
+
+
 def _start(
     models: ModelSet,
     options: ConvertOptions,
@@ -377,26 +412,7 @@ def _start(
     policy = fusion_policy(model, options)
 
     def evidence(name: str, predictor: Any = None, *, fused: bool = True) -> RoutedEvidence:
-        if name in CLASSICAL:  # made with prior 0.5: plain log-odds (sonarcal.maps.classical)
-            tuned = model.meta.get("tuned_cone")
-            if name == "tuned-cone" and tuned is None:
-                raise InputError(
-                    "tuned-cone: the model file holds no tuned cone "
-                    "(train it again with this sonarcal)"
-                )
-            cone = classical_model(name, model.grid, model.sensor.cone_width(), tuned=tuned)
-            return RoutedEvidence([Evidence(cone, None)])
-        base = bases.get(name, [None] * len(models.models))
-        return RoutedEvidence(
-            [
-                Evidence(
-                    predictor or _learned(m, name),
-                    base[index],
-                    fusion_policy(m, options) if fused else None,
-                )
-                for index, m in enumerate(models.models)
-            ]
-        )
+        return _evidence(name, models, options, bases, predictor, fused=fused)
 
     adaptation = None
     network = evidence(options.sensor_model)
