@@ -27,7 +27,7 @@ import json
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -41,7 +41,8 @@ from .errors import OutputError
 from .labels.extract import ExtractOptions, extract_samples, samples_meta
 from .logs.simlog import write_simulation_log
 from .maps.convert import ConvertOptions, convert_logs
-from .models.evaluation import evaluate_model
+from .maps.mapscore import MapScores
+from .models.evaluation import Evaluation, ModelScores, evaluate_model, scores_from_json
 from .models.modelfile import TrainedModel, save_model
 from .models.training import train_model
 from .report.drawing import PlotRequest, draw
@@ -86,12 +87,36 @@ class DemoResult:
 
     outdir: Path
     files: dict[str, str]
-    evaluation: dict[str, Any]
-    bundle: list[dict[str, float | None]]
+    evaluation: Evaluation
+    bundle: list[BundleRow]
     seconds: dict[str, float]
     warnings: list[str] = field(default_factory=list)
     convert: dict[str, Any] = field(default_factory=dict)
-    held_out: dict[str, Any] = field(default_factory=dict)
+    held_out: dict[str, ModelScores] = field(default_factory=dict)
+
+    @property
+    def maps(self) -> dict[str, MapScores] | None:
+        """The mapping drive's map per model scored on the ground truth (None: not scored)."""
+        truth = self.convert.get("ground_truth")
+        if truth is None:
+            return None
+        return {name: MapScores.from_json(s) for name, s in truth["models"].items()}
+
+
+@dataclass(frozen=True)
+class BundleRow:
+    """:func:`bundle_profile` at one reading ``range_m`` (m): the bundle's ``width_m`` (m), the
+    mean p in the cone and to the side, the largest p ahead (None where no cell is)."""
+
+    range_m: float
+    width_m: float
+    cone_p: float | None
+    side_p: float | None
+    ahead_p: float | None
+
+    def to_json(self) -> dict[str, float | None]:
+        """``{"range_m", "width_m", "cone_p", "side_p", "ahead_p"}``."""
+        return asdict(self)
 
 
 def data_file(name: str) -> Path:
@@ -275,9 +300,9 @@ class _Workflow:
         save_model(self.path["model.npz"], model, force=self.force)
         return model
 
-    def evaluate(self, model: TrainedModel, test: Samples) -> dict[str, Any]:
-        report = evaluate_model(model, test).to_json()
-        _write_json(self.path["evaluation.json"], report, force=self.force)
+    def evaluate(self, model: TrainedModel, test: Samples) -> Evaluation:
+        report = evaluate_model(model, test)
+        _write_json(self.path["evaluation.json"], report.to_json(), force=self.force)
         return report
 
     def convert(self, model: TrainedModel, p: ProgressFn) -> dict[str, Any]:
@@ -331,7 +356,7 @@ def run_demo(
     model: TrainedModel = stages.run(
         "train", "training the network", lambda p: run.train(calibration, p)
     )
-    evaluation: dict[str, Any] = stages.run(
+    evaluation: Evaluation = stages.run(
         "evaluate", "evaluating on the test drive", lambda p: run.evaluate(model, test)
     )
     converted: dict[str, Any] = stages.run(
@@ -346,13 +371,13 @@ def run_demo(
         stages.seconds,
         run.warnings,
         converted,
-        model.meta["scores"].get("test") or {},
+        scores_from_json(model.meta["scores"].get("test")) or {},
     )
 
 
 def bundle_profile(
     model: TrainedModel, ranges: Sequence[float] = (0.5, 1.0, 1.5)
-) -> list[dict[str, float | None]]:
+) -> list[BundleRow]:
     """The paper's qualitative results (§4.5, figure 4), measured on the network's grids.
 
     For each reading ``s`` (metres), over the *arc*: the cells ahead of the sensor (x > 0) whose
@@ -371,7 +396,7 @@ def bundle_profile(
     distance = np.hypot(x, y)
     bearing = np.abs(np.arctan2(y, x))
     grids = model.predict(np.asarray(ranges, dtype=np.float64))
-    out: list[dict[str, float | None]] = []
+    out: list[BundleRow] = []
     for s, p in zip(ranges, grids, strict=True):
         arc = (np.abs(distance - s) <= 0.75 * grid.resolution) & (x > 0)
         cone = arc & (bearing <= math.radians(30))
@@ -385,12 +410,12 @@ def bundle_profile(
             & (distance < s - grid.resolution)
         )
         out.append(
-            {
-                "range_m": float(s),
-                "width_m": width,
-                "cone_p": float(p[cone].mean()) if cone.any() else None,
-                "side_p": background if side.any() else None,
-                "ahead_p": float(p[ahead].max()) if ahead.any() else None,
-            }
+            BundleRow(
+                range_m=float(s),
+                width_m=width,
+                cone_p=float(p[cone].mean()) if cone.any() else None,
+                side_p=background if side.any() else None,
+                ahead_p=float(p[ahead].max()) if ahead.any() else None,
+            )
         )
     return out

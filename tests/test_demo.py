@@ -16,9 +16,20 @@ from matplotlib.image import imread
 from sonarcal import load_model
 from sonarcal.cli.demo import _summary, findings, held_out_findings, map_findings
 from sonarcal.core import se2
-from sonarcal.demo import FILES, DemoOptions, DemoResult, bundle_profile, check_outdir, run_demo
+from sonarcal.demo import (
+    FILES,
+    BundleRow,
+    DemoOptions,
+    DemoResult,
+    bundle_profile,
+    check_outdir,
+    run_demo,
+)
 from sonarcal.errors import OutputError
 from sonarcal.logs.rosio import open_log
+from sonarcal.maps.mapscore import MapScores
+from sonarcal.models.evaluation import Evaluation, ModelScores
+from sonarcal.models.metrics import Score
 from sonarcal.report.info import LogDescription, describe
 from sonarcal.report.views import read_grids
 
@@ -41,14 +52,14 @@ def test_it_makes_every_file_it_lists(demo: DemoResult) -> None:
     assert kinds["grids.mcap"] == "grids"
     assert imread(demo.outdir / "fig4.png").shape[1] > 1000
     on_disk = json.loads((demo.outdir / "evaluation.json").read_text())
-    assert on_disk["models"] == demo.evaluation["models"]
+    assert on_disk["models"] == demo.evaluation.models_json()
 
 
 def test_the_network_beats_the_base_rate_on_the_test_drive(demo: DemoResult) -> None:
-    scores = {name: s["brier"] for name, s in demo.evaluation["models"].items()}
+    scores = {name: s.brier for name, s in demo.evaluation.models.items()}
     assert scores["network"] < 0.95 * scores["base_rate"]
     assert scores["gaussian"] < scores["base_rate"] < scores["prior"] == 0.25
-    assert demo.evaluation["n_samples"] == 300
+    assert demo.evaluation.n_samples == 300
 
 
 def test_the_bundle_widens_with_range_and_the_free_space_is_below_the_prior(
@@ -58,15 +69,15 @@ def test_the_bundle_widens_with_range_and_the_free_space_is_below_the_prior(
     and a free region in front of the sensor below the a-priori 0.5."""
     model = load_model(demo.outdir / "model.npz")
     near, middle, far = bundle_profile(model, (0.5, 1.0, 1.5))
-    assert near["width_m"] < middle["width_m"] < far["width_m"]
-    assert far["width_m"] > 1.5 * near["width_m"]
+    assert near.width_m < middle.width_m < far.width_m
+    assert far.width_m > 1.5 * near.width_m
     for arc in (near, middle, far):
-        assert arc["cone_p"] is not None
-        assert arc["side_p"] is not None
-        assert arc["cone_p"] > 1.5 * arc["side_p"]  # a bundle along the beam, not a ring
+        assert arc.cone_p is not None
+        assert arc.side_p is not None
+        assert arc.cone_p > 1.5 * arc.side_p  # a bundle along the beam, not a ring
     for arc in (middle, far):
-        assert arc["ahead_p"] is not None
-        assert arc["ahead_p"] < 0.35  # well below the prior 0.5
+        assert arc.ahead_p is not None
+        assert arc.ahead_p < 0.35  # well below the prior 0.5
     assert demo.bundle == bundle_profile(model)
 
 
@@ -87,11 +98,11 @@ def test_bundle_profile_measures_a_known_bundle() -> None:
             return np.array(out)
 
     model: Any = type("M", (), {"grid": grid, "predict": Bundle().predict})()
-    widths = [b["width_m"] for b in bundle_profile(model, (0.5, 1.0, 1.5))]
+    widths = [b.width_m for b in bundle_profile(model, (0.5, 1.0, 1.5))]
     assert widths[0] < widths[1] < widths[2]
     for b in bundle_profile(model, (1.0, 1.5)):
-        assert b["ahead_p"] == pytest.approx(0.05)
-        assert b["side_p"] == pytest.approx(0.05)
+        assert b.ahead_p == pytest.approx(0.05)
+        assert b.side_p == pytest.approx(0.05)
 
 
 def test_an_earlier_demo_is_kept_without_force(tmp_path: Path, invoke: Callable[..., Any]) -> None:
@@ -181,17 +192,28 @@ def test_the_grids_file_holds_the_maps_and_the_map_figure_aligns_them(demo: Demo
     label = truth.data[row[inside], col[inside]]
     p = fused.data[rows[inside], cols[inside]] / 100
     assert p[label == 0].mean() + 0.03 < p[label == 100].mean()
-    assert demo.convert["ground_truth"]["models"]["network"]["auc"] > 0.55
+    assert demo.maps is not None
+    assert demo.maps["network"].auc > 0.55
 
 
 def _measured(network: float, widths: list[float], ahead: list[float]) -> DemoResult:
     """A demo result with the given network Brier (the Gaussian's is 0.2) and bundle."""
-    models = {"network": {"brier": network}, "gaussian": {"brier": 0.2}}
-    bundle: list[dict[str, float | None]] = [
-        {"range_m": 0.5 * (i + 1), "width_m": w, "ahead_p": a}
+    models = {"network": _scores(network), "gaussian": _scores(0.2)}
+    bundle = [
+        BundleRow(range_m=0.5 * (i + 1), width_m=w, cone_p=None, side_p=None, ahead_p=a)
         for i, (w, a) in enumerate(zip(widths, ahead, strict=True))
     ]
-    return DemoResult(Path("out"), {}, {"models": models}, bundle, {})
+    return DemoResult(Path("out"), {}, Evaluation(0, 0, models, ()), bundle, {})
+
+
+def _scores(brier: float, ece: float = 0.0) -> ModelScores:
+    """Scores with the given Brier and ECE (the rest unused)."""
+    return ModelScores(brier, 0.0, ece, Score(0, brier, 0.0, ece))
+
+
+def _map(auc: float, brier: float) -> MapScores:
+    """Map scores with the given AUC and Brier (the rest unused)."""
+    return MapScores(auc, brier, 0.0, 0.0, 0.0, 0, 0, 0, 0)
 
 
 def test_the_demo_claims_only_what_it_measured() -> None:
@@ -209,11 +231,11 @@ def test_the_demo_claims_only_what_it_measured() -> None:
 
 
 def test_the_map_claim_needs_the_best_auc_and_the_best_brier() -> None:
-    def maps(auc: float, brier: float) -> dict[str, dict[str, float]]:
+    def maps(auc: float, brier: float) -> dict[str, MapScores]:
         return {
-            "network": {"auc": auc, "brier": brier},
-            "cone": {"auc": 0.85, "brier": 0.20},
-            "tuned-cone": {"auc": 0.88, "brier": 0.15},
+            "network": _map(auc, brier),
+            "cone": _map(0.85, 0.20),
+            "tuned-cone": _map(0.88, 0.15),
         }
 
     (won,) = map_findings(maps(0.90, 0.14))
@@ -226,22 +248,22 @@ def test_the_map_claim_needs_the_best_auc_and_the_best_brier() -> None:
     assert "is the best in AUC only" in half
     (lost,) = map_findings(maps(0.86, 0.16))
     assert "is not better than every other model's: AUC 0.860" in lost
-    assert map_findings({"network": {"auc": 0.9, "brier": 0.1}}) == []
+    assert map_findings({"network": _map(0.9, 0.1)}) == []
 
 
 def test_the_held_out_sentence_names_the_best_baseline_and_says_which_is_lower() -> None:
     scores = {
-        "network": {"brier": 0.044, "ece": 0.010},
-        "gaussian": {"brier": 0.045, "ece": 0.009},
-        "histogram": {"brier": 0.050, "ece": 0.028},
-        "prior": {"brier": 0.25, "ece": 0.44},
+        "network": _scores(0.044, 0.010),
+        "gaussian": _scores(0.045, 0.009),
+        "histogram": _scores(0.050, 0.028),
+        "prior": _scores(0.25, 0.44),
     }
     (below,) = held_out_findings(scores)
     assert below == (
         "On held-out calibration samples (train's test part) the network's Brier score 0.0440 "
         "(ECE 0.010) is below the best baseline's, gaussian 0.0450 (ECE 0.009)."
     )
-    scores["network"]["brier"] = 0.046
+    scores["network"] = _scores(0.046, 0.010)
     assert "is not below the best baseline's, gaussian" in held_out_findings(scores)[0]
     assert held_out_findings({}) == []
 

@@ -12,6 +12,8 @@ import typer
 from rich.table import Table
 
 from ..demo import DemoOptions, DemoResult, run_demo
+from ..maps.mapscore import MapScores
+from ..models.evaluation import ModelScores
 from ._app import METRICS, app, friendly, print_json, progress_bar, stdout, warn
 
 
@@ -54,23 +56,28 @@ def demo_command(
 
 
 def _summary(result: DemoResult, seconds: float) -> dict[str, Any]:
+    evaluation, maps = result.evaluation, result.maps
     return {
         "outdir": str(result.outdir),
         "seconds": seconds,
         "stage_seconds": result.seconds,
         "files": {str(result.outdir / name): what for name, what in result.files.items()},
-        "evaluation": {k: result.evaluation[k] for k in ("n_samples", "n_labels", "models")},
-        "bundle": result.bundle,
-        "held_out": result.held_out,
-        "maps": (result.convert.get("ground_truth") or {}).get("models"),
+        "evaluation": {
+            "n_samples": evaluation.n_samples,
+            "n_labels": evaluation.n_labels,
+            "models": evaluation.models_json(),
+        },
+        "bundle": [row.to_json() for row in result.bundle],
+        "held_out": {name: s.to_json() for name, s in result.held_out.items()},
+        "maps": None if maps is None else {name: s.to_json() for name, s in maps.items()},
     }
 
 
 def findings(result: DemoResult) -> list[str]:
     """What the demo measured, as sentences; a claim ("lower than", "as in the paper") is made
     only when the figures just measured support it, and otherwise the figures are stated."""
-    models = result.evaluation["models"]
-    network, gaussian = models["network"]["brier"], models["gaussian"]["brier"]
+    models = result.evaluation.models
+    network, gaussian = models["network"].brier, models["gaussian"].brier
     change = 1 - network / gaussian
     out = [
         f"The network's Brier score is {change:.0%} lower than the Gaussian sensor model's."
@@ -78,10 +85,10 @@ def findings(result: DemoResult) -> list[str]:
         else f"The network's Brier score ({network:.4f}) is not lower than the Gaussian sensor "
         f"model's ({gaussian:.4f}) on this test drive."
     ]
-    widths = [b["width_m"] for b in result.bundle]
-    ahead = [p for b in result.bundle if (p := b["ahead_p"]) is not None]
+    widths = [b.width_m for b in result.bundle]
+    ahead = [p for b in result.bundle if (p := b.ahead_p) is not None]
     shown = ", ".join(
-        f"{'–' if w is None else f'{w:.2f}'} m at {b['range_m']:g} m"
+        f"{'–' if w is None else f'{w:.2f}'} m at {b.range_m:g} m"
         for w, b in zip(widths, result.bundle, strict=True)
     )
     widens = len(widths) > 1 and all(
@@ -101,42 +108,42 @@ def findings(result: DemoResult) -> list[str]:
             "prior 0.5."
         )
     out.extend(held_out_findings(result.held_out))
-    out.extend(map_findings((result.convert.get("ground_truth") or {}).get("models") or {}))
+    out.extend(map_findings(result.maps or {}))
     return out
 
 
-def held_out_findings(scores: dict[str, dict[str, Any]]) -> list[str]:
+def held_out_findings(scores: dict[str, ModelScores]) -> list[str]:
     """The held-out calibration samples (the protocol the models were fitted on), where the
     test drive's protocol shift (it backs off and reads the wall it hit) does not apply."""
     if "network" not in scores:
         return []
     others = {n: s for n, s in scores.items() if n not in ("network", "prior")}
-    best = min(others, key=lambda n: others[n]["brier"])
+    best = min(others, key=lambda n: others[n].brier)
     net = scores["network"]
-    relation = "below" if net["brier"] < others[best]["brier"] else "not below"
+    relation = "below" if net.brier < others[best].brier else "not below"
     return [
         f"On held-out calibration samples (train's test part) the network's Brier score "
-        f"{net['brier']:.4f} (ECE {net['ece']:.3f}) is {relation} the best baseline's, {best} "
-        f"{others[best]['brier']:.4f} (ECE {others[best]['ece']:.3f})."
+        f"{net.brier:.4f} (ECE {net.ece:.3f}) is {relation} the best baseline's, {best} "
+        f"{others[best].brier:.4f} (ECE {others[best].ece:.3f})."
     ]
 
 
-def map_findings(maps: dict[str, dict[str, Any]]) -> list[str]:
+def map_findings(maps: dict[str, MapScores]) -> list[str]:
     """The mapping drive's maps against the ground truth: "better than every other model" only
     when the network's map has the highest AUC and the lowest Brier of all of them."""
     others = {name: s for name, s in maps.items() if name != "network"}
     if "network" not in maps or not others:
         return []
     net = maps["network"]
-    best_auc = max(others, key=lambda n: others[n]["auc"])
-    best_brier = min(others, key=lambda n: others[n]["brier"])
+    best_auc = max(others, key=lambda n: others[n].auc)
+    best_brier = min(others, key=lambda n: others[n].brier)
     figures = (
-        f"AUC {net['auc']:.3f} and Brier {net['brier']:.3f}; the best of the others: "
-        f"{best_auc} AUC {others[best_auc]['auc']:.3f}, {best_brier} Brier "
-        f"{others[best_brier]['brier']:.3f}"
+        f"AUC {net.auc:.3f} and Brier {net.brier:.3f}; the best of the others: "
+        f"{best_auc} AUC {others[best_auc].auc:.3f}, {best_brier} Brier "
+        f"{others[best_brier].brier:.3f}"
     )
-    wins_auc = net["auc"] > others[best_auc]["auc"]
-    wins_brier = net["brier"] < others[best_brier]["brier"]
+    wins_auc = net.auc > others[best_auc].auc
+    wins_brier = net.brier < others[best_brier].brier
     if wins_auc and wins_brier:
         verdict = "is better than every other model's in AUC and in Brier"
     elif wins_auc or wins_brier:
@@ -146,7 +153,7 @@ def map_findings(maps: dict[str, dict[str, Any]]) -> list[str]:
     return [f"On the mapping drive's ground truth, the network's map {verdict}: {figures}."]
 
 
-def _map_table(maps: dict[str, dict[str, Any]]) -> Table:
+def _map_table(maps: dict[str, MapScores]) -> Table:
     """The mapping drive's fused map per model, scored on the ground truth."""
     table = Table(
         title="maps of the mapping drive against the ground truth (AUC: higher is better)",
@@ -158,35 +165,35 @@ def _map_table(maps: dict[str, dict[str, Any]]) -> Table:
     for name, s in maps.items():
         table.add_row(
             name,
-            f"{s['auc']:.3f}",
-            f"{s['brier']:.4f}",
-            f"{s['occupied_called_occupied']:.0%}",
-            f"{s['free_called_free']:.0%}",
+            f"{s.auc:.3f}",
+            f"{s.brier:.4f}",
+            f"{s.occupied_called_occupied:.0%}",
+            f"{s.free_called_free:.0%}",
         )
     return table
 
 
 def _print(result: DemoResult, seconds: float) -> None:
     report = result.evaluation
-    in_beam = report["models"]["network"]["in_beam"]["n_labels"]
+    in_beam = report.models["network"].in_beam.n_labels
     table = Table(
-        title=f"evaluation on the test drive: {report['n_samples']:,} samples, "
-        f"{report['n_labels']:,} labelled cells, {in_beam:,} in the beam (lower is better)",
+        title=f"evaluation on the test drive: {report.n_samples:,} samples, "
+        f"{report.n_labels:,} labelled cells, {in_beam:,} in the beam (lower is better)",
         title_justify="left",
     )
     table.add_column("model", style="bold")
     for _, heading in METRICS:
         table.add_column(heading, justify="right")
     table.add_column("Brier in beam", justify="right")
-    for name, scores in report["models"].items():
-        beam = scores["in_beam"]["brier"]
+    for name, scores in report.models.items():
+        beam = scores.in_beam.brier
         table.add_row(
             name,
-            *(f"{scores[key]:.4f}" for key, _ in METRICS),
+            *(f"{getattr(scores, key):.4f}" for key, _ in METRICS),
             "–" if beam is None or math.isnan(beam) else f"{beam:.4f}",
         )
     stdout.print(table)
-    maps = (result.convert.get("ground_truth") or {}).get("models") or {}
+    maps = result.maps or {}
     if maps:
         stdout.print(_map_table(maps))
     for sentence in findings(result):

@@ -26,6 +26,9 @@ Pure numpy, no I/O. Used by ``convert``'s ground-truth report and by the map ben
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -106,6 +109,30 @@ def truth_on_lattice(
         labels[start : start + _CHUNK] = np.where(occupied, 1, np.where(free, 0, -1))
     known = labels >= 0
     return cells[known], labels[known]
+
+
+@dataclass(frozen=True)
+class MapScores:
+    """A map's :func:`scores` (module docstring; NaN where undefined), typed from their JSON."""
+
+    auc: float
+    brier: float
+    occupied_called_occupied: float
+    free_called_free: float
+    observed: float
+    cells: int
+    occupied_cells: int
+    free_cells: int
+    observed_cells: int
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> MapScores:
+        """The scores as :func:`scores` gives them (``convert``'s ground-truth report)."""
+        return cls(**{f.name: data[f.name] for f in fields(cls)})
+
+    def to_json(self) -> dict[str, float | int]:
+        """The keys of :func:`scores`, in its order."""
+        return asdict(self)
 
 
 def score_map(
