@@ -453,6 +453,112 @@ def _read_chunk(
     return sensor_true, ring_ranges[:, 0], ring_ranges, ring_times
 
 
+@dataclass(frozen=True, eq=False)
+class _Clock:
+    """A chunk's events on the global clock: each episode's reading (after its pause), then its
+    turns and drives (the plan's phases), episode after episode."""
+
+    times: FloatArray  # (v,) s: the end of every event, in order
+    reading_event: IntArray  # (e,) each episode's reading's index in ``times``
+    reading_time: FloatArray  # (e,) s
+    phase_start: FloatArray  # (p,) s
+    phase_end: FloatArray  # (p,) s
+
+
+@dataclass(frozen=True, eq=False)
+class _Samples:
+    """A chunk's odometry samples in time order: the readings, every phase's end and the clock's
+    ticks inside phases."""
+
+    time: FloatArray  # (n,) s
+    previous: FloatArray  # (n,) s: the sample before (the chunk's start time for the first)
+    phase: IntArray  # (n,) the phase each sample ends or lies in; -1 a reading
+    episode: IntArray  # (n,) the episode each sample belongs to
+
+
+def _event_times(
+    cfg: SimConfig, plan: _Plan, *, start_time: float, ring: FloatArray | None
+) -> _Clock:
+    """When every event of a planned chunk ends, from ``start_time`` s on: a reading after the
+    pause (``drive.pause``, or with a ring the ring's), a phase after its duration."""
+    n_events = plan.n_phases + 1
+    reading_pos = np.cumsum(n_events) - n_events
+    is_phase = np.ones(int(n_events.sum()), dtype=bool)
+    is_phase[reading_pos] = False
+    phase_pos = np.flatnonzero(is_phase)
+    durations = np.empty(n_events.sum())
+    durations[reading_pos] = cfg.drive.pause if ring is None else ring_pause(cfg.drive.pause, ring)
+    durations[phase_pos] = plan.phases[:, 8]
+    times = start_time + np.cumsum(durations)
+    return _Clock(
+        times=times,
+        reading_event=reading_pos,
+        reading_time=times[reading_pos],
+        phase_start=times[phase_pos - 1],
+        phase_end=times[phase_pos],
+    )
+
+
+def _sample_times(plan: _Plan, clock: _Clock, *, start_time: float, rate: float) -> _Samples:
+    """Every odometry sample of the chunk: the readings, the phases' ends and the ticks of the
+    odometry clock (``rate`` Hz) inside the phases, sorted by time (stably: events first)."""
+    count = plan.readings.shape[0]
+    phase_episode = np.repeat(np.arange(count), plan.n_phases)
+    tick_phase, tick_time = _odometry_ticks(clock.phase_start, clock.phase_end, rate)
+    t = np.concatenate([clock.reading_time, clock.phase_end, tick_time])
+    ph = np.concatenate([np.full(count, -1), np.arange(plan.phases.shape[0]), tick_phase])
+    order = np.argsort(t, kind="stable")
+    t, ph = t[order], ph[order]
+    episode = np.where(ph >= 0, phase_episode[np.maximum(ph, 0)], 0)
+    episode[ph < 0] = np.arange(count)  # readings are in episode order
+    previous = np.concatenate([[start_time], t[:-1]])
+    return _Samples(time=t, previous=previous, phase=ph, episode=episode)
+
+
+def _true_path(
+    plan: _Plan, clock: _Clock, samples: _Samples
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The true body pose (n, 3) at every sample (linear in time within its phase, the reading's
+    pose at a reading) and the true travel (n,) m and turn (n,) rad since the sample before (0 at
+    a reading: the robot rests)."""
+    is_reading = samples.phase < 0
+    p = np.maximum(samples.phase, 0)
+    span = clock.phase_end[p] - clock.phase_start[p]
+    frac = np.where(is_reading, 0.0, (samples.time - clock.phase_start[p]) / span)
+    prev_frac = np.where(is_reading, 0.0, (samples.previous - clock.phase_start[p]) / span)
+    start, stop = plan.phases[p, 0:3], plan.phases[p, 3:6]
+    pose_true = np.where(
+        is_reading[:, None], plan.readings[samples.episode], start + frac[:, None] * (stop - start)
+    )
+    pose_true[:, 2] = motion.wrap_angle(pose_true[:, 2])
+    step = frac - prev_frac
+    ds = np.where(is_reading, 0.0, plan.phases[p, 6] * step)
+    dyaw = np.where(is_reading, 0.0, plan.phases[p, 7] * step)
+    return pose_true, ds, dyaw
+
+
+def _odometry(
+    cfg: SimConfig,
+    samples: _Samples,
+    ds: FloatArray,
+    dyaw: FloatArray,
+    *,
+    start: FloatArray,
+    rng: np.random.Generator,
+) -> tuple[FloatArray, FloatArray]:
+    """The odometry of true increments ``ds`` (n,) m, ``dyaw`` (n,) rad: its poses (n, 3)
+    dead-reckoned from ``start`` (3,) with the configured errors, and the mean body twist (n, 3)
+    (vx m/s, 0, wz rad/s) over each sample's interval (0 at a reading)."""
+    ds_odom, dyaw_odom = motion.odometry_increments(ds, dyaw, cfg.odometry, rng=rng)
+    pose_odom = motion.dead_reckon(ds_odom, dyaw_odom, start)
+    moving = samples.phase >= 0
+    dt = samples.time - samples.previous
+    twist = np.zeros((samples.time.shape[0], 3))
+    twist[moving, 0] = ds_odom[moving] / dt[moving]
+    twist[moving, 2] = dyaw_odom[moving] / dt[moving]
+    return pose_odom, twist
+
+
 def _time_chunk(
     cfg: SimConfig,
     world: World,
@@ -465,75 +571,34 @@ def _time_chunk(
     odom_rng: np.random.Generator,
     ring: FloatArray | None = None,
 ) -> Iterator[Episode]:
-    """Times, odometry samples, odometry errors and readings of a planned chunk, all vectorised."""
-    count = plan.readings.shape[0]
-    readings, phases, n_phases = plan.readings, plan.phases, plan.n_phases
-    n_events = n_phases + 1
-    ev_first = np.cumsum(n_events) - n_events
-    reading_pos = ev_first
-    is_phase = np.ones(int(n_events.sum()), dtype=bool)
-    is_phase[reading_pos] = False
-    phase_pos = np.flatnonzero(is_phase)
-    durations = np.empty(n_events.sum())
-    durations[reading_pos] = cfg.drive.pause if ring is None else ring_pause(cfg.drive.pause, ring)
-    durations[phase_pos] = phases[:, 8]
-    times = state.time + np.cumsum(durations)
-    reading_time = times[reading_pos]
-    phase_end = times[phase_pos]
-    phase_start = times[phase_pos - 1]
-    phase_episode = np.repeat(np.arange(count), n_phases)
-
-    tick_phase, tick_time = _odometry_ticks(phase_start, phase_end, cfg.drive.odom_rate_hz)
-    t = np.concatenate([reading_time, phase_end, tick_time])
-    ph = np.concatenate([np.full(count, -1), np.arange(phases.shape[0]), tick_phase])
-    order = np.argsort(t, kind="stable")
-    t, ph = t[order], ph[order]
-    episode = np.where(ph >= 0, phase_episode[np.maximum(ph, 0)], 0)
-    is_reading = ph < 0
-    episode[is_reading] = np.arange(count)  # readings are in episode order
-
-    # true pose: linear in time within each phase; increments for the odometry
-    p = np.maximum(ph, 0)
-    span = phase_end[p] - phase_start[p]
-    frac = np.where(is_reading, 0.0, (t - phase_start[p]) / span)
-    prev_t = np.concatenate([[state.time], t[:-1]])
-    prev_frac = np.where(is_reading, 0.0, (prev_t - phase_start[p]) / span)
-    start, stop = phases[p, 0:3], phases[p, 3:6]
-    pose_true = np.where(
-        is_reading[:, None], readings[episode], start + frac[:, None] * (stop - start)
-    )
-    pose_true[:, 2] = motion.wrap_angle(pose_true[:, 2])
-    step = frac - prev_frac
-    ds = np.where(is_reading, 0.0, phases[p, 6] * step)
-    dyaw = np.where(is_reading, 0.0, phases[p, 7] * step)
-    ds_odom, dyaw_odom = motion.odometry_increments(ds, dyaw, cfg.odometry, rng=odom_rng)
-    pose_odom = motion.dead_reckon(ds_odom, dyaw_odom, state.odom)
-    dt = t - prev_t
-    twist = np.zeros((t.shape[0], 3))
-    twist[~is_reading, 0] = ds_odom[~is_reading] / dt[~is_reading]
-    twist[~is_reading, 2] = dyaw_odom[~is_reading] / dt[~is_reading]
-
+    """Times, odometry samples, odometry errors and readings of a planned chunk, all vectorised;
+    ``state`` moves on to the chunk's end."""
+    clock = _event_times(cfg, plan, start_time=state.time, ring=ring)
+    samples = _sample_times(plan, clock, start_time=state.time, rate=cfg.drive.odom_rate_hz)
+    pose_true, ds, dyaw = _true_path(plan, clock, samples)
+    pose_odom, twist = _odometry(cfg, samples, ds, dyaw, start=state.odom, rng=odom_rng)
     sensor_true, ranges, ring_ranges, ring_times = _read_chunk(
-        cfg, world, readings, reading_time, ring=ring, rng=sonar_rng
+        cfg, world, plan.readings, clock.reading_time, ring=ring, rng=sonar_rng
     )
-    for arr in (t, pose_odom, twist, pose_true, sensor_true):
+    for arr in (samples.time, pose_odom, twist, pose_true, sensor_true):
         arr.setflags(write=False)
-    state.time = float(t[-1])
+    state.time = float(samples.time[-1])
     state.odom = pose_odom[-1].copy()
-    bounds = np.concatenate([[0], np.cumsum(np.bincount(episode, minlength=count))])
+    count = plan.readings.shape[0]
+    bounds = np.concatenate([[0], np.cumsum(np.bincount(samples.episode, minlength=count))])
     for e in range(count):
         sl = slice(int(bounds[e]), int(bounds[e + 1]))
         ce = int(plan.contact_event[e])
         yield Episode(
             index=first_index + e,
             world=world if (new_world and e == 0) else None,
-            reading_time=float(reading_time[e]),
+            reading_time=float(clock.reading_time[e]),
             reading_range=float(ranges[e]),
-            motion_time=t[sl],
+            motion_time=samples.time[sl],
             pose_odom=pose_odom[sl],
             twist_base=twist[sl],
             pose_true=pose_true[sl],
-            contact_time=float(times[ev_first[e] + ce]) if ce >= 0 else None,
+            contact_time=float(clock.times[clock.reading_event[e] + ce]) if ce >= 0 else None,
             contact_base=plan.contact_base[e] if ce >= 0 else None,
             sensor_pose_true=sensor_true[e],
             segments=int(plan.segments[e]),
