@@ -164,38 +164,84 @@ def run_mapping_drive(
     radius = config.robot.radius
     pose = sample_free_pose(world, radius, rng=pose_rng, clearance=config.drive.clearance)
     control = _Controller(config, world, path_rng)
-    dt = control.dt
     true = _drive(control, pose, n)
-    pose_odom, twist = _odometry(true, config, dt, odom_rng)
-    time_s, pose_true = true.time_s, true.pose
+    pose_odom, twist = _odometry(true, config, control.dt, odom_rng)
     first = np.searchsorted(true.step, np.arange(n))
+    firings = _firings(true, first, config, ring=ring, duration=n * control.dt)
+    ranges = _read(world, firings.sensor_true, config, sonar_rng)
+    yield from _episodes(
+        true,
+        firings,
+        first=first,
+        ranges=ranges,
+        pose_odom=pose_odom,
+        twist=twist,
+        world=world,
+        radius=radius,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class _Firings:
+    """A drive's sonar readings before their ranges: when, which transducer, from where."""
+
+    time_s: FloatArray  # (m,) s
+    fired: NDArray[np.int64] | None  # (m,) the ring's transducer rows; None: the one sonar
+    sensor_true: FloatArray  # (m, 3) true sensor poses
+
+
+def _firings(
+    true: _TrueMotion,
+    first: NDArray[np.int64],
+    config: SimConfig,
+    *,
+    ring: FloatArray | None,
+    duration: float,
+) -> _Firings:
+    """The readings of a drive whose steps start at samples ``first`` (n,): the one sonar's at
+    every step's start, or a ring's firing in turn over ``duration`` s (:func:`_ring_firings`)."""
     if ring is None:
-        fired_time = time_s[first]
-        sensor_true = motion.compose(pose_true[first], np.asarray(config.sonar.mount))
-    else:
-        fired_time, fired, sensor_true = _ring_firings(time_s, pose_true, ring, n * dt)
-    ranges = _read(world, sensor_true, config, sonar_rng)
+        sensor_true = motion.compose(true.pose[first], np.asarray(config.sonar.mount))
+        return _Firings(true.time_s[first], None, sensor_true)
+    return _Firings(*_ring_firings(true.time_s, true.pose, ring, duration))
+
+
+def _episodes(
+    true: _TrueMotion,
+    firings: _Firings,
+    *,
+    first: NDArray[np.int64],
+    ranges: FloatArray,
+    pose_odom: FloatArray,
+    twist: FloatArray,
+    world: World,
+    radius: float,
+) -> Iterator[Episode]:
+    """One Episode a control step (steps start at samples ``first`` (n,)): its samples up to the
+    next step, its contact, and its reading (``ranges`` (m,) m of ``firings``): the one sonar's,
+    or the ring's firings before the next step."""
+    time_s, pose_true, sensor_true = true.time_s, true.pose, firings.sensor_true
     for arr in (time_s, pose_odom, twist, pose_true, sensor_true, ranges):
         arr.setflags(write=False)
     bounds = np.append(first, time_s.shape[0])
     step_start = np.append(time_s[first], math.inf)
-    in_step = np.searchsorted(fired_time, step_start, side="left")
-    for k in range(n):
+    in_step = np.searchsorted(firings.time_s, step_start, side="left")
+    for k in range(first.shape[0]):
         sl = slice(int(bounds[k]), int(bounds[k + 1]))
         contact = true.contacts.get(k)
         base = None
         if contact is not None:
             base = motion.contact_in_base(contact[2], contact[1], radius)
         ring_part: dict[str, Any] = {}
-        if ring is None:
+        if firings.fired is None:
             reading = k
         else:
             shot = slice(int(in_step[k]), int(in_step[k + 1]))
             reading = shot.start
             ring_part = {
                 "ring_ranges": ranges[shot],
-                "ring_times": fired_time[shot],
-                "ring_fired": fired[shot],
+                "ring_times": firings.time_s[shot],
+                "ring_fired": firings.fired[shot],
             }
         yield Episode(
             index=k,
