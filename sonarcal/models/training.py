@@ -9,18 +9,19 @@ and stops early on the validation part) and scores them on all three
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
 from ..core.grid import Grid
 from ..core.progress import ProgressFn, no_progress
-from ..core.samples import Samples, SensorLimits
+from ..core.samples import Samples, SensorLimits, Transducer
 from ..core.trainstats import LabelTable, TrainingStats, split_blocks
 from ..errors import InputError
 from .baselines import BaseRateModel, GaussianModel, HistogramModel, PriorModel
 from .conefit import fit_cone
-from .evaluation import check_labels, evaluate_model, evaluate_table
+from .evaluation import Evaluation, check_labels, evaluate_model, evaluate_table
 from .modelfile import Predictor, TrainedModel
 from .network import Optimizer, RBFNetwork, time_split
 from .rangestats import InputAxis, RangeStats, stats_from_labels, stats_from_table
@@ -58,8 +59,7 @@ def train_model(
         InputError: no labelled cells, or invalid hyper-parameters.
     """
     check_labels(samples, "the samples")
-    if not 0.0 <= test_fraction < 1.0:
-        raise InputError(f"--test-fraction must be in [0, 1), got {test_fraction!r}")
+    _check_test_fraction(test_fraction)
     fitted, test = time_split(samples, test_fraction)
     check_labels(fitted, "the samples before the test part")
     network = _network(
@@ -72,27 +72,18 @@ def train_model(
         validation_fraction=validation_fraction,
     ).fit(fitted, progress=progress)
     train, val = time_split(fitted, validation_fraction)
-    stats = stats_from_labels(network.axis_, train.ranges, train.labels)
-    parts = {"training": train, "validation": val, "test": test}
-    fit = _Fit(
-        network,
-        stats,
-        LabelTable.from_samples(train),
-        samples.grid,
-        samples.sensor,
-        fusion=FusionPolicy.learned(
-            LabelTable.from_samples(fitted), transducers=len(samples.transducers)
-        ),
+    fit = _fit_beside_samples(network, samples, train=train, fitted=fitted)
+    meta = _data_meta(
+        seed=seed,
+        source={"samples_sha256": samples_sha256},
+        n_samples=len(samples),
+        transducers=samples.transducers,
+        n_labels=samples.n_labels,
+        test_fraction=test_fraction,
+        n_test=len(test),
     )
-    meta: dict[str, Any] = {"seed": seed, "samples_sha256": samples_sha256}
-    meta["n_samples"] = len(samples)
-    meta["transducers"] = [t.to_json() for t in samples.transducers]
-    meta |= {"n_labels": samples.n_labels, "test_fraction": test_fraction, "n_test": len(test)}
-    scores = {
-        k: evaluate_model(fit.model(), v).models_json() if v.n_labels else None
-        for k, v in parts.items()
-    }
-    return fit.finish(meta, scores)
+    parts = {"training": train, "validation": val, "test": test}
+    return _scored(fit, parts, evaluate_model, meta=meta)
 
 
 def train_model_stats(
@@ -113,8 +104,7 @@ def train_model_stats(
     Raises:
         InputError: no labelled cells before the test part, or invalid hyper-parameters.
     """
-    if not 0.0 <= test_fraction < 1.0:
-        raise InputError(f"--test-fraction must be in [0, 1), got {test_fraction!r}")
+    _check_test_fraction(test_fraction)
     blocks = split_blocks(stats, test_fraction, validation_fraction)
     tables = stats.tables(blocks)
     if tables["training"].n_labels == 0:
@@ -136,25 +126,104 @@ def train_model_stats(
     )
     counts = {"n_train": tables["training"].n_samples, "n_validation": val_table.n_samples}
     network.fit_stats(train, val, **counts, grid=stats.grid, progress=progress)
-    fit = _Fit(
+    fit = _fit_beside_stats(network, stats, train=train, tables=tables)
+    meta = _data_meta(
+        seed=seed,
+        source={"inputs": inputs},
+        n_samples=stats.n_samples,
+        transducers=stats.transducers,
+        n_labels=sum(t.n_labels for t in tables.values()),
+        test_fraction=test_fraction,
+        n_test=tables["test"].n_samples,
+    )
+    return _scored(fit, tables, evaluate_table, meta={**meta, "from_statistics": True})
+
+
+def _fit_beside_samples(
+    network: RBFNetwork, samples: Samples, *, train: Samples, fitted: Samples
+) -> _Fit:
+    """What is fitted beside the ``network`` on samples: the baselines and the cone on the
+    training part ``train``, the fusion policy on ``fitted`` (every sample before the test part)."""
+    stats = stats_from_labels(network.axis_, train.ranges, train.labels)
+    return _Fit(
+        network,
+        stats,
+        LabelTable.from_samples(train),
+        samples.grid,
+        samples.sensor,
+        fusion=FusionPolicy.learned(
+            LabelTable.from_samples(fitted), transducers=len(samples.transducers)
+        ),
+    )
+
+
+def _fit_beside_stats(
+    network: RBFNetwork, stats: TrainingStats, *, train: RangeStats, tables: dict[str, LabelTable]
+) -> _Fit:
+    """What is fitted beside the ``network`` on statistics: the baselines on the training part's
+    range statistics ``train`` and its label table, the fusion policy on the training and
+    validation tables (``tables``: the parts' label tables)."""
+    return _Fit(
         network,
         train,
         tables["training"],
         stats.grid,
         stats.sensor,
         fusion=FusionPolicy.learned(
-            LabelTable.pooled([tables["training"], val_table]), transducers=len(stats.transducers)
+            LabelTable.pooled([tables["training"], tables["validation"]]),
+            transducers=len(stats.transducers),
         ),
     )
-    n_labels = sum(t.n_labels for t in tables.values())
-    meta: dict[str, Any] = {"seed": seed, "inputs": inputs, "n_samples": stats.n_samples}
-    meta["transducers"] = [t.to_json() for t in stats.transducers]
-    meta |= {"n_labels": n_labels, "test_fraction": test_fraction}
-    meta |= {"n_test": tables["test"].n_samples, "from_statistics": True}
-    model = fit.model()
-    scores = {
-        k: evaluate_table(model, t).models_json() if t.n_labels else None for k, t in tables.items()
+
+
+def _check_test_fraction(test_fraction: float) -> None:
+    """InputError unless ``test_fraction`` is in [0, 1)."""
+    if not 0.0 <= test_fraction < 1.0:
+        raise InputError(f"--test-fraction must be in [0, 1), got {test_fraction!r}")
+
+
+def _data_meta(
+    *,
+    seed: int,
+    source: dict[str, Any],
+    n_samples: int,
+    transducers: Sequence[Transducer],
+    n_labels: int,
+    test_fraction: float,
+    n_test: int,
+) -> dict[str, Any]:
+    """The model's meta about its data: the seed, where the data came from (``source``: the
+    samples file's digest or the statistics' inputs), the counts and the transducers."""
+    return {
+        "seed": seed,
+        **source,
+        "n_samples": n_samples,
+        "transducers": [t.to_json() for t in transducers],
+        "n_labels": n_labels,
+        "test_fraction": test_fraction,
+        "n_test": n_test,
     }
+
+
+class _Labelled(Protocol):
+    @property
+    def n_labels(self) -> int: ...
+
+
+_Part = TypeVar("_Part", bound=_Labelled)
+
+
+def _scored(
+    fit: _Fit,
+    parts: Mapping[str, _Part],
+    score: Callable[[TrainedModel, _Part], Evaluation],
+    *,
+    meta: dict[str, Any],
+) -> TrainedModel:
+    """The fitted model with ``meta`` and its scores on every part (samples or label tables) by
+    ``score`` (:func:`evaluate_model` or :func:`evaluate_table`); None for a part without labels."""
+    model = fit.model()
+    scores = {k: score(model, v).models_json() if v.n_labels else None for k, v in parts.items()}
     return fit.finish(meta, scores)
 
 
