@@ -285,6 +285,19 @@ def reliability_figure(
     counts.set_label("counts")
     bars = fig.add_subplot(grid[:, 1])
     bars.set_label("brier")
+    _draw_reliability(ax, counts, cal)
+    _draw_brier(bars, cal)
+    fig.suptitle(
+        title or f"Calibration on {cal.n_samples:,} samples, {cal.n_labels:,} labelled cells",
+        fontsize=11,
+    )
+    return fig
+
+
+def _draw_reliability(ax: Axes, counts: Axes, cal: Calibration) -> None:
+    """Each model's mean predicted probability against its observed hit frequency per
+    probability bin (``ECE_BINS`` bins over [0, 1]) on ``ax``, beside the diagonal; the labelled
+    cells in each bin as bars on a log scale on ``counts`` (sharing ``ax``'s x axis)."""
     ax.plot([0, 1], [0, 1], ls="--", color="0.5", lw=1, label="perfectly calibrated")
     edges = np.linspace(0.0, 1.0, ECE_BINS + 1)
     names = list(cal.count)
@@ -313,7 +326,13 @@ def reliability_figure(
     counts.set_xlabel("predicted P(cell occupied | s)")
     counts.set_ylabel("cells")
     counts.set_xticks(edges[::2])
+
+
+def _draw_brier(bars: Axes, cal: Calibration) -> None:
+    """Each model's Brier score per range bin as grouped bars on ``bars`` (a bin without labels
+    at 0), each bin labelled with its labelled cells."""
     x = np.arange(len(cal.bins))
+    names = list(cal.count)
     bar_width = 0.8 / len(names)
     for k, name in enumerate(names):
         values = np.nan_to_num(cal.brier[name], nan=0.0)
@@ -332,11 +351,6 @@ def reliability_figure(
     bars.set_ylabel("Brier score (lower is better)")
     bars.set_title("Brier score per range bin", fontsize=10)
     bars.legend(fontsize=8)
-    fig.suptitle(
-        title or f"Calibration on {cal.n_samples:,} samples, {cal.n_labels:,} labelled cells",
-        fontsize=11,
-    )
-    return fig
 
 
 def curve_figure(
