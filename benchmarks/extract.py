@@ -117,7 +117,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     repeats = 3 if quick else 5
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "bench.mcap"
-        _, messages = write_simulation_log(path, default_config(), episodes=episodes, seed=0)
+        messages = write_simulation_log(path, default_config(), episodes=episodes, seed=0).messages
         walk_seconds, counted = median_seconds(lambda: _iterate(path), repeats)
         base_seconds, read = median_seconds(lambda: _iterate_and_decode(path), repeats)
         seconds, result = median_seconds(lambda: extract_samples([path], ExtractOptions()), repeats)

@@ -63,8 +63,9 @@ def run(quick: bool = False) -> dict[str, Any]:
         path = Path(folder) / "bench.mcap"
 
         def simulate() -> int:
-            _, messages = write_simulation_log(path, config, episodes=episodes, seed=0, force=True)
-            return messages
+            return write_simulation_log(
+                path, config, episodes=episodes, seed=0, force=True
+            ).messages
 
         seconds, messages = median_seconds(simulate, repeats)
         decoded = _decoded_messages(path)

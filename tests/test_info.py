@@ -34,8 +34,7 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     folder = tmp_path_factory.mktemp("info")
     paths: dict[str, Any] = {"log": folder / "sim.mcap"}
     cfg = with_overrides(default_config(), **{"world.world_every": 30})
-    stats, messages = write_simulation_log(paths["log"], cfg, episodes=60, seed=5)
-    paths["stats"], paths["messages"] = stats, messages
+    paths["summary"] = write_simulation_log(paths["log"], cfg, episodes=60, seed=5)
     samples = synthetic_samples(500, rng=np.random.default_rng(0))
     paths["samples"] = folder / "samples.npz"
     save_samples(paths["samples"], samples, meta={"sources": [{"path": "x.mcap"}]}, force=False)
@@ -53,18 +52,18 @@ def _log(path: Path) -> LogDescription:
 
 def test_a_simulated_log_counts_what_simulate_wrote(files: dict[str, Any]) -> None:
     info = _log(files["log"])
-    stats = files["stats"]
+    summary = files["summary"]
     assert info.kind == detect_kind(files["log"]) == "log"
     counts = {t.topic: t.count for t in info.topics}
     assert counts["/sonar/range"] == 60
-    assert counts["/bumper/contact"] == stats.collisions
-    assert counts["/ground_truth/map"] == stats.worlds == 2
-    assert sum(counts.values()) == files["messages"]
-    assert info.duration_s == pytest.approx(stats.duration, abs=0.2)
+    assert counts["/bumper/contact"] == summary.collisions
+    assert counts["/ground_truth/map"] == summary.worlds == 2
+    assert sum(counts.values()) == summary.messages
+    assert info.duration_s == pytest.approx(summary.duration_s, abs=0.2)
     (sensor,) = info.sensors
     assert (sensor.frame_id, sensor.min_range, sensor.max_range) == ("sonar", 0.15, 5.0)
     assert sensor.readings == sensor.valid + sensor.no_echo == 60
-    assert sensor.no_echo == stats.no_echo
+    assert sensor.no_echo == summary.no_echo
     assert info.tf_static == (
         TransformEntry(parent="base_link", child="sonar", x=0.0, y=0.0, z=0.0, yaw=0.0),
     )

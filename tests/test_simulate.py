@@ -10,6 +10,7 @@ import pytest
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
+from sonarcal.logs.simlog import SimulationSummary, write_simulation_log
 from sonarcal.sim.config import default_config
 from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
 
@@ -151,3 +152,16 @@ def test_flags_override_the_config(tmp_path: Path) -> None:
     config = json.loads(record.metadata["config"])
     assert config["drive"]["odom_rate_hz"] == 2.0
     assert config["drive"]["segments"] == 1
+
+
+def test_json_is_the_summary_the_writer_returns(tmp_path: Path) -> None:
+    out = tmp_path / "x.mcap"
+    result = run_sonarcal("simulate", "-o", out, "--episodes", 6, "--seed", 2, "--json")
+    assert result.returncode == 0, result.stderr
+    summary = write_simulation_log(out, default_config(), episodes=6, seed=2, force=True)
+    assert isinstance(summary, SimulationSummary)
+    assert json.loads(result.stdout) == summary.to_json()
+    assert list(summary.to_json()) == [
+        "output", "episodes", "worlds", "collisions", "no_echo", "too_close", "segments",
+        "odometry_samples", "duration_s", "messages",
+    ]  # fmt: skip

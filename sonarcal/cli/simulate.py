@@ -96,22 +96,19 @@ def simulate_command(
         else partial(write_simulation_log, ring=geometry)
     )
     with progress_bar("simulating", enabled=not as_json) as progress:
-        stats, messages = write(
-            output, cfg, episodes=episodes, seed=seed, force=force, progress=progress
-        )
-    result = {"output": str(output), **stats.to_dict(), "messages": messages}
+        summary = write(output, cfg, episodes=episodes, seed=seed, force=force, progress=progress)
     if as_json:
-        print_json(result)
+        print_json(summary.to_json())
         return
     print_table(
         f"simulated {output}",
         [
-            ("episodes", stats.episodes),
-            ("collisions", stats.collisions),
-            ("no-echo readings", stats.no_echo),
-            ("too-close readings", stats.too_close),
-            ("worlds", stats.worlds),
-            ("messages", messages),
-            ("log duration [s]", stats.duration),
+            ("episodes", summary.episodes),
+            ("collisions", summary.collisions),
+            ("no-echo readings", summary.no_echo),
+            ("too-close readings", summary.too_close),
+            ("worlds", summary.worlds),
+            ("messages", summary.messages),
+            ("log duration [s]", summary.duration_s),
         ],
     )

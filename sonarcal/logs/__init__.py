@@ -6,7 +6,7 @@ from .contacts import ContactInterpreter, check_contact_type
 from .decode import RangeFilter, decode_odometry, decode_planar_poses, decode_ranges
 from .poses import PoseTrack
 from .rosio import LogFile, RawBatch, decode_fields, open_log, require_topics
-from .simlog import write_simulation_log
+from .simlog import SimulationSummary, write_simulation_log
 from .stream import LogStream, StreamTotals, Window, read_logs
 from .tf import StaticTree
 
@@ -17,6 +17,7 @@ __all__ = [
     "PoseTrack",
     "RangeFilter",
     "RawBatch",
+    "SimulationSummary",
     "StaticTree",
     "StreamTotals",
     "Window",

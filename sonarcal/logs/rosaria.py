@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import tempfile
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -31,9 +32,8 @@ from ..core.outputs import atomic_output
 from ..core.progress import ProgressFn, no_progress
 from ..core.ring import BUMPER_FIELDS, Ring
 from ..sim.config import SimConfig
-from ..sim.simulator import SimulationStats
 from .rosio import open_log
-from .simlog import write_simulation_log
+from .simlog import SimulationSummary, write_simulation_log
 from .topics import (
     BASE_FRAME,
     BUMPER_STATE_TYPES,
@@ -270,15 +270,15 @@ def write_rosaria_simulation(
     seed: int = 0,
     force: bool = False,
     progress: ProgressFn = no_progress,
-) -> tuple[SimulationStats, int]:
+) -> SimulationSummary:
     """:func:`~sonarcal.logs.simlog.write_simulation_log` of ``ring``, written to ``path`` as a
-    RosAria-style ROS 1 bag (atomically); returns the stats and the bag's message count."""
+    RosAria-style ROS 1 bag (atomically); its summary, with the bag's path and message count."""
     with tempfile.TemporaryDirectory() as folder:
         log = Path(folder) / "simulated.mcap"
-        stats, _ = write_simulation_log(
+        simulated = write_simulation_log(
             log, config, episodes=episodes, seed=seed, progress=progress, ring=ring
         )
         with atomic_output(Path(path), force=force) as tmp:
             tmp.unlink()  # rosbags' writer makes the file itself
             messages = write_rosaria_bag(log, tmp, ring)
-    return stats, messages
+    return replace(simulated, output=str(path), messages=messages)

@@ -8,7 +8,9 @@ numpy (:class:`~sonarcal.logs.rosio.cdr.encode.BatchEncoder`) and written in log
 from __future__ import annotations
 
 import json
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -291,6 +293,44 @@ def _ring_json(ring: Ring) -> dict[str, object]:
     }
 
 
+@dataclass(frozen=True)
+class SimulationSummary:
+    """What ``sonarcal simulate`` wrote: the log's path, the simulation's counters
+    (:class:`~sonarcal.sim.simulator.SimulationStats`, its ``duration`` as ``duration_s``: the
+    log's last simulated time, s) and the number of messages written (``simulate --json``:
+    :meth:`to_json`)."""
+
+    output: str
+    episodes: int
+    worlds: int
+    collisions: int
+    no_echo: int
+    too_close: int
+    segments: int
+    odometry_samples: int
+    duration_s: float
+    messages: int
+
+    @classmethod
+    def of(cls, output: Path, stats: SimulationStats, messages: int) -> SimulationSummary:
+        """The summary of a log written to ``output``: ``stats`` frozen, ``messages`` in it."""
+        return cls(
+            output=str(output),
+            episodes=stats.episodes,
+            worlds=stats.worlds,
+            collisions=stats.collisions,
+            no_echo=stats.no_echo,
+            too_close=stats.too_close,
+            segments=stats.segments,
+            odometry_samples=stats.odometry_samples,
+            duration_s=stats.duration,
+            messages=messages,
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
 def write_simulation_log(
     path: Path,
     config: SimConfig,
@@ -300,7 +340,7 @@ def write_simulation_log(
     force: bool = False,
     progress: ProgressFn = no_progress,
     ring: Ring | None = None,
-) -> tuple[SimulationStats, int]:
+) -> SimulationSummary:
     """Run sense-and-drive for ``episodes`` and write the log to ``path`` atomically; with
     ``config.mapping.duration > 0`` a mapping drive of that many seconds instead (``episodes``
     is then ignored: one episode per reading). With a ``ring`` every transducer reads at each
@@ -309,7 +349,7 @@ def write_simulation_log(
     :mod:`sonarcal.sim.mapping`).
 
     Returns:
-        ``(stats, messages)``: the simulation's counters and the number of messages written.
+        The log's path, the simulation's counters and the number of messages written.
     """
     stats = SimulationStats()
     mapping = config.mapping.duration > 0
@@ -340,4 +380,4 @@ def write_simulation_log(
                 writer.flush()
                 next_flush = int(times.max()) + FLUSH_EVERY_NS
             progress(episode.index + 1, episodes, "")
-    return stats, writer.messages_written
+    return SimulationSummary.of(path, stats, writer.messages_written)
