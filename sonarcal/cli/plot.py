@@ -121,10 +121,10 @@ def plot_command(
     )
     summary = draw(request, output, force=force)
     if json_output:
-        print_json(summary)
+        print_json(summary.to_json())
         return
     stdout.print(
-        f"wrote {output} ({summary['width_px']}×{summary['height_px']} px): "
-        f"{_DESCRIPTIONS[summary['kind']]}",
+        f"wrote {output} ({summary.width_px}×{summary.height_px} px): "
+        f"{_DESCRIPTIONS[summary.kind]}",
         markup=False,
     )

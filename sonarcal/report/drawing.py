@@ -9,22 +9,32 @@ simulated log) or ``map`` (a grids file).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..core.samples import load_samples
 from ..errors import InputError
 from ..models.modelfile import TrainedModel, load_model
+from .plotsummary import (
+    CurveShown,
+    Kind,
+    MapShown,
+    ModelShown,
+    PlotSummary,
+    ReliabilityShown,
+    Shown,
+    WorldShown,
+)
 from .size import DEFAULT_SIZE, FigureSize
 from .views import read_grids, read_world
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-Kind = Literal["model", "reliability", "curve", "world", "map"]
 KINDS: tuple[Kind, ...] = ("model", "reliability", "curve", "world", "map")
 DEFAULT_RANGES = (0.5, 1.0, 1.5, 2.0, 2.5)
 
@@ -104,7 +114,7 @@ def _need_model(request: PlotRequest, kind: Kind) -> TrainedModel:
     return load_model(request.model)
 
 
-def _model_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
+def _model_figure(request: PlotRequest) -> tuple[Figure, ModelShown]:
     from .figures import model_figure  # noqa: PLC0415 (matplotlib only when drawing)
 
     model = _need_model(request, "model")
@@ -116,10 +126,10 @@ def _model_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
         robot_radius=request.robot_radius,
         size=request.size,
     )
-    return fig, {"ranges": list(ranges), "rows": ["network", *request.compare]}
+    return fig, ModelShown(ranges=ranges, rows=("network", *request.compare))
 
 
-def _reliability_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
+def _reliability_figure(request: PlotRequest) -> tuple[Figure, ReliabilityShown]:
     model = _need_model(request, "reliability")
     if request.samples is None:
         raise InputError("a reliability figure needs --samples SAMPLES.npz to score on")
@@ -133,49 +143,49 @@ def _reliability_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
         size=request.size,
     )
     brier = {name: _finite(values) for name, values in cal.brier.items()}
-    return fig, {"samples": str(request.samples), "brier": brier}
+    return fig, ReliabilityShown(samples=str(request.samples), brier=brier)
 
 
-def _curve_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
+def _curve_figure(request: PlotRequest) -> tuple[Figure, CurveShown]:
     model = _need_model(request, "curve")
     steps = model.meta.get("training_curve", {}).get("step", [])
     from .figures import curve_figure  # noqa: PLC0415 (matplotlib only when drawing)
 
-    return curve_figure(model.meta, size=request.size), {"steps": len(steps)}
+    return curve_figure(model.meta, size=request.size), CurveShown(steps=len(steps))
 
 
-def _world_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
+def _world_figure(request: PlotRequest) -> tuple[Figure, WorldShown]:
     if request.log is None:
         raise InputError("a world figure needs --log LOG.mcap (a log written by simulate)")
     view = read_world(request.log, index=request.world)
     from .figures import world_figure  # noqa: PLC0415 (matplotlib only when drawing)
 
     fig = world_figure(view, robot_radius=request.robot_radius, size=request.size)
-    return fig, {
-        "log": str(request.log),
-        "world": view.index,
-        "readings": view.readings,
-        "collisions": len(view.collisions),
-    }
+    return fig, WorldShown(
+        log=str(request.log),
+        world=view.index,
+        readings=view.readings,
+        collisions=len(view.collisions),
+    )
 
 
-def _map_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
+def _map_figure(request: PlotRequest) -> tuple[Figure, MapShown]:
     if request.grids is None:
         raise InputError("a map figure needs --grids GRIDS.mcap (written by convert)")
     grids = read_grids(request.grids)
     from .figures import map_figure  # noqa: PLC0415 (matplotlib only when drawing)
 
     fig = map_figure(grids.fused, grids.truth, truth_pose=grids.truth_pose, size=request.size)
-    return fig, {
-        "grids": str(request.grids),
-        "maps": grids.maps,
-        "fused": grids.fused.stats(),
-        "ground_truth": grids.truth is not None,
-        "aligned": grids.truth_pose is not None,
-    }
+    return fig, MapShown(
+        grids=str(request.grids),
+        maps=grids.maps,
+        fused=grids.fused.stats(),
+        ground_truth=grids.truth is not None,
+        aligned=grids.truth_pose is not None,
+    )
 
 
-_BUILDERS = {
+_BUILDERS: dict[Kind, Callable[[PlotRequest], tuple[Figure, Shown]]] = {
     "model": _model_figure,
     "reliability": _reliability_figure,
     "curve": _curve_figure,
@@ -184,31 +194,33 @@ _BUILDERS = {
 }
 
 
-def build_figure(request: PlotRequest) -> tuple[Figure, dict[str, Any]]:
-    """The figure a request asks for and a summary of what it shows.
+def build_figure(request: PlotRequest) -> tuple[Figure, Kind, Shown]:
+    """The figure a request asks for, its kind and what it shows.
 
     Raises:
         InputError, LogError: a missing or unreadable input, or inputs that do not fit the kind.
     """
     kind = request.resolved_kind()
     fig, shown = _BUILDERS[kind](request)
-    width, height = fig.get_size_inches()
-    return fig, {
-        "kind": kind,
-        **shown,
-        "width_px": round(width * fig.dpi),
-        "height_px": round(height * fig.dpi),
-        "dpi": fig.dpi,
-    }
+    return fig, kind, shown
 
 
-def draw(request: PlotRequest, output: Path, *, force: bool) -> dict[str, Any]:
+def draw(request: PlotRequest, output: Path, *, force: bool) -> PlotSummary:
     """Build the figure and write it to ``output`` (see :func:`build_figure`); its summary."""
     from .figures import save_figure  # noqa: PLC0415 (matplotlib only when drawing)
 
-    figure, summary = build_figure(request)
+    figure, kind, shown = build_figure(request)
+    width, height = figure.get_size_inches()
+    summary = PlotSummary(
+        output=str(output),
+        kind=kind,
+        shown=shown,
+        width_px=round(width * figure.dpi),
+        height_px=round(height * figure.dpi),
+        dpi=figure.dpi,
+    )
     save_figure(figure, output, force=force)
-    return {"output": str(output), **summary}
+    return summary
 
 
 def _finite(values: np.ndarray) -> list[float | None]:
