@@ -18,13 +18,14 @@ from matplotlib.figure import Figure
 from matplotlib.image import imread
 
 from sonarcal import load_model
+from sonarcal.cli._app import _jsonable
 from sonarcal.core.samples import save_samples
 from sonarcal.errors import InputError
 from sonarcal.logs.simlog import write_simulation_log
 from sonarcal.models.modelfile import save_model
 from sonarcal.models.synthetic import ConeArcModel, synthetic_samples
 from sonarcal.models.training import train_model
-from sonarcal.report.drawing import PlotRequest, panel_ranges, parse_ranges
+from sonarcal.report.drawing import PlotRequest, draw, panel_ranges, parse_ranges
 from sonarcal.report.figures import (
     MAP_CMAP,
     PROBABILITY_CMAP,
@@ -35,6 +36,7 @@ from sonarcal.report.figures import (
     save_figure,
     world_figure,
 )
+from sonarcal.report.plotsummary import PlotSummary, ReliabilityShown
 from sonarcal.report.views import OccupancyMap, read_world
 from sonarcal.sim.config import default_config, with_overrides
 from tests.conftest import run_sonarcal
@@ -261,3 +263,18 @@ def test_plot_cli_refuses_what_it_cannot_draw(
     out.write_bytes(b"keep")
     assert "--force" in _error(invoke("plot", files["model"], "-o", out))
     assert out.read_bytes() == b"keep"
+
+
+def test_plot_json_is_the_summary_draw_returns(
+    files: dict[str, Path], tmp_path: Path, invoke: Callable[..., Any]
+) -> None:
+    """`--json` prints the PlotSummary `draw` returns, nothing composed in the CLI."""
+    out = tmp_path / "reliability.png"
+    args = ("plot", files["model"], "--samples", files["samples"], "-o", out, "--json")
+    printed = _ok(invoke(*args))
+    request = PlotRequest(model=files["model"], samples=files["samples"])
+    summary = draw(request, out, force=True)
+    assert isinstance(summary, PlotSummary)
+    assert printed == json.loads(json.dumps(_jsonable(summary.to_json())))
+    assert summary.kind == printed["kind"] == "reliability"
+    assert isinstance(summary.shown, ReliabilityShown)
