@@ -117,14 +117,7 @@ def model_figure(
     Axes labels: ``"<row> s=<range>"``, e.g. ``"network s=1.50"``, ``"gaussian s=inf"``.
     """
     rows = ["network", *compare]
-    unknown = [name for name in compare if name not in model.baselines]
-    if unknown:
-        raise InputError(
-            f"no baseline named {', '.join(unknown)}; choose from {', '.join(model.baselines)}"
-        )
-    if not ranges:
-        raise InputError("give at least one range to plot")
-    s = np.asarray(ranges, dtype=np.float64)
+    s = _model_readings(model, ranges, compare)
     models = model.models()
     grids = {name: models[name].predict(s) for name in rows}
     half = model.grid.half_extent
@@ -146,19 +139,49 @@ def model_figure(
                 fov=fov,
                 robot_radius=robot_radius,
             )
-            if r == 0:
-                ax.set_title(_panel_title(reading), fontsize=10)
-            if c == 0:
-                ax.set_ylabel(f"{name}\ny [m]")
-            if r == len(rows) - 1:
-                ax.set_xlabel("x [m]")
+            _frame_model_panel(
+                ax, name, reading, top=r == 0, left=c == 0, bottom=r == len(rows) - 1
+            )
     assert image is not None
+    _probability_bar(fig, image, axes)
+    fig.suptitle(_model_title(model) if title is None else title, fontsize=11)
+    return fig
+
+
+def _model_readings(
+    model: TrainedModel, ranges: Sequence[float], compare: Sequence[str]
+) -> FloatArray:
+    """The readings of :func:`model_figure`'s columns, after checking ``compare`` names baselines
+    of ``model`` and ``ranges`` is not empty (:class:`InputError` otherwise)."""
+    unknown = [name for name in compare if name not in model.baselines]
+    if unknown:
+        raise InputError(
+            f"no baseline named {', '.join(unknown)}; choose from {', '.join(model.baselines)}"
+        )
+    if not ranges:
+        raise InputError("give at least one range to plot")
+    return np.asarray(ranges, dtype=np.float64)
+
+
+def _frame_model_panel(
+    ax: Axes, name: str, reading: float, *, top: bool, left: bool, bottom: bool
+) -> None:
+    """Title a panel of the top row with its reading, label the left column's y axes with their
+    row's model and the bottom row's x axes."""
+    if top:
+        ax.set_title(_panel_title(reading), fontsize=10)
+    if left:
+        ax.set_ylabel(f"{name}\ny [m]")
+    if bottom:
+        ax.set_xlabel("x [m]")
+
+
+def _probability_bar(fig: Figure, image: AxesImage, axes: Any) -> None:
+    """The colour bar of :func:`model_figure`'s probabilities beside ``axes``, the prior marked."""
     bar = fig.colorbar(image, ax=axes, shrink=0.9, pad=0.02)
     bar.set_label("P(cell occupied | s)")
     bar.ax.axhline(PRIOR, color="0.2", lw=0.8)
     bar.set_ticks([0.0, 0.25, PRIOR, 0.75, 1.0], labels=["0", "0.25", "0.5 prior", "0.75", "1"])
-    fig.suptitle(_model_title(model) if title is None else title, fontsize=11)
-    return fig
 
 
 def _model_panel(
@@ -512,40 +535,15 @@ def map_figure(
     fig = _figure(size, 5.5 * panels + 0.8, 5.6)
     axes = fig.subplots(1, panels, squeeze=False, sharex=aligned, sharey=aligned)[0]
     ax = axes[0]
-    ax.set_label("fused")
-    box = _draw_map(ax, fused)
-    ax.set_title(
-        f"fused map {fused.topic} ({fused.frame}), {fused.width}×{fused.height} cells "
-        f"of {fused.resolution:g} m",
-        fontsize=9,
-    )
-    ax.set_xlabel(f"x [m] ({fused.frame})")
-    ax.set_ylabel(f"y [m] ({fused.frame})")
+    box = _draw_fused_panel(ax, fused)
     if truth is not None:
-        other = axes[1]
-        other.set_label("truth")
-        truth_box = _draw_map(other, truth, truth_pose)
         frame = fused.frame if aligned else truth.frame
-        other.set_title(
-            f"ground truth {truth.topic}" + (f" (in {frame})" if aligned else f" ({frame})"),
-            fontsize=9,
-        )
-        other.set_xlabel(f"x [m] ({frame})")
+        truth_box = _draw_truth_panel(axes[1], truth, truth_pose, frame=frame, aligned=aligned)
         if aligned:
             box = np.array([np.minimum(box[0], truth_box[0]), np.maximum(box[1], truth_box[1])])
-            centres = (np.arange(truth.width) + 0.5) * truth.resolution
-            rows = (np.arange(truth.height) + 0.5) * truth.resolution
-            ax.contour(
-                centres,
-                rows,
-                (truth.data == 100).astype(float),
-                levels=[0.5],
-                colors="#d62728",
-                linewidths=0.7,
-                transform=_placement(truth, truth_pose) + ax.transData,
-            )
+            _outline_obstacles(ax, truth, truth_pose)
         else:
-            _set_limits(other, truth_box)
+            _set_limits(axes[1], truth_box)
     _set_limits(ax, box)
     cmap = mpl.colormaps[MAP_CMAP]
     bar = fig.colorbar(mpl.cm.ScalarMappable(Normalize(0, 1), cmap), ax=list(axes), shrink=0.8)
@@ -557,3 +555,48 @@ def map_figure(
         fontsize=11,
     )
     return fig
+
+
+def _draw_fused_panel(ax: Axes, fused: OccupancyMap) -> FloatArray:
+    """The ``"fused"`` panel of :func:`map_figure`: the map in its frame, titled with its topic,
+    frame and cells. Returns the box of its known cells (see :func:`_draw_map`)."""
+    ax.set_label("fused")
+    box = _draw_map(ax, fused)
+    ax.set_title(
+        f"fused map {fused.topic} ({fused.frame}), {fused.width}×{fused.height} cells "
+        f"of {fused.resolution:g} m",
+        fontsize=9,
+    )
+    ax.set_xlabel(f"x [m] ({fused.frame})")
+    ax.set_ylabel(f"y [m] ({fused.frame})")
+    return box
+
+
+def _draw_truth_panel(
+    ax: Axes, truth: OccupancyMap, pose: FloatArray | None, *, frame: str, aligned: bool
+) -> FloatArray:
+    """The ``"truth"`` panel of :func:`map_figure`: the ground truth moved by ``pose`` and
+    titled with ``frame``, the one it is drawn in. Returns the box of its known cells."""
+    ax.set_label("truth")
+    truth_box = _draw_map(ax, truth, pose)
+    ax.set_title(
+        f"ground truth {truth.topic}" + (f" (in {frame})" if aligned else f" ({frame})"),
+        fontsize=9,
+    )
+    ax.set_xlabel(f"x [m] ({frame})")
+    return truth_box
+
+
+def _outline_obstacles(ax: Axes, truth: OccupancyMap, pose: FloatArray | None) -> None:
+    """Outline the ground truth's occupied cells in red on ``ax``, the truth moved by ``pose``."""
+    centres = (np.arange(truth.width) + 0.5) * truth.resolution
+    rows = (np.arange(truth.height) + 0.5) * truth.resolution
+    ax.contour(
+        centres,
+        rows,
+        (truth.data == 100).astype(float),
+        levels=[0.5],
+        colors="#d62728",
+        linewidths=0.7,
+        transform=_placement(truth, pose) + ax.transData,
+    )
