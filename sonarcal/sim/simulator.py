@@ -33,7 +33,14 @@ from numpy.typing import NDArray
 from ..errors import InputError
 from . import geometry, motion, sonar
 from .config import SimConfig
-from .firing import fire_ring, ring_pause
+from .firing import fire_ring
+from .timing import (
+    ChunkPlan,
+    event_times,
+    odometry,
+    sample_times,
+    true_path,
+)
 from .world import World, random_world, require_world, sample_free_pose, sample_free_poses
 
 FloatArray = NDArray[np.float64]
@@ -41,8 +48,6 @@ IntArray = NDArray[np.int64]
 
 MIN_DT = 1e-6
 """s: turns and drives shorter than this are dropped (keeps sample times strictly increasing)."""
-TICK_GAP = 2.5e-7
-"""s: clock ticks closer than this to an event are left out (the event sample stands for them)."""
 BACKOFF_MARGIN = 1e-3
 """m: a reverse back-off stops this far short of whatever is behind."""
 CHUNK = 256
@@ -128,19 +133,6 @@ class _State:
     time: float
     odom: FloatArray
     pose: FloatArray
-
-
-@dataclass(frozen=True, eq=False)
-class _Plan:
-    """A chunk's true motion before timing; phases are rows [x0 y0 yaw0 x1 y1 yaw1 ds dyaw dur]."""
-
-    readings: FloatArray  # (e, 3) pose at each reading
-    phases: FloatArray  # (p, 9) turns and drives of all episodes, in order
-    n_phases: IntArray  # (e,)
-    contact_event: IntArray  # (e,) event index of the contact (0 = the reading), -1 none
-    contact_base: FloatArray  # (e, 2) NaN where no contact
-    contact_map: FloatArray  # (e, 2) NaN where no contact
-    segments: IntArray  # (e,) straight segments started
 
 
 def run_simulation(
@@ -249,7 +241,7 @@ def _plan_chunk(
     *,
     path_rng: np.random.Generator,
     pose_rng: np.random.Generator,
-) -> _Plan:
+) -> ChunkPlan:
     """True motion of ``count`` episodes.
 
     Collisions make episodes depend on one another, so the start poses are found in order, but
@@ -370,7 +362,7 @@ def _assemble(
     hit_at: FloatArray,
     contact: FloatArray,
     back: FloatArray,
-) -> _Plan:
+) -> ChunkPlan:
     """The phases of every episode from its start pose and outcome, vectorised over the chunk."""
     count, n_seg = turns.shape
     speed, turn_rate, radius = cfg.robot.speed, cfg.robot.turn_rate, cfg.robot.radius
@@ -409,7 +401,7 @@ def _assemble(
     base = np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         base *= radius / np.hypot(base[:, 0], base[:, 1])[:, None]
-    return _Plan(
+    return ChunkPlan(
         readings=start,
         phases=rows[keep],
         n_phases=keep.sum(axis=1),
@@ -418,19 +410,6 @@ def _assemble(
         contact_map=contact,
         segments=used,
     )
-
-
-def _odometry_ticks(
-    phase_start: FloatArray, phase_end: FloatArray, rate: float
-) -> tuple[NDArray[np.int64], FloatArray]:
-    """The odometry clock's ticks (at ``rate`` Hz) strictly inside every turn and drive phase
-    (TICK_GAP from its ends): each tick's phase (n,) and time (n,) s."""
-    k_lo = np.floor((phase_start + TICK_GAP) * rate) + 1.0
-    k_hi = np.ceil((phase_end - TICK_GAP) * rate) - 1.0
-    n_ticks = np.maximum(k_hi - k_lo + 1.0, 0.0).astype(np.int64)
-    tick_phase = np.repeat(np.arange(phase_start.shape[0]), n_ticks)
-    offset = np.arange(n_ticks.sum()) - np.repeat(np.cumsum(n_ticks) - n_ticks, n_ticks)
-    return tick_phase, (k_lo[tick_phase] + offset) / rate
 
 
 def _read_chunk(
@@ -453,117 +432,11 @@ def _read_chunk(
     return sensor_true, ring_ranges[:, 0], ring_ranges, ring_times
 
 
-@dataclass(frozen=True, eq=False)
-class _Clock:
-    """A chunk's events on the global clock: each episode's reading (after its pause), then its
-    turns and drives (the plan's phases), episode after episode."""
-
-    times: FloatArray  # (v,) s: the end of every event, in order
-    reading_event: IntArray  # (e,) each episode's reading's index in ``times``
-    reading_time: FloatArray  # (e,) s
-    phase_start: FloatArray  # (p,) s
-    phase_end: FloatArray  # (p,) s
-
-
-@dataclass(frozen=True, eq=False)
-class _Samples:
-    """A chunk's odometry samples in time order: the readings, every phase's end and the clock's
-    ticks inside phases."""
-
-    time: FloatArray  # (n,) s
-    previous: FloatArray  # (n,) s: the sample before (the chunk's start time for the first)
-    phase: IntArray  # (n,) the phase each sample ends or lies in; -1 a reading
-    episode: IntArray  # (n,) the episode each sample belongs to
-
-
-def _event_times(
-    cfg: SimConfig, plan: _Plan, *, start_time: float, ring: FloatArray | None
-) -> _Clock:
-    """When every event of a planned chunk ends, from ``start_time`` s on: a reading after the
-    pause (``drive.pause``, or with a ring the ring's), a phase after its duration."""
-    n_events = plan.n_phases + 1
-    reading_pos = np.cumsum(n_events) - n_events
-    is_phase = np.ones(int(n_events.sum()), dtype=bool)
-    is_phase[reading_pos] = False
-    phase_pos = np.flatnonzero(is_phase)
-    durations = np.empty(n_events.sum())
-    durations[reading_pos] = cfg.drive.pause if ring is None else ring_pause(cfg.drive.pause, ring)
-    durations[phase_pos] = plan.phases[:, 8]
-    times = start_time + np.cumsum(durations)
-    return _Clock(
-        times=times,
-        reading_event=reading_pos,
-        reading_time=times[reading_pos],
-        phase_start=times[phase_pos - 1],
-        phase_end=times[phase_pos],
-    )
-
-
-def _sample_times(plan: _Plan, clock: _Clock, *, start_time: float, rate: float) -> _Samples:
-    """Every odometry sample of the chunk: the readings, the phases' ends and the ticks of the
-    odometry clock (``rate`` Hz) inside the phases, sorted by time (stably: events first)."""
-    count = plan.readings.shape[0]
-    phase_episode = np.repeat(np.arange(count), plan.n_phases)
-    tick_phase, tick_time = _odometry_ticks(clock.phase_start, clock.phase_end, rate)
-    t = np.concatenate([clock.reading_time, clock.phase_end, tick_time])
-    ph = np.concatenate([np.full(count, -1), np.arange(plan.phases.shape[0]), tick_phase])
-    order = np.argsort(t, kind="stable")
-    t, ph = t[order], ph[order]
-    episode = np.where(ph >= 0, phase_episode[np.maximum(ph, 0)], 0)
-    episode[ph < 0] = np.arange(count)  # readings are in episode order
-    previous = np.concatenate([[start_time], t[:-1]])
-    return _Samples(time=t, previous=previous, phase=ph, episode=episode)
-
-
-def _true_path(
-    plan: _Plan, clock: _Clock, samples: _Samples
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The true body pose (n, 3) at every sample (linear in time within its phase, the reading's
-    pose at a reading) and the true travel (n,) m and turn (n,) rad since the sample before (0 at
-    a reading: the robot rests)."""
-    is_reading = samples.phase < 0
-    p = np.maximum(samples.phase, 0)
-    span = clock.phase_end[p] - clock.phase_start[p]
-    frac = np.where(is_reading, 0.0, (samples.time - clock.phase_start[p]) / span)
-    prev_frac = np.where(is_reading, 0.0, (samples.previous - clock.phase_start[p]) / span)
-    start, stop = plan.phases[p, 0:3], plan.phases[p, 3:6]
-    pose_true = np.where(
-        is_reading[:, None], plan.readings[samples.episode], start + frac[:, None] * (stop - start)
-    )
-    pose_true[:, 2] = motion.wrap_angle(pose_true[:, 2])
-    step = frac - prev_frac
-    ds = np.where(is_reading, 0.0, plan.phases[p, 6] * step)
-    dyaw = np.where(is_reading, 0.0, plan.phases[p, 7] * step)
-    return pose_true, ds, dyaw
-
-
-def _odometry(
-    cfg: SimConfig,
-    samples: _Samples,
-    ds: FloatArray,
-    dyaw: FloatArray,
-    *,
-    start: FloatArray,
-    rng: np.random.Generator,
-) -> tuple[FloatArray, FloatArray]:
-    """The odometry of true increments ``ds`` (n,) m, ``dyaw`` (n,) rad: its poses (n, 3)
-    dead-reckoned from ``start`` (3,) with the configured errors, and the mean body twist (n, 3)
-    (vx m/s, 0, wz rad/s) over each sample's interval (0 at a reading)."""
-    ds_odom, dyaw_odom = motion.odometry_increments(ds, dyaw, cfg.odometry, rng=rng)
-    pose_odom = motion.dead_reckon(ds_odom, dyaw_odom, start)
-    moving = samples.phase >= 0
-    dt = samples.time - samples.previous
-    twist = np.zeros((samples.time.shape[0], 3))
-    twist[moving, 0] = ds_odom[moving] / dt[moving]
-    twist[moving, 2] = dyaw_odom[moving] / dt[moving]
-    return pose_odom, twist
-
-
 def _time_chunk(
     cfg: SimConfig,
     world: World,
     state: _State,
-    plan: _Plan,
+    plan: ChunkPlan,
     *,
     first_index: int,
     new_world: bool,
@@ -573,10 +446,10 @@ def _time_chunk(
 ) -> Iterator[Episode]:
     """Times, odometry samples, odometry errors and readings of a planned chunk, all vectorised;
     ``state`` moves on to the chunk's end."""
-    clock = _event_times(cfg, plan, start_time=state.time, ring=ring)
-    samples = _sample_times(plan, clock, start_time=state.time, rate=cfg.drive.odom_rate_hz)
-    pose_true, ds, dyaw = _true_path(plan, clock, samples)
-    pose_odom, twist = _odometry(cfg, samples, ds, dyaw, start=state.odom, rng=odom_rng)
+    clock = event_times(cfg, plan, start_time=state.time, ring=ring)
+    samples = sample_times(plan, clock, start_time=state.time, rate=cfg.drive.odom_rate_hz)
+    pose_true, ds, dyaw = true_path(plan, clock, samples)
+    pose_odom, twist = odometry(cfg, samples, ds, dyaw, start=state.odom, rng=odom_rng)
     sensor_true, ranges, ring_ranges, ring_times = _read_chunk(
         cfg, world, plan.readings, clock.reading_time, ring=ring, rng=sonar_rng
     )
