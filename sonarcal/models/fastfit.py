@@ -96,13 +96,17 @@ class ReducedObjective:
         hidden = design(self.z, centres, widths)
         return _Prepared(theta, centres, widths, hidden, *normal_equations(hidden, self.stats))
 
-    def finish(self, prep: _Prepared, ridge: float) -> tuple[float, FloatArray, FloatArray]:
+    def finish(
+        self, prep: _Prepared, ridge: float, weights: FloatArray | None = None
+    ) -> tuple[float, FloatArray, FloatArray]:
         """(objective per label, gradient, weights (H, C)) from prepared equations.
 
         The objective is the mean squared error plus ``ridge·‖W‖² / n_labels`` at the exact
-        weights; by the envelope theorem its gradient is the partial gradient at those weights.
+        weights (``weights``: already solved at ``ridge``); by the envelope theorem its gradient
+        is the partial gradient at those weights.
         """
-        weights = solve_ridge(prep.gram, prep.rhs, ridge)
+        if weights is None:
+            weights = solve_ridge(prep.gram, prep.rhs, ridge)
         outputs = BIAS + prep.hidden @ weights
         value = self.stats.sse(outputs) + ridge * float(np.sum(weights * weights))
         d_out = 2.0 * (outputs * self.stats.counts - self.stats.sums)  # (U, C)
@@ -129,14 +133,23 @@ class _Prepared:
     rhs: FloatArray  # (C, H)
 
 
-def _best_ridge(prep: _Prepared, candidates: FloatArray, tracker: Tracker) -> tuple[float, float]:
-    """(ridge, validation loss) of the candidate with the lowest validation loss."""
-    best = (0.0, np.inf)
+def _best_ridge(
+    prep: _Prepared,
+    candidates: FloatArray,
+    tracker: Tracker,
+    known: tuple[float, FloatArray] | None = None,
+) -> tuple[float, float, FloatArray | None]:
+    """(ridge, validation loss, weights) of the candidate with the lowest validation loss (no
+    weights if none has a finite loss); ``known``: (ridge, weights) already solved on ``prep``."""
+    best: tuple[float, float, FloatArray | None] = (0.0, np.inf, None)
     for ridge in candidates:
-        weights = solve_ridge(prep.gram, prep.rhs, float(ridge))
+        if known is not None and ridge == known[0]:
+            weights = known[1]
+        else:
+            weights = solve_ridge(prep.gram, prep.rhs, float(ridge))
         loss = tracker.validation_loss((prep.centres, prep.widths, weights))
         if loss < best[1]:
-            best = (float(ridge), loss)
+            best = (float(ridge), loss, weights)
     return best
 
 
@@ -202,11 +215,12 @@ def fit_fast(
     auto = settings.ridge is None and val is not None
     theta = objective.pack(*init)
     prep = objective.prepare(theta)
+    solved = None
     if auto:
-        objective.ridge = _best_ridge(prep, RIDGE_GRID, tracker)[0]
+        objective.ridge, _, solved = _best_ridge(prep, RIDGE_GRID, tracker)
     else:
         objective.ridge = DEFAULT_RIDGE if settings.ridge is None else settings.ridge
-    value, grad, weights = objective.finish(prep, objective.ridge)
+    value, grad, weights = objective.finish(prep, objective.ridge, solved)
     tracker.record(
         0,
         objective.data_loss(value, weights),
@@ -232,10 +246,12 @@ def fit_fast(
         loss = None
         if auto:
             k = int(np.argmin(np.abs(np.log(RIDGE_GRID / objective.ridge))))
-            ridge, loss = _best_ridge(prep, RIDGE_GRID[max(k - 1, 0) : k + 2], tracker)
+            neighbours = RIDGE_GRID[max(k - 1, 0) : k + 2]
+            known = (objective.ridge, new_weights)
+            ridge, loss, solved = _best_ridge(prep, neighbours, tracker, known)
             if ridge != objective.ridge:
                 objective.ridge = ridge
-                value, grad, weights = objective.finish(prep, ridge)
+                value, grad, weights = objective.finish(prep, ridge, solved)
                 inverse, improvement = None, np.inf
         train_loss = objective.data_loss(value, weights)
         params = (prep.centres, prep.widths, weights)

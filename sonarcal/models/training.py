@@ -10,6 +10,7 @@ and stops early on the validation part) and scores them on all three
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Protocol, TypeVar
 
 import numpy as np
@@ -70,9 +71,13 @@ def train_model(
         epochs=epochs,
         learning_rate=learning_rate,
         validation_fraction=validation_fraction,
-    ).fit(fitted, progress=progress)
+    )
     train, val = time_split(fitted, validation_fraction)
-    fit = _fit_beside_samples(network, samples, train=train, fitted=fitted)
+    axis = InputAxis(samples.sensor.min_range, samples.sensor.max_range, hidden)
+    network, fit = _concurrently(
+        lambda: network.fit(fitted, progress=progress),
+        lambda: _fit_beside_samples(axis, samples, train=train, fitted=fitted),
+    )
     meta = _data_meta(
         seed=seed,
         source={"samples_sha256": samples_sha256},
@@ -83,7 +88,7 @@ def train_model(
         n_test=len(test),
     )
     parts = {"training": train, "validation": val, "test": test}
-    return _scored(fit, parts, evaluate_model, meta=meta)
+    return _scored(network, fit, parts, evaluate_model, meta=meta)
 
 
 def train_model_stats(
@@ -125,8 +130,10 @@ def train_model_stats(
         validation_fraction=validation_fraction,
     )
     counts = {"n_train": tables["training"].n_samples, "n_validation": val_table.n_samples}
-    network.fit_stats(train, val, **counts, grid=stats.grid, progress=progress)
-    fit = _fit_beside_stats(network, stats, train=train, tables=tables)
+    network, fit = _concurrently(
+        lambda: network.fit_stats(train, val, **counts, grid=stats.grid, progress=progress),
+        lambda: _fit_beside_stats(stats, train=train, tables=tables),
+    )
     meta = _data_meta(
         seed=seed,
         source={"inputs": inputs},
@@ -136,17 +143,29 @@ def train_model_stats(
         test_fraction=test_fraction,
         n_test=tables["test"].n_samples,
     )
-    return _scored(fit, tables, evaluate_table, meta={**meta, "from_statistics": True})
+    return _scored(network, fit, tables, evaluate_table, meta={**meta, "from_statistics": True})
+
+
+def _concurrently(
+    fit_network: Callable[[], RBFNetwork], fit_beside: Callable[[], _Fit]
+) -> tuple[RBFNetwork, _Fit]:
+    """The network fitted here while the baselines fit in a thread: numpy releases the GIL in
+    its array loops, so on two cores the two overlap (train from statistics: 0.4 s of its
+    1.2 s fit); each result is what fitting one after the other gives."""
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        beside = pool.submit(fit_beside)
+        network = fit_network()
+        return network, beside.result()
 
 
 def _fit_beside_samples(
-    network: RBFNetwork, samples: Samples, *, train: Samples, fitted: Samples
+    axis: InputAxis, samples: Samples, *, train: Samples, fitted: Samples
 ) -> _Fit:
-    """What is fitted beside the ``network`` on samples: the baselines and the cone on the
-    training part ``train``, the fusion policy on ``fitted`` (every sample before the test part)."""
-    stats = stats_from_labels(network.axis_, train.ranges, train.labels)
+    """What is fitted beside the network on samples: the baselines (on the network's input
+    ``axis``) and the cone on the training part ``train``, the fusion policy on ``fitted``
+    (every sample before the test part)."""
+    stats = stats_from_labels(axis, train.ranges, train.labels)
     return _Fit(
-        network,
         stats,
         LabelTable.from_samples(train),
         samples.grid,
@@ -158,13 +177,12 @@ def _fit_beside_samples(
 
 
 def _fit_beside_stats(
-    network: RBFNetwork, stats: TrainingStats, *, train: RangeStats, tables: dict[str, LabelTable]
+    stats: TrainingStats, *, train: RangeStats, tables: dict[str, LabelTable]
 ) -> _Fit:
-    """What is fitted beside the ``network`` on statistics: the baselines on the training part's
+    """What is fitted beside the network on statistics: the baselines on the training part's
     range statistics ``train`` and its label table, the fusion policy on the training and
     validation tables (``tables``: the parts' label tables)."""
     return _Fit(
-        network,
         train,
         tables["training"],
         stats.grid,
@@ -214,17 +232,19 @@ _Part = TypeVar("_Part", bound=_Labelled)
 
 
 def _scored(
+    network: RBFNetwork,
     fit: _Fit,
     parts: Mapping[str, _Part],
     score: Callable[[TrainedModel, _Part], Evaluation],
     *,
     meta: dict[str, Any],
 ) -> TrainedModel:
-    """The fitted model with ``meta`` and its scores on every part (samples or label tables) by
-    ``score`` (:func:`evaluate_model` or :func:`evaluate_table`); None for a part without labels."""
-    model = fit.model()
+    """The fitted ``network`` and ``fit`` with ``meta`` and their scores on every part (samples or
+    label tables) by ``score`` (:func:`evaluate_model` or :func:`evaluate_table`); None for a
+    part without labels."""
+    model = fit.model(network)
     scores = {k: score(model, v).models_json() if v.n_labels else None for k, v in parts.items()}
-    return fit.finish(meta, scores)
+    return fit.finish(network, meta, scores)
 
 
 def _network(
@@ -249,13 +269,12 @@ def _network(
 
 
 class _Fit:
-    """The fitted network and what is fitted beside it on the same training part; the fusion
-    policy's mask from every label before the test part (the network's training and validation
-    parts: the mask picks cells, and more counts pick them more surely)."""
+    """What is fitted beside the network on the same training part; the fusion policy's mask
+    from every label before the test part (the network's training and validation parts: the
+    mask picks cells, and more counts pick them more surely)."""
 
     def __init__(
         self,
-        network: RBFNetwork,
         stats: RangeStats,
         table: LabelTable,
         grid: Grid,
@@ -265,7 +284,7 @@ class _Fit:
     ) -> None:
         """``table``: the training part's labels; ``fusion``: the policy learned from the
         labels before the test part."""
-        self.network, self.grid, self.sensor = network, grid, sensor
+        self.grid, self.sensor = grid, sensor
         self.gaussian = GaussianModel().fit_stats(stats, grid, sensor)
         self.histogram = HistogramModel().fit_stats(stats, grid, sensor)
         self.baselines: dict[str, Predictor] = {
@@ -277,12 +296,14 @@ class _Fit:
         self.fusion = fusion
         self.cone = fit_cone(table)
 
-    def model(self) -> TrainedModel:
-        return TrainedModel(self.grid, self.sensor, self.network, self.baselines)
+    def model(self, network: RBFNetwork) -> TrainedModel:
+        return TrainedModel(self.grid, self.sensor, network, self.baselines)
 
-    def finish(self, meta: dict[str, Any], scores: dict[str, Any]) -> TrainedModel:
+    def finish(
+        self, network: RBFNetwork, meta: dict[str, Any], scores: dict[str, Any]
+    ) -> TrainedModel:
         """The model with its meta: ``meta``'s counts, the network's fit, ``scores`` per part."""
-        network, gaussian, histogram = self.network, self.gaussian, self.histogram
+        gaussian, histogram = self.gaussian, self.histogram
         cone = dict(self.cone)
         cone_fit = cone.pop("fit")
         history = network.history_
