@@ -2,13 +2,32 @@
 
 After van Dam, Kröse and Groen, "Neural Network Applications in Sensor Fusion for an Autonomous
 Mobile Robot". The commands (``sonarcal --help``) are thin layers over the functions exported here.
+
+The exports load when first used, so that importing :mod:`sonarcal.cli` sets the command line's
+BLAS threads before numpy loads (see there).
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from ._version import __version__
-from .core.grid import Grid
-from .core.samples import Samples, load_samples, save_samples
 from .errors import ConfigError, InputError, LogError, OutputError, SonarcalError
-from .models.modelfile import TrainedModel, load_model
+
+if TYPE_CHECKING:
+    from .core.grid import Grid
+    from .core.samples import Samples, load_samples, save_samples
+    from .models.modelfile import TrainedModel, load_model
+
+_HOMES = {
+    "Grid": ".core.grid",
+    "Samples": ".core.samples",
+    "load_samples": ".core.samples",
+    "save_samples": ".core.samples",
+    "TrainedModel": ".models.modelfile",
+    "load_model": ".models.modelfile",
+}
 
 __all__ = [
     "ConfigError",
@@ -24,3 +43,9 @@ __all__ = [
     "load_samples",
     "save_samples",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _HOMES:
+        return getattr(importlib.import_module(_HOMES[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

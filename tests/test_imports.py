@@ -4,6 +4,9 @@
 from __future__ import annotations
 
 import ast
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import sonarcal
@@ -144,3 +147,34 @@ def test_every_topic_name_frame_name_and_message_type_has_one_home() -> None:
             if isinstance(node, ast.Constant) and node.value in facts:
                 found.append(f"{name}:{node.lineno} {node.value!r}")
     assert not found, found
+
+
+def _run_python(code: str, **env: str) -> str:
+    blas = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    clean = {k: v for k, v in os.environ.items() if k not in blas}
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        env={**clean, **env},
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip()
+
+
+def test_importing_the_package_loads_no_numpy_until_an_export_is_used() -> None:
+    code = (
+        "import sys, sonarcal; before = 'numpy' in sys.modules; sonarcal.Grid; "
+        "print(before, 'numpy' in sys.modules)"
+    )
+    assert _run_python(code) == "False True"
+
+
+def test_the_command_line_takes_one_blas_thread_unless_told_otherwise() -> None:
+    code = (
+        "import os, sonarcal.cli; "
+        "print(os.environ['OPENBLAS_NUM_THREADS'], os.environ['OMP_NUM_THREADS'])"
+    )
+    assert _run_python(code) == "1 1"
+    assert _run_python(code, OPENBLAS_NUM_THREADS="4") == "4 1"

@@ -10,11 +10,19 @@ has every command.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 from typing import Any
 
-from . import _app
+# One BLAS thread unless the environment says otherwise, set before numpy loads: sonarcal's
+# matrix products are small ((U, 20) @ (20, C), batches of 20 x 20 solves), and a second thread
+# only contends for the cores (train from a fleet's statistics: 3.4 -> 2.6 s on a 2-core VM
+# with one core busy; docs/models.md). Extract's worker processes inherit it.
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
+from . import _app  # noqa: E402
 
 __all__ = ["COMMANDS", "app", "main"]
 
