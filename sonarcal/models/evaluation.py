@@ -112,16 +112,26 @@ def scores_from_json(data: Mapping[str, Any] | None) -> dict[str, ModelScores] |
     return {name: ModelScores.from_json(scores) for name, scores in data.items()}
 
 
-def range_bins(sensor: SensorLimits) -> list[dict[str, Any]]:
-    """The per-range-bin report's bins: name and limits in metres."""
+@dataclass(frozen=True)
+class RangeBinSpan:
+    """One bin of the per-range-bin report: its name and limits, metres (``±inf`` for the
+    too-close and no-echo bins)."""
+
+    range: str
+    low: float
+    high: float
+
+
+def range_bins(sensor: SensorLimits) -> tuple[RangeBinSpan, ...]:
+    """The per-range-bin report's bins: :data:`RANGE_BINS` equal spans of the sensor's limits,
+    then too close and no echo (the order of :func:`range_bin_index`)."""
     edges = np.linspace(sensor.min_range, sensor.max_range, RANGE_BINS + 1)
-    bins: list[dict[str, Any]] = [
-        {"range": f"{lo:.2f}–{hi:.2f} m", "low": float(lo), "high": float(hi)}
+    spans = [
+        RangeBinSpan(f"{lo:.2f}–{hi:.2f} m", float(lo), float(hi))
         for lo, hi in itertools.pairwise(edges)
     ]
-    bins.append({"range": "too close", "low": float("-inf"), "high": float("-inf")})
-    bins.append({"range": "no echo", "low": float("inf"), "high": float("inf")})
-    return bins
+    inf = float("inf")
+    return (*spans, RangeBinSpan("too close", -inf, -inf), RangeBinSpan("no echo", inf, inf))
 
 
 def range_bin_index(ranges: NDArray[np.floating], sensor: SensorLimits) -> NDArray[np.int64]:
@@ -184,11 +194,13 @@ Accumulated = tuple[dict[str, ScoreAccumulator], dict[str, ScoreAccumulator], ND
 def _report(model: TrainedModel, n_samples: int, n_labels: int, sums: Accumulated) -> Evaluation:
     scores, in_beam, sample_count = sums
     per_bin = []
-    for k, info in enumerate(range_bins(model.sensor)):
+    for k, span in enumerate(range_bins(model.sensor)):
         labels = scores["network"].score(k).n_labels
         per_bin.append(
             RangeBinScores(
-                **info,
+                span.range,
+                span.low,
+                span.high,
                 n_samples=int(sample_count[k]),
                 n_labels=labels,
                 models={name: (acc.score(k) if labels else None) for name, acc in scores.items()},

@@ -287,7 +287,7 @@ def calibration(model: TrainedModel, samples: Any) -> Calibration:
         count,
         mean_p,
         frequency,
-        [b["range"] for b in bins],
+        [span.range for span in bins],
         first.count.copy(),
         brier,
         len(samples),

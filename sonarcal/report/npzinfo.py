@@ -74,12 +74,12 @@ def _range_bins(samples: Samples) -> tuple[RangeBin, ...]:
     groups = range_bin_index(samples.ranges.astype(np.float64), samples.sensor)
     return tuple(
         RangeBin(
-            range=b["range"],
+            range=span.range,
             samples=int((groups == k).sum()),
             free=int(free[groups == k].sum()),
             hit=int(hit[groups == k].sum()),
         )
-        for k, b in enumerate(range_bins(samples.sensor))
+        for k, span in enumerate(range_bins(samples.sensor))
     )
 
 
