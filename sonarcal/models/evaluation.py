@@ -177,14 +177,18 @@ def evaluate_table(model: TrainedModel, table: LabelTable) -> Evaluation:
     n_bins = RANGE_BINS + 2
     scores = {name: ScoreAccumulator(n_bins) for name in models}
     in_beam = {name: ScoreAccumulator() for name in models}
-    beam = in_beam_cells(table.grid, table.sensor)[None]
     groups = range_bin_index(table.ranges, model.sensor)
     sample_count = np.bincount(groups, weights=table.samples, minlength=n_bins).astype(np.int64)
     whole = np.zeros_like(groups)
+    beam = in_beam_cells(table.grid, table.sensor).reshape(-1)  # the cells outside add nothing
+    rows = groups.shape[0]
+    beam_labelled = table.labelled.reshape(rows, -1)[:, beam]
+    beam_hits = table.hits.reshape(rows, -1)[:, beam]
     for name, predictor in models.items():
         probabilities = predictor.predict(table.ranges)
         scores[name].add_counts(probabilities, table.labelled, table.hits, groups)
-        in_beam[name].add_counts(probabilities, table.labelled * beam, table.hits * beam, whole)
+        in_beam_p = probabilities.reshape(rows, -1)[:, beam]
+        in_beam[name].add_counts(in_beam_p, beam_labelled, beam_hits, whole)
     return _report(model, table.n_samples, table.n_labels, (scores, in_beam, sample_count))
 
 

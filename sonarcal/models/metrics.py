@@ -105,8 +105,8 @@ class ScoreAccumulator:
         """Add predictions made once per distinct reading for every label it holds.
 
         Args:
-            probabilities: (U, cells, cells) predicted ``P(occupied)`` at each reading.
-            labelled, hits: (U, cells, cells) labelled cells and hits at each reading.
+            probabilities: (U, cells, cells) or (U, k) predicted ``P(occupied)`` at each reading.
+            labelled, hits: the same shape: labelled cells and hits at each reading.
             groups: (U,) group of each reading.
         """
         rows = len(groups)
