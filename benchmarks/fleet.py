@@ -1,9 +1,14 @@
 """Fleet stage (issue 16): extract over 8 logs serially, on 2 worker processes, on a 2-worker Dask
 ``LocalCluster``; peak memory of ``extract --stats`` over 8 logs against one log; ``train`` from
-the statistics of 10 million samples against ``train`` from the 8 logs' own."""
+the statistics of 10 million samples against ``train`` from the 8 logs' own.
+
+The machine's own ceiling for ``--jobs 2`` is measured beside it (``split2``): the same 8 logs as
+two independent ``--jobs 1`` processes of 4 logs each, started together — the split with no
+coordination at all, so ``speedup_jobs2 / split_ceiling`` is what sonarcal's parallelism loses."""
 
 from __future__ import annotations
 
+import compileall
 import json
 import statistics
 import subprocess
@@ -34,10 +39,25 @@ print("MEASURED " + json.dumps({"seconds": seconds, "peak_rss_mb": peak_rss_mb()
 
 def _sonarcal(*args: str | Path) -> float:
     """Seconds of one ``python -m sonarcal`` run (it must succeed)."""
+    return _together([args])
+
+
+def _together(commands: list[tuple[str | Path, ...]]) -> float:
+    """Seconds until every one of ``commands`` (``python -m sonarcal`` arguments), started at
+    once, has finished (each must succeed)."""
     start = time.perf_counter()
-    subprocess.run(
-        [sys.executable, "-m", "sonarcal", *map(str, args)], check=True, capture_output=True
-    )
+    children = [
+        subprocess.Popen(
+            [sys.executable, "-m", "sonarcal", *map(str, args)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+        )
+        for args in commands
+    ]
+    for child, args in zip(children, commands, strict=True):
+        _, err = child.communicate()
+        if child.returncode:
+            raise subprocess.CalledProcessError(child.returncode, args, stderr=err)
     return time.perf_counter() - start
 
 
@@ -61,6 +81,22 @@ def _measured(*args: str | Path) -> dict[str, float]:
     )
     line = next(x for x in child.stdout.splitlines() if x.startswith("MEASURED "))
     return dict(json.loads(line.removeprefix("MEASURED ")))
+
+
+def _median_trains(repeats: int, *commands: tuple[str | Path, ...]) -> list[dict[str, float]]:
+    """Per command: the median seconds and the largest peak RSS of ``repeats`` runs, the
+    commands run in turn."""
+    runs: list[list[dict[str, float]]] = [[] for _ in commands]
+    for _ in range(repeats):
+        for done, args in zip(runs, commands, strict=True):
+            done.append(_measured(*args))
+    return [
+        {
+            "seconds": statistics.median(r["seconds"] for r in done),
+            "peak_rss_mb": max(r["peak_rss_mb"] for r in done),
+        }
+        for done in runs
+    ]
 
 
 def fleet_stats(samples_path: Path, out: Path, total: int) -> None:
@@ -89,6 +125,11 @@ def run(quick: bool) -> dict[str, Any]:
     episodes = "150" if quick else "1000"
     samples = 1_000_000 if quick else 10_000_000
     repeats = 1 if quick else 5
+    # every measured process loads compiled bytecode, as an installed package does (where
+    # PYTHONDONTWRITEBYTECODE is set, a source tree is otherwise compiled again by each process)
+    import sonarcal  # noqa: PLC0415
+
+    compileall.compile_dir(Path(sonarcal.__file__).parent, quiet=1)
     with tempfile.TemporaryDirectory() as folder:
         work = Path(folder)
         logs = [work / f"robot{i}.mcap" for i in range(LOGS)]
@@ -103,13 +144,21 @@ def run(quick: bool) -> dict[str, Any]:
             check=True,
             cwd=Path(__file__).resolve().parents[1],
         )
-        own = _measured("train", own_stats, "-o", work / "own-model.npz")
-        fleet = _measured("train", drawn_stats, "-o", work / "fleet-model.npz")
+        own, fleet = _median_trains(
+            repeats,
+            ("train", own_stats, "-o", work / "own-model.npz", "--force"),
+            ("train", drawn_stats, "-o", work / "fleet-model.npz", "--force"),
+        )
         extract: tuple[str | Path, ...] = ("extract", *logs, "-o", out, "--force")
-        times: dict[str, list[float]] = {"jobs1": [], "jobs2": [], "dask2": []}
-        for _ in range(repeats):  # interleaved, so a slow spell of the machine hits both
+        halves: list[tuple[str | Path, ...]] = [
+            ("extract", *part, "-o", work / f"half{i}.npz", "--force", "--jobs", "1")
+            for i, part in enumerate((logs[: LOGS // 2], logs[LOGS // 2 :]))
+        ]
+        times: dict[str, list[float]] = {"jobs1": [], "jobs2": [], "split2": [], "dask2": []}
+        for _ in range(repeats):  # interleaved, so a slow spell of the machine hits all
             times["jobs1"].append(_sonarcal(*extract, "--jobs", "1"))
             times["jobs2"].append(_sonarcal(*extract, "--jobs", "2"))
+            times["split2"].append(_together(halves))
         with LocalCluster(  # started after: its idle processes would slow the local runs
             n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None
         ) as cluster:
@@ -129,6 +178,7 @@ def run(quick: bool) -> dict[str, Any]:
         },
         "speedup_jobs2": median["jobs1"] / median["jobs2"],
         "speedup_dask2": median["jobs1"] / median["dask2"],
+        "split_ceiling": median["jobs1"] / median["split2"],
         "memory": {
             "stats_peak_rss_mb_one_log": one_log["peak_rss_mb"],
             "stats_peak_rss_mb_all_logs": serial["peak_rss_mb"],

@@ -210,6 +210,12 @@ def fleet_table(result: dict[str, Any]) -> str:
             f"≥ 1.8× — {met(fleet['speedup_jobs2'] >= 1.8)}",
         ),
         (
+            f"the machine's ceiling: two independent `--jobs 1` processes of "
+            f"{fleet['logs'] // 2} logs each at once (`split_ceiling`)",
+            f"{spread('split2')}: **{fleet['split_ceiling']:.2f}×**",
+            "",
+        ),
+        (
             "2-worker `LocalCluster` (`speedup_dask2`)",
             f"{spread('dask2')}: **{fleet['speedup_dask2']:.2f}×**",
             f"≥ 1.6× — {met(fleet['speedup_dask2'] >= 1.6)}",
