@@ -83,11 +83,12 @@ def test_convert_compares_the_classical_models(tmp_path: Path) -> None:
         ConvertOptions(compare=("cone", "range-sensor-layer", "tuned-cone")),
         force=False,
     )
-    models = result.summary.ground_truth["models"]
+    assert result.summary.ground_truth is not None
+    models = result.summary.ground_truth.models
     assert set(models) == {"network", "cone", "range-sensor-layer", "tuned-cone"}
     for s in models.values():
-        assert 0.0 < s["auc"] < 1.0
-        assert s["cells"] == models["network"]["cells"]
+        assert 0.0 < s.auc < 1.0
+        assert s.cells == models["network"].cells
     assert models["tuned-cone"] != models["cone"]  # train's fitted parameters, not the defaults
     older = replace(model, meta={k: v for k, v in model.meta.items() if k != "tuned_cone"})
     with pytest.raises(InputError, match="tuned cone"):

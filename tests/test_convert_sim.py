@@ -145,7 +145,8 @@ def test_output_topics_frames_origins_and_values(
     }
     assert set(static) == {("base_link", "sonar"), ("map", "odom")}
     aligned = static[("map", "odom")].transform.translation
-    assert [aligned.x, aligned.y] == pytest.approx(result.summary.ground_truth["map_from_odom"][:2])
+    assert result.summary.ground_truth is not None
+    assert [aligned.x, aligned.y] == pytest.approx(result.summary.ground_truth.map_from_odom[:2])
     assert len(messages["/ground_truth/map"]) == 1
     assert len(messages["/ground_truth/pose"]) > 800
 
@@ -176,14 +177,16 @@ def test_the_network_map_matches_the_truth(
     (issue 14) fuses into the better map here (Brier 0.142 against the network's 0.162)."""
     result, _ = converted
     truth = result.summary.ground_truth
-    assert truth["odometry_drift"]["max_position_m"] < 1e-6  # exact odometry: the map lines up
-    network, gaussian = truth["models"]["network"], truth["models"]["gaussian"]
-    assert network["cells"] == gaussian["cells"] > 500
-    assert network["occupied_cells"] > 100
-    assert 0.0 < network["observed"] <= 1.0
-    assert network["brier"] < 0.2
-    assert network["occupied_called_occupied"] > 0.5
-    assert network["auc"] > 0.5
+    assert truth is not None
+    assert truth.odometry_drift is not None
+    assert truth.odometry_drift.max_position_m < 1e-6  # exact odometry: the map lines up
+    network, gaussian = truth.models["network"], truth.models["gaussian"]
+    assert network.cells == gaussian.cells > 500
+    assert network.occupied_cells > 100
+    assert 0.0 < network.observed <= 1.0
+    assert network.brier < 0.2
+    assert network.occupied_called_occupied > 0.5
+    assert network.auc > 0.5
 
 
 def test_odometry_drift_is_measured_and_misplaces_the_map(
@@ -197,12 +200,12 @@ def test_odometry_drift_is_measured_and_misplaces_the_map(
         ConvertOptions(),
         force=False,
     )
-    truth = result.summary.ground_truth
-    assert truth["odometry_drift"]["final_position_m"] > 0.05
-    assert (
-        truth["models"]["network"]["brier"]
-        > exact.summary.ground_truth["models"]["network"]["brier"]
-    )
+    truth, exact_truth = result.summary.ground_truth, exact.summary.ground_truth
+    assert truth is not None
+    assert truth.odometry_drift is not None
+    assert exact_truth is not None
+    assert truth.odometry_drift.final_position_m > 0.05
+    assert truth.models["network"].brier > exact_truth.models["network"].brier
 
 
 def test_adaptation_corrects_a_miscalibrated_model_and_keeps_a_correct_one(world: World) -> None:

@@ -243,22 +243,22 @@ def _rows(summary: ConvertSummary) -> list[tuple[str, Any]]:
         )
     truth = summary.ground_truth
     if truth is not None:
-        drift = truth["odometry_drift"]
+        drift = truth.odometry_drift
         if drift is not None:
             rows.append(
                 (
                     "odometry drift at the end",
-                    f"{drift['final_position_m']:.3f} m, {drift['final_heading_rad']:.3f} rad",
+                    f"{drift.final_position_m:.3f} m, {drift.final_heading_rad:.3f} rad",
                 )
             )
-        for name, s in truth["models"].items():
+        for name, s in truth.models.items():
             rows.append(
                 (
                     f"ground truth: {name}",
-                    f"AUC {s['auc']:.3f}  Brier {s['brier']:.4f}  occupied called occupied "
-                    f"{s['occupied_called_occupied']:.3f}  free called free "
-                    f"{s['free_called_free']:.3f}  observed {s['observed']:.3f} "
-                    f"({s['cells']:,} cells)",
+                    f"AUC {s.auc:.3f}  Brier {s.brier:.4f}  occupied called occupied "
+                    f"{s.occupied_called_occupied:.3f}  free called free "
+                    f"{s.free_called_free:.3f}  observed {s.observed:.3f} "
+                    f"({s.cells:,} cells)",
                 )
             )
     return rows

@@ -19,7 +19,8 @@ from ..core.samples import file_sha256
 from ..logs.stream import DamageSummary, Dropped, natural_key
 from ..logs.topics import MAP_TOPIC
 from ..models.modelfile import TrainedModel
-from .mapscore import score_map
+from .mapscore import MapScores, score_map
+from .truthstream import OdometryDrift
 
 if TYPE_CHECKING:
     from .run import ConvertOptions, ConvertRun
@@ -36,7 +37,21 @@ def _sources(paths: list[Path]) -> list[dict[str, str]]:
     return out
 
 
-def ground_truth_report(run: ConvertRun, warnings: list[str]) -> dict[str, Any] | None:
+@dataclass(frozen=True)
+class GroundTruthReport:
+    """The fused maps scored on a simulated world's truth: the odom frame's pose in ``map``
+    (x, y metres, yaw rad, from the first reading with a true pose), the odometry's drift, and
+    each map's scores by model name (the sensor model first, then ``--compare``'s)."""
+
+    map_from_odom: tuple[float, float, float]
+    odometry_drift: OdometryDrift | None
+    models: dict[str, MapScores]
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self) | {"map_from_odom": list(self.map_from_odom)}
+
+
+def ground_truth_report(run: ConvertRun, warnings: list[str]) -> GroundTruthReport | None:
     truth = run.truth
     if not truth.maps:
         return None
@@ -52,21 +67,20 @@ def ground_truth_report(run: ConvertRun, warnings: list[str]) -> dict[str, Any] 
     maps = {run.options.sensor_model: run.fusion.odom}
     maps |= {name: odom for name, (_, odom) in run.compare.items()}
     scores = {
-        name: score_map(
-            odom.probabilities(),
-            odom.known,
-            odom.origin,
-            odom.resolution,
-            truth=truth.maps[0],
-            map_from_odom=truth.map_from_odom,
+        name: MapScores.from_json(
+            score_map(
+                odom.probabilities(),
+                odom.known,
+                odom.origin,
+                odom.resolution,
+                truth=truth.maps[0],
+                map_from_odom=truth.map_from_odom,
+            )
         )
         for name, odom in maps.items()
     }
-    return {
-        "map_from_odom": truth.map_from_odom.tolist(),
-        "odometry_drift": truth.drift(),
-        "models": scores,
-    }
+    x, y, yaw = (float(v) for v in truth.map_from_odom)
+    return GroundTruthReport((x, y, yaw), truth.drift(), scores)
 
 
 @dataclass(frozen=True)
@@ -85,8 +99,8 @@ class OdomMapSummary:
 @dataclass(frozen=True)
 class ConvertSummary:
     """What ``convert`` read, converted, wrote and scored (``convert --json``: :meth:`to_json`,
-    beside the CLI's own ``npz`` and ``saved_model``). ``fusion``, ``adaptation`` and
-    ``ground_truth`` are the JSON of what they report."""
+    beside the CLI's own ``npz`` and ``saved_model``). ``fusion`` and ``adaptation`` are the
+    JSON of what they report."""
 
     output: str
     readings: int
@@ -103,13 +117,14 @@ class ConvertSummary:
     fusion: dict[str, Any]
     odom_map: OdomMapSummary
     adaptation: dict[str, Any] | None
-    ground_truth: dict[str, Any] | None
+    ground_truth: GroundTruthReport | None
     damage: DamageSummary
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
         out["odom_map"]["origin"] = list(self.odom_map.origin)
         out["damage"] = self.damage.to_json()
+        out["ground_truth"] = None if self.ground_truth is None else self.ground_truth.to_json()
         return out
 
 
@@ -210,7 +225,7 @@ def maps_meta(run: ConvertRun, summary: ConvertSummary) -> dict[str, Any]:
         "local_cells": run.fusion.local.grid.cells,
         "options": run.options.to_json(),
         "converted": summary.converted,
-        "ground_truth": summary.ground_truth,
+        "ground_truth": None if summary.ground_truth is None else summary.ground_truth.to_json(),
     }
 
 

@@ -94,15 +94,28 @@ class TruthStream:
             self.heading_error += np.abs(se2.wrap_angle(estimate[:, 2] - true[ok, 2])).tolist()
         self.track.trim(int(time_ns[-1]))
 
-    def drift(self) -> dict[str, float] | None:
-        """Odometry drift at the readings: final and largest position (m) and heading (rad)."""
+    def drift(self) -> OdometryDrift | None:
+        """Odometry drift at the readings (None before any reading with a true pose)."""
         if not self.position_error:
             return None
-        return {
-            "readings": len(self.position_error),
-            "final_position_m": self.position_error[-1],
-            "max_position_m": max(self.position_error),
-            "mean_position_m": float(np.mean(self.position_error)),
-            "final_heading_rad": self.heading_error[-1],
-            "max_heading_rad": max(self.heading_error),
-        }
+        return OdometryDrift(
+            len(self.position_error),
+            self.position_error[-1],
+            max(self.position_error),
+            float(np.mean(self.position_error)),
+            self.heading_error[-1],
+            max(self.heading_error),
+        )
+
+
+@dataclass(frozen=True)
+class OdometryDrift:
+    """How far the odometry's poses, aligned on the truth at the first reading, drifted from the
+    true ones over ``readings`` readings: position in metres, heading in radians."""
+
+    readings: int
+    final_position_m: float
+    max_position_m: float
+    mean_position_m: float
+    final_heading_rad: float
+    max_heading_rad: float
