@@ -177,4 +177,6 @@ def test_the_command_line_takes_one_blas_thread_unless_told_otherwise() -> None:
         "print(os.environ['OPENBLAS_NUM_THREADS'], os.environ['OMP_NUM_THREADS'])"
     )
     assert _run_python(code) == "1 1"
-    assert _run_python(code, OPENBLAS_NUM_THREADS="4") == "4 1"
+    code = "import os, sonarcal.cli; print(os.environ.get('OPENBLAS_NUM_THREADS'))"
+    assert _run_python(code, OMP_NUM_THREADS="4") == "None"  # the user's choice is left to rule
+    assert _run_python(code, OPENBLAS_NUM_THREADS="3") == "3"

@@ -14,6 +14,7 @@ import sonarcal
 from sonarcal import Grid, InputError
 from sonarcal.core.npzfile import write_npz
 from sonarcal.core.samples import Samples, SensorLimits, save_samples
+from sonarcal.models import training
 from sonarcal.models.baselines import (
     BaseRateModel,
     GaussianModel,
@@ -337,3 +338,21 @@ def test_the_model_file_keeps_the_fusion_policy_and_older_files_have_none(
     write_npz(tmp_path / "bad.npz", arrays, meta, force=False)
     with pytest.raises(InputError, match="fusion_mask"):
         sonarcal.load_model(tmp_path / "bad.npz")
+
+
+def test_baselines_fitted_beside_the_network_equal_those_fitted_after_it(
+    model: TrainedModel, samples: Samples, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(training, "_concurrently", lambda first, second: (first(), second()))
+    serial = train_model(samples, samples_sha256="ab" * 32)
+    save_model(tmp_path / "threaded.npz", model, force=False)
+    save_model(tmp_path / "serial.npz", serial, force=False)
+    assert_same_bytes(tmp_path / "threaded.npz", tmp_path / "serial.npz")
+
+
+def test_the_baselines_thread_runs_in_the_callers_numpy_error_state() -> None:
+    with np.errstate(divide="raise"):
+        here, there = training._concurrently(
+            lambda: np.geterr()["divide"], lambda: np.geterr()["divide"]
+        )
+    assert (here, there) == ("raise", "raise")

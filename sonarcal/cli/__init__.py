@@ -15,12 +15,14 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-# One BLAS thread unless the environment says otherwise, set before numpy loads: sonarcal's
-# matrix products are small ((U, 20) @ (20, C), batches of 20 x 20 solves), and a second thread
-# only contends for the cores (train from a fleet's statistics: 3.4 -> 2.6 s on a 2-core VM
-# with one core busy; docs/models.md). Extract's worker processes inherit it.
-for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_variable, "1")
+# One BLAS thread unless the environment names a number of threads itself (any of the three),
+# set before numpy loads: sonarcal's matrix products are small ((U, 20) @ (20, C), batches of
+# 20 x 20 solves), and a second thread only contends for the cores (train from a fleet's
+# statistics: 3.4 -> 2.6 s on a 2-core VM with one core busy; docs/models.md). Importing this
+# package therefore changes the process's environment; extract's workers inherit it.
+_BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+if not any(name in os.environ for name in _BLAS_THREADS):
+    os.environ.update(dict.fromkeys(_BLAS_THREADS, "1"))
 
 from . import _app  # noqa: E402
 

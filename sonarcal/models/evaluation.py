@@ -182,12 +182,12 @@ def evaluate_table(model: TrainedModel, table: LabelTable) -> Evaluation:
     whole = np.zeros_like(groups)
     beam = in_beam_cells(table.grid, table.sensor).reshape(-1)  # the cells outside add nothing
     rows = groups.shape[0]
-    beam_labelled = table.labelled.reshape(rows, -1)[:, beam]
-    beam_hits = table.hits.reshape(rows, -1)[:, beam]
+    beam_labelled = table.labelled.reshape(rows, beam.size)[:, beam]
+    beam_hits = table.hits.reshape(rows, beam.size)[:, beam]
     for name, predictor in models.items():
         probabilities = predictor.predict(table.ranges)
         scores[name].add_counts(probabilities, table.labelled, table.hits, groups)
-        in_beam_p = probabilities.reshape(rows, -1)[:, beam]
+        in_beam_p = probabilities.reshape(rows, beam.size)[:, beam]
         in_beam[name].add_counts(in_beam_p, beam_labelled, beam_hits, whole)
     return _report(model, table.n_samples, table.n_labels, (scores, in_beam, sample_count))
 

@@ -119,6 +119,10 @@ class RBFNetwork:
         self.patience = int(_DEFAULTS[optimizer]["patience"] if patience is None else patience)
         self.seed = int(seed)
 
+    def input_axis(self, sensor: SensorLimits) -> InputAxis:
+        """The axis the network's inputs (and the baselines' statistics) are on."""
+        return InputAxis(sensor.min_range, sensor.max_range, self.hidden)
+
     def hyper_parameters(self) -> dict[str, Any]:
         """The constructor's arguments, as stored in a model file."""
         return {
@@ -191,7 +195,7 @@ class RBFNetwork:
         n = ranges.shape[0]
         if mask.shape != (n, grid.cells, grid.cells):
             raise InputError(f"labels {mask.shape} do not match {n} ranges on a {grid.cells}² grid")
-        axis = InputAxis(sensor.min_range, sensor.max_range, self.hidden)
+        axis = self.input_axis(sensor)
         n_train = training_count(n, self.validation_fraction)
         if n_train < 1 or not mask[:n_train].any():
             raise InputError(

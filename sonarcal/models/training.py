@@ -9,6 +9,7 @@ and stops early on the validation part) and scores them on all three
 
 from __future__ import annotations
 
+import contextvars
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Protocol, TypeVar
@@ -73,7 +74,7 @@ def train_model(
         validation_fraction=validation_fraction,
     )
     train, val = time_split(fitted, validation_fraction)
-    axis = InputAxis(samples.sensor.min_range, samples.sensor.max_range, hidden)
+    axis = network.input_axis(samples.sensor)
     network, fit = _concurrently(
         lambda: network.fit(fitted, progress=progress),
         lambda: _fit_beside_samples(axis, samples, train=train, fitted=fitted),
@@ -116,10 +117,6 @@ def train_model_stats(
         raise InputError(
             "the training part of the statistics holds no labelled cells; nothing to learn"
         )
-    axis = InputAxis(stats.sensor.min_range, stats.sensor.max_range, hidden)
-    train = stats_from_table(axis, tables["training"])
-    val_table = tables["validation"]
-    val = stats_from_table(axis, val_table) if val_table.n_samples else None
     network = _network(
         hidden,
         optimizer="fast",
@@ -129,6 +126,10 @@ def train_model_stats(
         learning_rate=None,
         validation_fraction=validation_fraction,
     )
+    axis = network.input_axis(stats.sensor)
+    train = stats_from_table(axis, tables["training"])
+    val_table = tables["validation"]
+    val = stats_from_table(axis, val_table) if val_table.n_samples else None
     counts = {"n_train": tables["training"].n_samples, "n_validation": val_table.n_samples}
     network, fit = _concurrently(
         lambda: network.fit_stats(train, val, **counts, grid=stats.grid, progress=progress),
@@ -146,14 +147,18 @@ def train_model_stats(
     return _scored(network, fit, tables, evaluate_table, meta={**meta, "from_statistics": True})
 
 
+_First = TypeVar("_First")
+_Second = TypeVar("_Second")
+
+
 def _concurrently(
-    fit_network: Callable[[], RBFNetwork], fit_beside: Callable[[], _Fit]
-) -> tuple[RBFNetwork, _Fit]:
-    """The network fitted here while the baselines fit in a thread: numpy releases the GIL in
-    its array loops, so on two cores the two overlap (train from statistics: 0.4 s of its
-    1.2 s fit); each result is what fitting one after the other gives."""
+    fit_network: Callable[[], _First], fit_beside: Callable[[], _Second]
+) -> tuple[_First, _Second]:
+    """The network fitted here while the baselines fit in a thread (in this context: numpy's
+    error state and the like): numpy releases the GIL in its array loops, so on two cores the
+    two overlap; each result is what fitting one after the other gives (a test compares)."""
     with ThreadPoolExecutor(max_workers=1) as pool:
-        beside = pool.submit(fit_beside)
+        beside = pool.submit(contextvars.copy_context().run, fit_beside)
         network = fit_network()
         return network, beside.result()
 
