@@ -9,7 +9,6 @@ and stops early on the validation part) and scores them on all three
 
 from __future__ import annotations
 
-import contextvars
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Protocol, TypeVar
@@ -154,11 +153,18 @@ _Second = TypeVar("_Second")
 def _concurrently(
     fit_network: Callable[[], _First], fit_beside: Callable[[], _Second]
 ) -> tuple[_First, _Second]:
-    """The network fitted here while the baselines fit in a thread (in this context: numpy's
-    error state and the like): numpy releases the GIL in its array loops, so on two cores the
-    two overlap; each result is what fitting one after the other gives (a test compares)."""
+    """The network fitted here while the baselines fit in a thread, in this thread's numpy error
+    state (numpy < 2 keeps it per thread): numpy releases the GIL in its array loops, so on two
+    cores the two overlap; each result is what fitting one after the other gives (a test
+    compares)."""
+    state = np.geterr()
+
+    def in_state() -> _Second:
+        with np.errstate(**state):
+            return fit_beside()
+
     with ThreadPoolExecutor(max_workers=1) as pool:
-        beside = pool.submit(contextvars.copy_context().run, fit_beside)
+        beside = pool.submit(in_state)
         network = fit_network()
         return network, beside.result()
 
