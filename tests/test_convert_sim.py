@@ -220,7 +220,8 @@ def test_adaptation_corrects_a_miscalibrated_model_and_keeps_a_correct_one(world
             [world.drive], model, world.folder / f"adapt_{name}.mcap", options, force=False
         )
         assert result.adapted_model is not None
-        assert result.summary.adaptation["steps"] > 50
+        assert result.summary.adaptation is not None
+        assert result.summary.adaptation.steps > 50
         after[name] = _brier(result.adapted_model, world.held_out)
         if name == "mis":
             save_model(world.folder / "adapted.npz", result.adapted_model, force=False)

@@ -238,7 +238,7 @@ def _rows(summary: ConvertSummary) -> list[tuple[str, Any]]:
         rows.append(
             (
                 "adaptation steps",
-                f"{adaptation['steps']:,} on {adaptation['target_cells']:,} target cells",
+                f"{adaptation.steps:,} on {adaptation.target_cells:,} target cells",
             )
         )
     truth = summary.ground_truth

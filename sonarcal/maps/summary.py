@@ -19,6 +19,7 @@ from ..core.samples import file_sha256
 from ..logs.stream import DamageSummary, Dropped, natural_key
 from ..logs.topics import MAP_TOPIC
 from ..models.modelfile import TrainedModel
+from .mapfusion import HISTORY_BLOCK, Adaptation, AdaptSettings
 from .mapscore import MapScores, score_map
 from .truthstream import OdometryDrift
 
@@ -35,6 +36,49 @@ def _sources(paths: list[Path]) -> list[dict[str, str]]:
         files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
         out += [{"path": str(p), "sha256": file_sha256(p)} for p in files]
     return out
+
+
+@dataclass(frozen=True)
+class AdaptationBlock:
+    """One block of up to ``HISTORY_BLOCK`` readings of the adaptation: readings, target cells
+    and their mean squared error before each step."""
+
+    readings: int
+    cells: int
+    mse_before_step: float
+
+
+@dataclass(frozen=True)
+class AdaptationSummary:
+    """What run-time adaptation (``convert --adapt``) did: its settings, the readings and
+    keyframes it saw, the steps it took on how many target cells, and its history by block."""
+
+    settings: AdaptSettings
+    readings: int
+    keyframes: int
+    steps: int
+    target_cells: int
+    history_block: int
+    history: tuple[AdaptationBlock, ...]
+
+    @classmethod
+    def of(cls, adaptation: Adaptation) -> AdaptationSummary:
+        record = adaptation.to_json()
+        return cls(
+            adaptation.settings,
+            record["readings"],
+            record["keyframes"],
+            record["steps"],
+            record["target_cells"],
+            HISTORY_BLOCK,
+            tuple(AdaptationBlock(**block) for block in record["history"]),
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        """The record the adapted model's meta keeps (``Adaptation.to_json``)."""
+        counts = asdict(self)
+        del counts["settings"]
+        return {**self.settings.to_json(), **counts}
 
 
 @dataclass(frozen=True)
@@ -99,8 +143,8 @@ class OdomMapSummary:
 @dataclass(frozen=True)
 class ConvertSummary:
     """What ``convert`` read, converted, wrote and scored (``convert --json``: :meth:`to_json`,
-    beside the CLI's own ``npz`` and ``saved_model``). ``fusion`` and ``adaptation`` are the
-    JSON of what they report."""
+    beside the CLI's own ``npz`` and ``saved_model``). ``fusion`` is the JSON of the policy
+    applied."""
 
     output: str
     readings: int
@@ -116,7 +160,7 @@ class ConvertSummary:
     sensor_model: str
     fusion: dict[str, Any]
     odom_map: OdomMapSummary
-    adaptation: dict[str, Any] | None
+    adaptation: AdaptationSummary | None
     ground_truth: GroundTruthReport | None
     damage: DamageSummary
 
@@ -125,6 +169,7 @@ class ConvertSummary:
         out["odom_map"]["origin"] = list(self.odom_map.origin)
         out["damage"] = self.damage.to_json()
         out["ground_truth"] = None if self.ground_truth is None else self.ground_truth.to_json()
+        out["adaptation"] = None if self.adaptation is None else self.adaptation.to_json()
         return out
 
 
@@ -168,7 +213,7 @@ def run_summary(run: ConvertRun, output: Path) -> tuple[ConvertSummary, list[str
             known_cells=int(np.count_nonzero(odom.known)),
             cells_not_mapped=odom.cells_not_mapped,
         ),
-        adaptation=None if run.adaptation is None else run.adaptation.to_json(),
+        adaptation=None if run.adaptation is None else AdaptationSummary.of(run.adaptation),
         ground_truth=ground_truth_report(run, warnings),
         damage=totals.damage(),
     )
