@@ -172,6 +172,25 @@ def _line_search(
     return None
 
 
+def _step_direction(
+    grad: FloatArray, inverse: FloatArray | None
+) -> tuple[FloatArray, FloatArray | None]:
+    """The quasi-Newton direction and the inverse Hessian kept: steepest descent when there is
+    none or its direction does not descend; at most 0.5 (a steepest-descent step) or 1.0 in
+    any θ."""
+    direction = -grad if inverse is None else -(inverse @ grad)
+    if float(grad @ direction) >= 0.0:
+        inverse, direction = None, -grad
+    limit = 0.5 if inverse is None else 1.0
+    return direction * min(1.0, limit / max(float(np.max(np.abs(direction))), 1e-300)), inverse
+
+
+def _neighbours(ridge: float) -> FloatArray:
+    """``ridge``'s place on :data:`RIDGE_GRID` and its neighbours there."""
+    k = int(np.argmin(np.abs(np.log(RIDGE_GRID / ridge))))
+    return RIDGE_GRID[max(k - 1, 0) : k + 2]
+
+
 def _bfgs_update(inverse: FloatArray | None, s: FloatArray, y: FloatArray) -> FloatArray | None:
     """The BFGS inverse Hessian after step ``s`` changed the gradient by ``y`` (started scaled
     from the identity; kept as it is when the curvature ``s·y`` is not positive)."""
@@ -229,12 +248,7 @@ def fit_fast(
     )
     inverse: FloatArray | None = None
     for step in range(1, settings.epochs + 1):
-        direction = -grad if inverse is None else -(inverse @ grad)
-        if float(grad @ direction) >= 0.0:
-            inverse, direction = None, -grad
-        # at most 0.5 (a steepest-descent step) or 1.0 in any θ per step
-        limit = 0.5 if inverse is None else 1.0
-        direction = direction * min(1.0, limit / max(float(np.max(np.abs(direction))), 1e-300))
+        direction, inverse = _step_direction(grad, inverse)
         found = _line_search(objective, theta, direction, value, float(grad @ direction))
         if found is None:
             break
@@ -245,10 +259,8 @@ def fit_fast(
         improvement, value = value - new_value, new_value
         loss = None
         if auto:
-            k = int(np.argmin(np.abs(np.log(RIDGE_GRID / objective.ridge))))
-            neighbours = RIDGE_GRID[max(k - 1, 0) : k + 2]
             known = (objective.ridge, new_weights)
-            ridge, loss, solved = _best_ridge(prep, neighbours, tracker, known)
+            ridge, loss, solved = _best_ridge(prep, _neighbours(objective.ridge), tracker, known)
             if ridge != objective.ridge:
                 objective.ridge = ridge
                 value, grad, weights = objective.finish(prep, ridge, solved)
