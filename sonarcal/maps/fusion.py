@@ -73,6 +73,16 @@ def percent_in_range(lo: NDArray[np.floating], *, clamped: bool = False) -> NDAr
     return values
 
 
+def running_sums(increments: FloatArray) -> FloatArray:
+    """(n, m) the cumulative sums of ``increments`` (n, m) down the rows, as ``np.cumsum(axis=0)``
+    bit for bit but a row at a time (numpy's goes a column at a time, 4× slower)."""
+    sums = np.empty_like(increments)
+    sums[0] = increments[0]
+    for t in range(1, increments.shape[0]):
+        np.add(sums[t - 1], increments[t], out=sums[t])
+    return sums
+
+
 @dataclass(frozen=True)
 class Footprints:
     """The lattice cells k readings cover, in reading order.
@@ -255,7 +265,7 @@ class OdomMap:
         flat = self.logodds.reshape(-1)
         increments[0] = flat[touched]
         increments[reading + 1, column] = lo.reshape(-1).take(source)
-        running = np.cumsum(increments, axis=0)  # the sums fusing one by one makes, unclamped
+        running = running_sums(increments)  # the sums fusing one by one makes, unclamped
         limit = LOGODDS_LIMIT
         clamped = (running.max(axis=0) > limit) | (running.min(axis=0) < -limit)
         if clamped.any():
@@ -271,18 +281,31 @@ class OdomMap:
             running[-1, clamped] = y
             for i, values in kept.items():
                 running[i + 1, clamped] = values
-        out = []
-        if wanted:
-            first_seen = np.full(touched.shape[0], k)
-            np.minimum.at(first_seen, column, reading)
-            for i in wanted:  # the values before the batch, and the cells seen by reading i
-                seen = first_seen <= i
-                snapshot = self.values.copy()
-                snapshot.reshape(-1)[touched[seen]] = percent_in_range(running[i + 1, seen])
-                out.append((snapshot, self.origin.copy()))
+        out = self._snapshots(wanted, touched, (reading, column), running) if wanted else []
         flat[touched] = running[-1]
         self.known.reshape(-1)[touched] = True
         self.values.reshape(-1)[touched] = percent_in_range(running[-1])
+        return out
+
+    def _snapshots(
+        self,
+        wanted: list[int],
+        touched: IntArray,
+        covers: tuple[IntArray, NDArray[np.int32]],
+        running: FloatArray,
+    ) -> list[tuple[NDArray[np.int8], FloatArray]]:
+        """``(values, origin)`` after each reading of ``wanted``: the values before the batch, and
+        the running sums (k + 1, t) of the ``touched`` cells (t,) seen by then; ``covers`` is
+        (reading, column) of each footprint cell."""
+        seen = np.zeros((running.shape[0] - 1, touched.shape[0]), dtype=bool)
+        seen[covers] = True
+        first_seen = seen.argmax(axis=0)  # the first reading that covers each touched cell
+        out = []
+        for i in wanted:
+            now = first_seen <= i
+            snapshot = self.values.copy()
+            snapshot.reshape(-1)[touched[now]] = percent_in_range(running[i + 1, now])
+            out.append((snapshot, self.origin.copy()))
         return out
 
     def _columns(self, target: IntArray) -> tuple[IntArray, NDArray[np.int32]]:
