@@ -225,12 +225,22 @@ class LocalMap:
     ) -> tuple[IntArray, IntArray, IntArray]:
         """``(reading, flat buffer cell, source)`` of the footprint cells inside each window."""
         r = footprints.reading
+        shift = moves.origin[:, 1] * self.side + moves.origin[:, 0]  # (k,) flat cell of origin
+        flat = footprints.row * self.side + footprints.col - shift[r]
+        if not self._partly_outside(footprints, moves.centre).any():
+            return r, flat, footprints.source
         keep = ~self._outside(footprints.col, footprints.row, moves.centre[r])
-        r, origin = r[keep], moves.origin[r[keep]]
-        flat = (
-            (footprints.row[keep] - origin[:, 1]) * self.side + footprints.col[keep] - origin[:, 0]
-        )
-        return r, flat, footprints.source[keep]
+        return r[keep], flat[keep], footprints.source[keep]
+
+    def _partly_outside(self, footprints: Footprints, centre: FloatArray) -> NDArray[np.bool_]:
+        """(k,) which readings' footprint boxes have a cell outside their windows (centres (k, 2)
+        cells): the box's farthest cell centre, by the same float operations as
+        :meth:`_outside` (which are monotonic, so no nearer cell can be outside)."""
+        near = footprints.first + 0.5 - centre
+        far = footprints.last + 0.5 - centre
+        x, y = np.maximum(np.abs(near), np.abs(far)).T
+        outside: NDArray[np.bool_] = x * x + y * y > self.radius**2
+        return outside
 
     def _moves(self, poses: FloatArray) -> _Moves:
         """Work out k moves to poses (k, 3) m, from the current pose."""
