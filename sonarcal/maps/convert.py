@@ -14,6 +14,7 @@ over the inputs measures each model's base rate (:mod:`sonarcal.maps.evidence`).
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -284,17 +285,30 @@ class _LogConversion:
             resolution=res,
             origin=np.full(2, local.origin),
         )
-        for i, values, origin in batch.maps:
-            grids.grids(
-                MAP_TOPIC,
-                odom_frame,
-                time_ns[i : i + 1],
-                values[None],
-                resolution=res,
-                origin=origin,
-            )
+        _publish_maps(grids, odom_frame, time_ns, batch.maps, res)
         grids.transforms(TF_TOPIC, time_ns, poses, odom_frame, body)
         run.last_time_ns = int(time_ns[-1])
+
+
+def _publish_maps(
+    grids: GridsWriter,
+    frame: str,
+    time_ns: NDArray[np.int64],
+    maps: list[tuple[int, NDArray[np.int8], FloatArray]],
+    resolution: float,
+) -> None:
+    """The odom maps due, ``(reading, values (h, w), origin (2,) m)`` in order, each run of one
+    size encoded as one batch."""
+    for _, group in itertools.groupby(maps, key=lambda m: m[1].shape):
+        run = list(group)
+        grids.grids(
+            MAP_TOPIC,
+            frame,
+            time_ns[[i for i, _, _ in run]],
+            np.stack([values for _, values, _ in run]),
+            resolution=resolution,
+            origin=np.stack([origin for _, _, origin in run]),
+        )
 
 
 def _weights_of(evidence: RoutedEvidence, novelty: FloatArray | None) -> FloatArray | None:
