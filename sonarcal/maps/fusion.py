@@ -83,6 +83,13 @@ def running_sums(increments: FloatArray) -> FloatArray:
     return sums
 
 
+def _floor_int32(values: FloatArray, offset: float) -> NDArray[np.int32]:
+    """``floor(values + offset)`` as int32 (in place in ``values``; converting to int32 is about
+    twice as fast as to int64)."""
+    values += offset
+    return np.floor(values, out=values).astype(np.int32)
+
+
 @dataclass(frozen=True)
 class Footprints:
     """The lattice cells k readings cover, in reading order.
@@ -140,18 +147,20 @@ class Footprints:
         offset = half / sensor_grid.resolution
         dx = (cols + 0.5) * scale - poses[:, 0:1] / sensor_grid.resolution  # sensor cells
         dy = (rows + 0.5) * scale - poses[:, 1:2] / sensor_grid.resolution
-        c3, s3 = cos[:, None, None], sin[:, None, None]
-        sx = np.floor(c3 * dx[:, None, :] + s3 * dy[:, :, None] + offset).astype(np.intp)
-        sy = np.floor(c3 * dy[:, :, None] - s3 * dx[:, None, :] + offset).astype(np.intp)
+        c2, s2 = cos[:, None], sin[:, None]  # the rotation's products are separable: (k, side)
+        sx = _floor_int32((c2 * dx)[:, None, :] + (s2 * dy)[:, :, None], offset)  # (k, r, c)
+        sy = _floor_int32((c2 * dy)[:, :, None] - (s2 * dx)[:, None, :], offset)
         cells = sensor_grid.cells
-        inside = (sx.view(np.uintp) < cells) & (sy.view(np.uintp) < cells)
+        inside = (sx.view(np.uint32) < cells) & (sy.view(np.uint32) < cells)
         inside &= in_box[:, 0, None, :] & in_box[:, 1, :, None]
-        reading, r, c = np.nonzero(inside)
+        flat = np.flatnonzero(inside)  # (reading · side + r) · side + c
+        line = flat // side  # reading · side + r
+        reading = line // side
         return cls(
-            reading.astype(np.int64),
-            cols[reading, c],
-            rows[reading, r],
-            (sy[reading, r, c] * cells + sx[reading, r, c]).astype(np.int64),
+            reading,
+            cols.reshape(-1).take(flat - (line - reading) * side),  # reading · side + c
+            rows.reshape(-1).take(line),
+            (sy * cells + sx).reshape(-1).take(flat).astype(np.int64),
             first,
             last,
         )
