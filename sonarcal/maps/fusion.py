@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,6 +55,10 @@ _PERCENT_LOOKUP = np.rint(  # percent at 2¹⁴ + 1 steps over ±LOGODDS_LIMIT
 ).astype(np.int8)
 _PERCENT_SCALE = np.float64(_PERCENT_STEPS / (2.0 * LOGODDS_LIMIT))
 _PERCENT_OFFSET = np.float64(LOGODDS_LIMIT * _PERCENT_SCALE + 0.5)
+_PERCENT_AFFINE: dict[np.dtype[Any], tuple[np.floating[Any], np.floating[Any]]] = {
+    np.dtype(np.float32): (np.float32(_PERCENT_SCALE), np.float32(_PERCENT_OFFSET)),
+    np.dtype(np.float64): (_PERCENT_SCALE, _PERCENT_OFFSET),
+}  # (scale, offset) in the maps' float types, converted once (not at every call)
 
 
 def percent_in_range(lo: NDArray[np.floating], *, clamped: bool = False) -> NDArray[np.int8]:
@@ -63,8 +68,12 @@ def percent_in_range(lo: NDArray[np.floating], *, clamped: bool = False) -> NDAr
     ``clamped``: the values were just clamped to ±LOGODDS_LIMIT, so the table's index needs no
     bound (a float32 bound rounds up by < 1e-7, which truncation absorbs).
     """
-    scaled: NDArray[np.floating] = lo * _PERCENT_SCALE.astype(lo.dtype)
-    scaled += _PERCENT_OFFSET.astype(lo.dtype)  # + 0.5: truncation rounds
+    affine = _PERCENT_AFFINE.get(lo.dtype)
+    if affine is None:  # another float type
+        affine = (lo.dtype.type(_PERCENT_SCALE), lo.dtype.type(_PERCENT_OFFSET))
+    scale, offset = affine
+    scaled: NDArray[np.floating] = lo * scale
+    scaled += offset  # + 0.5: truncation rounds
     index = scaled.astype(np.int32)
     if not clamped:
         np.minimum(index, _PERCENT_STEPS, out=index)  # ufuncs: np.clip costs 10 µs a call
