@@ -2,9 +2,11 @@
 ``LocalCluster``; peak memory of ``extract --stats`` over 8 logs against one log; ``train`` from
 the statistics of 10 million samples against ``train`` from the 8 logs' own.
 
-The machine's own ceiling for ``--jobs 2`` is measured beside it (``split2``): the same 8 logs as
-two independent ``--jobs 1`` processes of 4 logs each, started together — the split with no
-coordination at all, so ``speedup_jobs2 / split_ceiling`` is what sonarcal's parallelism loses."""
+Beside them, an uncoordinated reference (``split2``): the same 8 logs as two independent
+``--jobs 1`` processes, each given half the bytes, started together — what this machine gives two
+processes of this work at that moment, with none of sonarcal's coordination (and none of its
+dynamic assignment, which can beat a fixed split): ``speedup_split2`` near ``speedup_jobs2`` says
+the machine, not the pool, sets the figure."""
 
 from __future__ import annotations
 
@@ -45,20 +47,35 @@ def _sonarcal(*args: str | Path) -> float:
 def _together(commands: list[tuple[str | Path, ...]]) -> float:
     """Seconds until every one of ``commands`` (``python -m sonarcal`` arguments), started at
     once, has finished (each must succeed)."""
-    start = time.perf_counter()
-    children = [
-        subprocess.Popen(
-            [sys.executable, "-m", "sonarcal", *map(str, args)],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-        )
-        for args in commands
-    ]
-    for child, args in zip(children, commands, strict=True):
-        _, err = child.communicate()
-        if child.returncode:
-            raise subprocess.CalledProcessError(child.returncode, args, stderr=err)
-    return time.perf_counter() - start
+    with tempfile.TemporaryFile() as first_err, tempfile.TemporaryFile() as second_err:
+        errors = [first_err, second_err][: len(commands)]
+        start = time.perf_counter()
+        children = [
+            subprocess.Popen(
+                [sys.executable, "-m", "sonarcal", *map(str, args)],
+                stdout=subprocess.DEVNULL,
+                stderr=err,
+            )
+            for args, err in zip(commands, errors, strict=True)
+        ]
+        codes = [child.wait() for child in children]
+        seconds = time.perf_counter() - start
+        for code, args, err in zip(codes, commands, errors, strict=True):
+            if code:
+                err.seek(0)
+                raise subprocess.CalledProcessError(code, args, stderr=err.read())
+    return seconds
+
+
+def _halves_by_bytes(paths: list[Path]) -> tuple[list[Path], list[Path]]:
+    """The logs in two groups of (nearly) equal bytes: each log, largest first, to the lighter."""
+    groups: tuple[list[Path], list[Path]] = ([], [])
+    sizes = [0, 0]
+    for path in sorted(paths, key=lambda p: -p.stat().st_size):
+        lighter = int(sizes[1] < sizes[0])
+        groups[lighter].append(path)
+        sizes[lighter] += path.stat().st_size
+    return groups
 
 
 _FLEET_STATS = """
@@ -152,7 +169,7 @@ def run(quick: bool) -> dict[str, Any]:
         extract: tuple[str | Path, ...] = ("extract", *logs, "-o", out, "--force")
         halves: list[tuple[str | Path, ...]] = [
             ("extract", *part, "-o", work / f"half{i}.npz", "--force", "--jobs", "1")
-            for i, part in enumerate((logs[: LOGS // 2], logs[LOGS // 2 :]))
+            for i, part in enumerate(_halves_by_bytes(logs))
         ]
         times: dict[str, list[float]] = {"jobs1": [], "jobs2": [], "split2": [], "dask2": []}
         for _ in range(repeats):  # interleaved, so a slow spell of the machine hits all
@@ -178,7 +195,7 @@ def run(quick: bool) -> dict[str, Any]:
         },
         "speedup_jobs2": median["jobs1"] / median["jobs2"],
         "speedup_dask2": median["jobs1"] / median["dask2"],
-        "split_ceiling": median["jobs1"] / median["split2"],
+        "speedup_split2": median["jobs1"] / median["split2"],
         "memory": {
             "stats_peak_rss_mb_one_log": one_log["peak_rss_mb"],
             "stats_peak_rss_mb_all_logs": serial["peak_rss_mb"],

@@ -210,9 +210,9 @@ def fleet_table(result: dict[str, Any]) -> str:
             f"≥ 1.8× — {met(fleet['speedup_jobs2'] >= 1.8)}",
         ),
         (
-            f"the machine's ceiling: two independent `--jobs 1` processes of "
-            f"{fleet['logs'] // 2} logs each at once (`split_ceiling`)",
-            f"{spread('split2')}: **{fleet['split_ceiling']:.2f}×**",
+            "reference: two independent `--jobs 1` processes at once, half the bytes each "
+            "(`speedup_split2`)",
+            f"{spread('split2')}: **{fleet['speedup_split2']:.2f}×**",
             "",
         ),
         (
