@@ -12,7 +12,7 @@ fused, takes one delta-rule step towards the local map as it was *before* that r
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -102,6 +102,36 @@ def sight_lines(grid: Grid) -> NDArray[np.intp]:
     return np.where(flat == own, centres.shape[0], flat).astype(np.intp)
 
 
+@dataclass(frozen=True)
+class AdaptationBlock:
+    """One block of up to ``HISTORY_BLOCK`` readings of the adaptation: readings, target cells
+    and their mean squared error before each step."""
+
+    readings: int
+    cells: int
+    mse_before_step: float
+
+
+@dataclass(frozen=True)
+class AdaptationSummary:
+    """What run-time adaptation (``convert --adapt``) did: its settings, the readings and
+    keyframes it saw, the steps it took on how many target cells, and its history by block."""
+
+    settings: AdaptSettings
+    readings: int
+    keyframes: int
+    steps: int
+    target_cells: int
+    history_block: int
+    history: tuple[AdaptationBlock, ...]
+
+    def to_json(self) -> dict[str, Any]:
+        """The record ``convert --json`` prints and the adapted model's meta keeps."""
+        counts = asdict(self)
+        del counts["settings"]
+        return {**self.settings.to_json(), **counts}
+
+
 class Adaptation:
     """A network adapted in place while it converts (give it a copy of the trained one).
 
@@ -140,7 +170,7 @@ class Adaptation:
         self.keyframes = 0
         self.steps = 0
         self.cells = 0
-        self.history: list[dict[str, float]] = []
+        self.history: list[AdaptationBlock] = []
         self._block = [0.0, 0.0, 0.0]  # readings, target cells, their squared error
         self._pose: FloatArray | None = None
         self._centres: dict[tuple[float, ...], FloatArray] = {}
@@ -208,25 +238,22 @@ class Adaptation:
         readings, cells, sse = self._block
         if readings:
             self.history.append(
-                {
-                    "readings": int(readings),
-                    "cells": int(cells),
-                    "mse_before_step": sse / cells if cells else float("nan"),
-                }
+                AdaptationBlock(int(readings), int(cells), sse / cells if cells else float("nan"))
             )
         self._block = [0.0, 0.0, 0.0]
 
-    def to_json(self) -> dict[str, Any]:
+    def summary(self) -> AdaptationSummary:
+        """What the adaptation did so far (its history's open block closed)."""
         self.flush_history()
-        return {
-            **self.settings.to_json(),
-            "readings": self.readings,
-            "keyframes": self.keyframes,
-            "steps": self.steps,
-            "target_cells": self.cells,
-            "history_block": HISTORY_BLOCK,
-            "history": self.history,
-        }
+        return AdaptationSummary(
+            self.settings,
+            self.readings,
+            self.keyframes,
+            self.steps,
+            self.cells,
+            HISTORY_BLOCK,
+            tuple(self.history),
+        )
 
 
 @dataclass

@@ -19,7 +19,7 @@ from ..core.samples import file_sha256
 from ..logs.stream import DamageSummary, Dropped, natural_key
 from ..logs.topics import MAP_TOPIC
 from ..models.modelfile import TrainedModel
-from .mapfusion import HISTORY_BLOCK, Adaptation, AdaptSettings
+from .mapfusion import AdaptationSummary
 from .mapscore import MapScores, score_map
 from .truthstream import OdometryDrift
 
@@ -36,49 +36,6 @@ def _sources(paths: list[Path]) -> list[dict[str, str]]:
         files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
         out += [{"path": str(p), "sha256": file_sha256(p)} for p in files]
     return out
-
-
-@dataclass(frozen=True)
-class AdaptationBlock:
-    """One block of up to ``HISTORY_BLOCK`` readings of the adaptation: readings, target cells
-    and their mean squared error before each step."""
-
-    readings: int
-    cells: int
-    mse_before_step: float
-
-
-@dataclass(frozen=True)
-class AdaptationSummary:
-    """What run-time adaptation (``convert --adapt``) did: its settings, the readings and
-    keyframes it saw, the steps it took on how many target cells, and its history by block."""
-
-    settings: AdaptSettings
-    readings: int
-    keyframes: int
-    steps: int
-    target_cells: int
-    history_block: int
-    history: tuple[AdaptationBlock, ...]
-
-    @classmethod
-    def of(cls, adaptation: Adaptation) -> AdaptationSummary:
-        record = adaptation.to_json()
-        return cls(
-            adaptation.settings,
-            record["readings"],
-            record["keyframes"],
-            record["steps"],
-            record["target_cells"],
-            HISTORY_BLOCK,
-            tuple(AdaptationBlock(**block) for block in record["history"]),
-        )
-
-    def to_json(self) -> dict[str, Any]:
-        """The record the adapted model's meta keeps (``Adaptation.to_json``)."""
-        counts = asdict(self)
-        del counts["settings"]
-        return {**self.settings.to_json(), **counts}
 
 
 @dataclass(frozen=True)
@@ -213,7 +170,7 @@ def run_summary(run: ConvertRun, output: Path) -> tuple[ConvertSummary, list[str
             known_cells=int(np.count_nonzero(odom.known)),
             cells_not_mapped=odom.cells_not_mapped,
         ),
-        adaptation=None if run.adaptation is None else AdaptationSummary.of(run.adaptation),
+        adaptation=None if run.adaptation is None else run.adaptation.summary(),
         ground_truth=ground_truth_report(run, warnings),
         damage=totals.damage(),
     )
@@ -277,7 +234,7 @@ def maps_meta(run: ConvertRun, summary: ConvertSummary) -> dict[str, Any]:
 def adapted_model(run: ConvertRun, paths: list[Path]) -> TrainedModel:
     assert run.adaptation is not None
     model = run.model
-    record = {**run.adaptation.to_json(), "sources": [str(p) for p in paths]}
+    record = {**run.adaptation.summary().to_json(), "sources": [str(p) for p in paths]}
     history = [*model.meta.get("adaptation", []), record]
     meta = {**model.meta, "adaptation": history}
     return TrainedModel(model.grid, model.sensor, run.adaptation.network, model.baselines, meta)
