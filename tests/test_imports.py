@@ -180,3 +180,18 @@ def test_the_command_line_takes_one_blas_thread_unless_told_otherwise() -> None:
     code = "import os, sonarcal.cli; print(os.environ.get('OPENBLAS_NUM_THREADS'))"
     assert _run_python(code, OMP_NUM_THREADS="4") == "None"  # the user's choice is left to rule
     assert _run_python(code, OPENBLAS_NUM_THREADS="3") == "3"
+
+
+def test_the_command_lines_blas_thread_is_set_before_numpy_loads() -> None:
+    """OpenBLAS reads the variable once, when numpy loads: set later, it would change nothing."""
+    code = (
+        "import os, sys\n"
+        "class Spy:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'numpy':\n"
+        "            print(os.environ.get('OPENBLAS_NUM_THREADS'))\n"
+        "        return None\n"
+        "sys.meta_path.insert(0, Spy())\n"
+        "import sonarcal.cli\n"
+    )
+    assert _run_python(code) == "1"
