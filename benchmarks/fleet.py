@@ -71,10 +71,10 @@ def _halves_by_bytes(paths: list[Path]) -> tuple[list[Path], list[Path]]:
     """The logs in two groups of (nearly) equal bytes: each log, largest first, to the lighter."""
     groups: tuple[list[Path], list[Path]] = ([], [])
     sizes = [0, 0]
-    for path in sorted(paths, key=lambda p: -p.stat().st_size):
+    for size, path in sorted(((p.stat().st_size, p) for p in paths), reverse=True):
         lighter = int(sizes[1] < sizes[0])
         groups[lighter].append(path)
-        sizes[lighter] += path.stat().st_size
+        sizes[lighter] += size
     return groups
 
 
