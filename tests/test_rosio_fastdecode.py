@@ -23,7 +23,7 @@ from sonarcal.errors import LogError
 from sonarcal.logs.rosio import RawBatch, decode_fields, leaf_fields
 from sonarcal.logs.rosio.cdr.decode import needs_rosbags
 
-from .test_rosio_support import BOOL, HUMBLE, JAZZY, ODOM, POINT, POSE, RANGE, TF
+from .test_rosio_support import BOOL, HUMBLE, JAZZY, ODOM, POINT, POSE, RANGE, TF, odom_msg
 
 INTS = {
     "int8": (-(2**7), 2**7 - 1), "uint8": (0, 2**8 - 1), "byte": (-(2**7), 2**7 - 1),
@@ -198,3 +198,12 @@ def test_invalid_utf8_string_is_a_clear_error() -> None:
         decode_fields(batch, JAZZY, ["header.frame_id", "point.x"])
     ok = RawBatch.from_payloads("/p", POINT, [1], [good])
     assert decode_fields(ok, JAZZY, ["header.frame_id"])["header.frame_id"].tolist() == ["ab"]
+
+
+def test_a_payload_longer_than_its_message_is_a_clear_error() -> None:
+    """rosbags 0.11 asserts on the trailing bytes, later versions raise SerdeError: a LogError
+    naming the message either way (a random byte flip in a length field found it)."""
+    good = bytes(HUMBLE.serialize_cdr(odom_msg(HUMBLE, 10**9, 1.0, 2.0, 0.5), ODOM))
+    batch = RawBatch.from_payloads("/odom", ODOM, [1, 2], [good, good + b"\x00" * 64])
+    with pytest.raises(LogError, match=r"message 1 of /odom .* does not decode"):
+        decode_fields(batch, HUMBLE, ["header.frame_id", "header.stamp.sec"])

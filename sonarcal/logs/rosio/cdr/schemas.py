@@ -28,9 +28,18 @@ from rosbags.typesys.store import Typestore
 from ....errors import LogError
 
 FALLBACK_DISTROS = ("ros2_jazzy", "ros2_humble")
-DECODE_ERRORS = (SerdeError, struct.error, UnicodeDecodeError, KeyError, ValueError, IndexError)
+DECODE_ERRORS = (
+    SerdeError,
+    struct.error,
+    UnicodeDecodeError,
+    KeyError,
+    ValueError,
+    IndexError,
+    AssertionError,
+)
 """What rosbags' deserialisers raise on a payload that does not fit (0.11.0 lets struct's and
-UTF-8's errors through where later versions raise ``SerdeError``)."""
+UTF-8's errors through, and asserts on a payload longer than its message, where later versions
+raise ``SerdeError``)."""
 _IDL_SEPARATOR = "=" * 80 + "\n"
 
 
