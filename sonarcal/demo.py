@@ -282,7 +282,7 @@ class _Workflow:
             save_samples(
                 path[npz],
                 result.samples,
-                meta=samples_meta([path[log]], ext, result),
+                meta=samples_meta(ext, result),
                 force=self.force,
             )
             self.warnings.extend(result.warnings)

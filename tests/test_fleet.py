@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -16,7 +17,7 @@ import pytest
 
 from sonarcal.core.progress import no_progress
 from sonarcal.core.samples import load_samples
-from sonarcal.labels.workers import DaskRunner, LocalRunner, recordings
+from sonarcal.labels.workers import DaskRunner, LocalRunner, Recording, probe, recordings
 from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
 from tests.test_extract import write_robot_bag
 
@@ -37,8 +38,8 @@ def fleet(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     return [*logs, cut]
 
 
-def _extract(logs: list[Path], out: Path, *flags: str) -> tuple[str, str]:
-    result = run_sonarcal("extract", *logs, "-o", out, "--json", *flags)
+def _extract(logs: list[Path], out: Path, *flags: str, cwd: Path | None = None) -> tuple[str, str]:
+    result = run_sonarcal("extract", *logs, "-o", out, "--json", *flags, cwd=cwd)
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
     assert summary.pop("output") == str(out)
@@ -76,6 +77,25 @@ def test_an_unreadable_log_is_reported_and_the_rest_extracted(
     assert not (tmp_path / "strict.npz").exists()
 
 
+def test_a_missing_log_is_reported_and_listed_without_a_hash(
+    fleet: list[Path], tmp_path: Path
+) -> None:
+    missing = tmp_path / "gone.mcap"
+    summary, stderr = _extract([fleet[1], missing], tmp_path / "s.npz", "--jobs", "1")
+    assert json.loads(summary)["failed"] == [
+        {"logs": str(missing), "error": f"{missing} does not exist"}
+    ]
+    assert f"warning: {missing} not extracted: {missing} does not exist" in stderr
+    sources = _model(tmp_path / "s.npz")[1]["sources"]
+    assert sources[1] == {"path": str(missing), "sha256": None}
+    assert sources[0]["path"] == str(fleet[1])
+    assert sources[0]["sha256"] == hashlib.sha256(fleet[1].read_bytes()).hexdigest()
+    bad = tmp_path / "bad.mcap"
+    bad.write_text("not a log")
+    every = run_sonarcal("extract", missing, bad, "-o", tmp_path / "none.npz")
+    assert assert_clean_error(every) == f"error: {missing} does not exist"  # the first's reason
+
+
 def test_a_log_without_static_transforms_continues_the_recording_before(tmp_path: Path) -> None:
     with_tf = write_robot_bag(tmp_path / "first")
     without = write_robot_bag(
@@ -85,8 +105,10 @@ def test_a_log_without_static_transforms_continues_the_recording_before(tmp_path
     shutil.copytree(with_tf, other)
     bad = tmp_path / "bad.mcap"
     bad.write_text("not a log")
-    groups = recordings([with_tf, without, other, bad, without])
-    assert groups == [[with_tf, without], [other], [bad], [without]]
+    inputs = [with_tf, without, other, bad, without]
+    groups = recordings(inputs, [probe(path) for path in inputs])
+    assert [list(g.paths) for g in groups] == [[with_tf, without], [other], [bad], [without]]
+    assert groups[0].size == sum(p.stat().st_size for p in [*with_tf.iterdir(), *without.iterdir()])
 
 
 def test_bad_jobs_and_unreachable_scheduler_are_clean_errors(
@@ -179,6 +201,15 @@ def test_a_dask_cluster_gives_the_serial_output(fleet: list[Path], tmp_path: Pat
             assert on_dask == serial
             assert_same_bytes(tmp_path / f"dask_{name}.npz", tmp_path / f"one_{name}.npz")
         assert f"{bad} not extracted" in serial[1]
+        # the workers, not the client, open the logs: paths relative to the workers' folder,
+        # from a client in a folder where they name nothing, give the local run's output
+        here = [Path(os.path.relpath(log)) for log in logs]
+        elsewhere = tmp_path / "elsewhere"
+        elsewhere.mkdir()
+        address = cluster.scheduler_address
+        remote = _extract(here, tmp_path / "remote.npz", "--scheduler", address, cwd=elsewhere)
+        assert remote == _extract(here, tmp_path / "local.npz", "--jobs", "1")
+        assert_same_bytes(tmp_path / "remote.npz", tmp_path / "local.npz")
     gone = run_sonarcal(
         "extract", fleet[1], "-o", tmp_path / "x.npz", "--scheduler", "tcp://127.0.0.1:9"
     )
@@ -196,9 +227,9 @@ _FORKED_RUN = """
 import json, sys
 from pathlib import Path
 from sonarcal.core.progress import no_progress
-from sonarcal.labels.workers import LocalRunner
+from sonarcal.labels.workers import LocalRunner, Recording
 from tests.test_fleet import _dies_on_doomed
-groups = [[Path(p)] for p in sys.argv[1:]]
+groups = [Recording((Path(p),)) for p in sys.argv[1:]]
 with LocalRunner(jobs=2).started() as active:
     pool = active.pool is not None
     outcomes = active.run(_dies_on_doomed, groups, no_progress)
@@ -206,7 +237,7 @@ print(json.dumps([pool, [[o.value, o.error, [str(p) for p in o.paths]] for o in 
 """
 
 
-def _killed_worker_run(groups: list[list[Path]], forked: bool) -> tuple[bool, list[Any]]:
+def _killed_worker_run(groups: list[Recording], forked: bool) -> tuple[bool, list[Any]]:
     """(a pool was started beforehand, [value, error, paths] per recording). Forked at start:
     in a fresh process, single-threaded as the CLI is (this one may hold Dask's threads, and
     then ``started()`` rightly falls back to the fork server)."""
@@ -214,7 +245,7 @@ def _killed_worker_run(groups: list[list[Path]], forked: bool) -> tuple[bool, li
         outcomes = LocalRunner(jobs=2).run(_dies_on_doomed, groups, no_progress)
         return False, [[o.value, o.error, [str(p) for p in o.paths]] for o in outcomes]
     child = subprocess.run(
-        [sys.executable, "-c", _FORKED_RUN, *(str(g[0]) for g in groups)],
+        [sys.executable, "-c", _FORKED_RUN, *(str(g.paths[0]) for g in groups)],
         capture_output=True,
         text=True,
         check=True,
@@ -227,19 +258,19 @@ def _killed_worker_run(groups: list[list[Path]], forked: bool) -> tuple[bool, li
 @pytest.mark.parametrize("forked", [False, True], ids=["fork-server", "forked-at-start"])
 def test_a_killed_worker_process_fails_its_recording_only(tmp_path: Path, forked: bool) -> None:
     names = ["a.mcap", "doomed.mcap", "b.mcap", "c.mcap"]
-    groups = [[tmp_path / name] for name in names]
+    groups = [Recording((tmp_path / name,)) for name in names]
     pool, outcomes = _killed_worker_run(groups, forked)
     assert pool == forked
     assert [o[0] for o in outcomes] == ["a.mcap", None, "b.mcap", "c.mcap"]
     assert outcomes[1][1] == "its worker process died (killed or out of memory)"
-    assert [o[2] for o in outcomes] == [[str(p) for p in g] for g in groups]
+    assert [o[2] for o in outcomes] == [[str(p) for p in g.paths] for g in groups]
 
 
 def test_a_killed_dask_worker_fails_its_recording_only(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     dask = pytest.importorskip("dask")
 
-    groups = [[tmp_path / name] for name in ("a.mcap", "doomed.mcap", "b.mcap")]
+    groups = [Recording((tmp_path / name,)) for name in ("a.mcap", "doomed.mcap", "b.mcap")]
     with (
         dask.config.set({"distributed.scheduler.allowed-failures": 0}),
         distributed.LocalCluster(

@@ -13,7 +13,8 @@ from mcap.writer import Writer
 from rosbags.typesys import Stores, get_types_from_idl, get_typestore
 
 from sonarcal.errors import LogError
-from sonarcal.logs.rosio import decode_fields, open_log, require_topics
+from sonarcal.logs.rosio import decode_fields, open_log, require_topics, topic_names
+from sonarcal.logs.rosio.mcap.channels import summary_topics
 
 from .test_rosio_support import (
     HUMBLE,
@@ -339,3 +340,32 @@ def test_folder_without_logs(tmp_path: Path) -> None:
     (tmp_path / "x").mkdir()
     with pytest.raises(LogError, match=r"without metadata\.yaml and without \.mcap files"):
         open_log(tmp_path / "x")
+
+
+def test_topic_names_read_from_the_summary_agree_with_opening_the_log(tmp_path: Path) -> None:
+    messages = robot_messages(JAZZY, readings=30)
+    path = write_mcap(tmp_path / "log.mcap", messages, JAZZY)
+    with open_log(path) as log:
+        opened = frozenset(log.topics())
+    assert opened == frozenset(TOPICS)
+    assert summary_topics(path) == opened  # the intact file's Channel records alone
+    assert topic_names(path) == opened
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    bad_crc = tmp_path / "crc.mcap"
+    summary_start = int.from_bytes(data[-8 - 20 : -8 - 12], "little")
+    bad_crc.write_bytes(
+        data[:summary_start] + bytes([data[summary_start] ^ 1]) + data[summary_start + 1 :]
+    )
+    other = write_mcap(tmp_path / "p.mcap", messages, JAZZY, profile="ros1")
+    for damaged in (cut, bad_crc, other):
+        assert summary_topics(damaged) is None  # left to opening the file
+    with open_log(cut) as log:
+        assert topic_names(cut) == frozenset(log.topics())
+    with pytest.raises(LogError, match="profile 'ros1', not 'ros2'"):
+        topic_names(other)
+    folder = write_split_bag(tmp_path / "bag", [messages, messages[:5]], JAZZY, tmp_path)
+    assert topic_names(folder) == opened
+    with pytest.raises(LogError, match="does not exist"):
+        topic_names(tmp_path / "nope.mcap")

@@ -121,11 +121,11 @@ def extract_command(
     with runner.started() as runner, progress_bar("extracting", enabled=not as_json) as progress:
         if stats:
             made = extract_stats(logs, options, progress=progress, runner=runner)
-            save_stats(output, made.stats, meta=samples_meta(logs, options, made), force=force)
+            save_stats(output, made.stats, meta=samples_meta(options, made), force=force)
             result: ExtractResult | StatsResult = made
         else:
             result = extract_samples(logs, options, progress=progress, runner=runner)
-            meta = samples_meta(logs, options, result)
+            meta = samples_meta(options, result)
             save_samples(output, result.samples, meta=meta, force=force)
     warn(result.warnings)
     summary = result.summary

@@ -39,7 +39,7 @@ from ..logs.tf import StaticTree
 from ..logs.topics import CONTACT_TOPIC, ODOM_TOPIC, RANGE_TOPIC
 from .labelling import Footprint
 from .segmentation import BuiltSamples, SampleBuilder
-from .workers import LocalRunner, Outcome, Runner, recordings
+from .workers import LocalRunner, Outcome, Runner, probe, recordings
 
 
 @dataclass(frozen=True)
@@ -100,6 +100,9 @@ class ExtractSummary:
         return out
 
 
+Source = dict[str, str | None]  # {"path": as given, "sha256": hex, or None if unreadable}
+
+
 @dataclass(frozen=True)
 class ExtractResult:
     """The samples and what a user needs to know about how they were made."""
@@ -107,6 +110,7 @@ class ExtractResult:
     samples: Samples
     summary: ExtractSummary
     warnings: list[str]
+    sources: list[Source]
 
 
 @dataclass
@@ -119,6 +123,7 @@ class RecordingTotals:
     transducers: list[Transducer] = field(default_factory=list)
     contact_events: int = 0
     stats: list[TrainingStats] = field(default_factory=list)
+    sources: list[Source] = field(default_factory=list)  # every input file, hashed where read
 
     def add_run(self, run: _LogExtraction, parts: list[BuiltSamples]) -> None:
         """Count one input; its samples' sensor indices become indices into :attr:`transducers`."""
@@ -216,9 +221,18 @@ class _LogExtraction:
         return self.builder.feed(window.readings, window.odometry, contacts)
 
 
-def _sources(path: Path) -> list[dict[str, str]]:
+def input_sources(path: Path) -> list[Source]:
+    """Each file of the input (a rosbag2 folder's, sorted) with its sha256; None for a file that
+    cannot be read."""
     files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    return [{"path": str(p), "sha256": file_sha256(p)} for p in files]
+    return [{"path": str(p), "sha256": _sha256(p)} for p in files]
+
+
+def _sha256(path: Path) -> str | None:
+    try:
+        return file_sha256(path)
+    except OSError:
+        return None
 
 
 def extract_recording(
@@ -245,6 +259,7 @@ def extract_recording(
         totals.add_run(extraction, extraction.run(report))
 
     read_logs(paths, run, strict=options.strict, totals=totals.streams, progress=progress)
+    totals.sources = [source for path in paths for source in input_sources(path)]
     if stats and totals.parts:
         limits = _sensor_limits(totals.streams, [])
         totals.stats = [TrainingStats.from_samples(_samples(totals, options.grid, limits))]
@@ -270,7 +285,7 @@ def extract_samples(
     totals, failures = _run(paths, options, runner, progress, stats=False)
     summary, warnings, limits = _summary(totals, sum(p.time_ns.shape[0] for p in totals.parts))
     samples = _samples(totals, options.grid, limits)
-    return ExtractResult(samples, *_failures(summary, warnings, failures))
+    return ExtractResult(samples, *_failures(summary, warnings, failures), totals.sources)
 
 
 @dataclass(frozen=True)
@@ -280,6 +295,7 @@ class StatsResult:
     stats: TrainingStats
     summary: ExtractSummary
     warnings: list[str]
+    sources: list[Source]
 
 
 def extract_stats(
@@ -298,7 +314,7 @@ def extract_stats(
         raise LogError(f"{', '.join(map(str, paths))} gave no samples to summarise")
     merged = merge_stats(totals.stats)
     stats = replace(merged, sensor=limits)
-    return StatsResult(stats, *_failures(summary, warnings, failures))
+    return StatsResult(stats, *_failures(summary, warnings, failures), totals.sources)
 
 
 def _run(
@@ -312,10 +328,29 @@ def _run(
     if options.ring:
         load_ring(options.ring)  # a bad ring is the run's error, not every recording's
     task = partial(extract_recording, options, stats=stats)
-    outcomes = (runner or LocalRunner()).run(task, recordings(paths), progress)
+    runner = runner or LocalRunner()
+    groups = recordings(paths, runner.each(probe, paths))
+    outcomes = runner.run(task, groups, progress)
     totals, failures = merge_outcomes(outcomes, strict=options.strict)
+    totals.sources = _every_source(outcomes, runner)
     _checked(paths, options, totals)
     return totals, failures
+
+
+def _every_source(outcomes: list[Outcome[RecordingTotals]], runner: Runner) -> list[Source]:
+    """Every input's sources in order: a read recording's from its task, a failed one's hashed
+    where the logs are (the client of a cluster may not see them)."""
+    failed = [path for outcome in outcomes if outcome.value is None for path in outcome.paths]
+    hashed = dict(zip(failed, runner.each(input_sources, failed), strict=True))
+    return [
+        source
+        for outcome in outcomes
+        for source in (
+            outcome.value.sources
+            if outcome.value is not None
+            else [s for path in outcome.paths for s in hashed[path]]
+        )
+    ]
 
 
 def _failures(
@@ -342,7 +377,7 @@ def merge_outcomes(
             continue
         failures.append({"logs": ", ".join(map(str, outcome.paths)), "error": str(outcome.error)})
         if strict or len(failures) == len(outcomes):
-            raise LogError(str(outcome.error))
+            raise LogError(failures[0]["error"])
     return totals, failures
 
 
@@ -431,14 +466,12 @@ def _summary(
     return summary, warnings, limits
 
 
-def samples_meta(
-    paths: list[Path], options: ExtractOptions, result: ExtractResult | StatsResult
-) -> dict[str, Any]:
+def samples_meta(options: ExtractOptions, result: ExtractResult | StatsResult) -> dict[str, Any]:
     """The ``meta`` of the samples (or statistics) file: sources with sha256, options, counts
     (the ring's only for several transducers, as the samples record them)."""
     summary = result.summary.to_json()
     return {
-        "sources": [source for path in paths for source in _sources(path)],
+        "sources": result.sources,
         "options": options.to_json(),
         "counts": {
             k: v

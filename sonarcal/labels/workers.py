@@ -1,6 +1,7 @@
 """Running one task per recording in worker processes or on a Dask cluster, results in input order.
 
-A *recording* is a run of consecutive inputs that belong together (:func:`recordings`); a task is a
+A *recording* is a run of consecutive inputs that belong together (:func:`recordings`, from each
+input's :func:`probe`, read where the logs are by :meth:`Runner.each`); a task is a
 picklable top-level function ``task(paths, progress) -> T`` (``functools.partial`` of one). The
 runners return one :class:`Outcome` per recording, in the order given, whatever order the workers
 finish in, so the caller's output is the same for any number of workers:
@@ -13,7 +14,8 @@ finish in, so the caller's output is the same for any number of workers:
   child), and cost nothing to start. A worker that dies
   breaks the pool: the recordings it left unfinished are then run again one per fresh process, so
   only the one that kills its worker again is reported failed.
-- :class:`DaskRunner` submits the same tasks to a Dask distributed scheduler (``sonarcal[dask]``);
+- :class:`DaskRunner` submits the same tasks to a Dask distributed scheduler (``sonarcal[dask]``),
+  the probes too, so the client need not see the logs;
   a recording whose worker died (Dask's ``KilledWorker``, after its own retries) is reported failed.
 
 A :class:`~sonarcal.errors.SonarcalError` raised by a task (an unreadable log, damage under
@@ -36,12 +38,13 @@ from pathlib import Path
 from typing import Any, Generic, Protocol, TypeVar
 
 from ..core.progress import ProgressFn, no_progress
-from ..errors import InputError, SonarcalError
-from ..logs.rosio import open_log
+from ..errors import InputError, LogError, SonarcalError
+from ..logs.rosio import topic_names
 from ..logs.stream import input_size
 from ..logs.topics import TF_STATIC_TOPIC
 
 T = TypeVar("T")
+U = TypeVar("U")
 Task = Callable[[list[Path], ProgressFn], T]
 
 
@@ -54,8 +57,34 @@ class Outcome(Generic[T]):
     error: str | None = None
 
 
-def recordings(paths: Sequence[Path]) -> list[list[Path]]:
-    """Consecutive inputs grouped into recordings.
+@dataclass(frozen=True)
+class Probe:
+    """What grouping needs of one input, read where the logs are (:func:`probe`)."""
+
+    starts: bool | None  # it has a /tf_static topic; None: it cannot be opened
+    size: float  # bytes (of every file of a rosbag2 folder)
+
+
+def probe(path: Path) -> Probe:
+    """Whether ``path`` starts a recording (it has ``/tf_static``), and its bytes."""
+    try:
+        starts: bool | None = TF_STATIC_TOPIC in topic_names(path)
+    except SonarcalError:
+        starts = None
+    return Probe(starts, input_size(path))
+
+
+@dataclass(frozen=True)
+class Recording:
+    """Consecutive inputs that belong together, and their bytes (for progress)."""
+
+    paths: tuple[Path, ...]
+    size: float = 0.0
+
+
+def recordings(paths: Sequence[Path], probes: Sequence[Probe]) -> list[Recording]:
+    """Consecutive inputs grouped into recordings, by their :func:`probe` (run where the logs
+    are: :meth:`Runner.each`).
 
     An input with a ``/tf_static`` topic starts a recording; one without continues the one before
     (a split recording whose later files rely on the first file's static transforms); one that
@@ -63,33 +92,26 @@ def recordings(paths: Sequence[Path]) -> list[list[Path]]:
     one recording share their transform tree and run in order on one worker; recordings are
     independent.
     """
-    groups: list[list[Path]] = []
+    groups: list[Recording] = []
     alone = True  # the group before stands alone: there is none, or its input cannot be opened
-    for path in paths:
-        transforms = _static_transforms(path)
-        if transforms is False and not alone:
-            groups[-1].append(path)
+    for path, found in zip(paths, probes, strict=True):
+        if found.starts is False and not alone:
+            groups[-1] = Recording((*groups[-1].paths, path), groups[-1].size + found.size)
         else:
-            groups.append([path])
-        alone = transforms is None
+            groups.append(Recording((path,), found.size))
+        alone = found.starts is None
     return groups
 
 
-def _static_transforms(path: Path) -> bool | None:
-    """Whether the log has a ``/tf_static`` topic; None if it cannot be opened."""
-    try:
-        with open_log(path) as log:
-            return TF_STATIC_TOPIC in log.topics()
-    except SonarcalError:
-        return None
-
-
 class Runner(Protocol):
-    """Runs ``task`` once per recording; outcomes in the order of ``groups``; ``started()``
-    readies its workers before the caller starts threads (a context manager)."""
+    """Runs ``task`` once per recording; outcomes in the order of ``groups``; ``each`` maps a
+    cheap per-input function where the logs are read; ``started()`` readies its workers before
+    the caller starts threads (a context manager)."""
+
+    def each(self, fn: Callable[[Path], U], paths: Sequence[Path]) -> list[U]: ...
 
     def run(
-        self, task: Task[T], groups: list[list[Path]], progress: ProgressFn
+        self, task: Task[T], groups: Sequence[Recording], progress: ProgressFn
     ) -> list[Outcome[T]]: ...
 
     def started(self) -> AbstractContextManager[Runner]: ...
@@ -100,9 +122,9 @@ def default_jobs() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
-def _run_here(task: Task[T], paths: list[Path], progress: ProgressFn) -> Outcome[T]:
+def _run_here(task: Task[T], paths: Sequence[Path], progress: ProgressFn) -> Outcome[T]:
     try:
-        return Outcome(tuple(paths), value=task(paths, progress))
+        return Outcome(tuple(paths), value=task(list(paths), progress))
     except SonarcalError as err:
         return Outcome(tuple(paths), error=str(err))
 
@@ -110,8 +132,8 @@ def _run_here(task: Task[T], paths: list[Path], progress: ProgressFn) -> Outcome
 class _Bytes:
     """Progress over every recording's bytes: offsets within one, or whole recordings done."""
 
-    def __init__(self, groups: list[list[Path]], progress: ProgressFn) -> None:
-        self.sizes = [sum(input_size(p) for p in group) for group in groups]
+    def __init__(self, groups: Sequence[Recording], progress: ProgressFn) -> None:
+        self.sizes = [group.size for group in groups]
         self.total = float(sum(self.sizes))
         self.done = 0.0
         self.progress = progress
@@ -154,23 +176,27 @@ class LocalRunner:
             pool.submit(int).result()  # a fork pool starts all its workers at the first task
             yield replace(self, pool=pool)
 
+    def each(self, fn: Callable[[Path], U], paths: Sequence[Path]) -> list[U]:
+        """``fn`` of each input, in this process (its workers see the same files)."""
+        return [fn(path) for path in paths]
+
     def run(
-        self, task: Task[T], groups: list[list[Path]], progress: ProgressFn
+        self, task: Task[T], groups: Sequence[Recording], progress: ProgressFn
     ) -> list[Outcome[T]]:
         meter = _Bytes(groups, progress)
         if self.jobs == 1 or len(groups) == 1:
-            return [_run_here(task, g, meter.within(i)) for i, g in enumerate(groups)]
+            return [_run_here(task, g.paths, meter.within(i)) for i, g in enumerate(groups)]
         outcomes: dict[int, Outcome[T]] = {}
         running: AbstractContextManager[ProcessPoolExecutor] = (
             nullcontext(self.pool) if self.pool is not None else _pool(min(self.jobs, len(groups)))
         )
         with running as pool:
             futures = {
-                pool.submit(_run_here, task, g, no_progress): i for i, g in enumerate(groups)
+                pool.submit(_run_here, task, g.paths, no_progress): i for i, g in enumerate(groups)
             }
             _collect(futures, outcomes, meter)
         for index in sorted(set(range(len(groups))) - set(outcomes)):  # a worker died
-            outcomes[index] = _isolated(task, groups[index])
+            outcomes[index] = _isolated(task, groups[index].paths)
             meter.finished(index)
         return [outcomes[i] for i in range(len(groups))]
 
@@ -198,7 +224,7 @@ def _collect(
                 outcomes.setdefault(index, future.result())
 
 
-def _isolated(task: Task[T], paths: list[Path]) -> Outcome[T]:
+def _isolated(task: Task[T], paths: Sequence[Path]) -> Outcome[T]:
     """One recording in a process of its own: reported failed if that process dies too."""
     with _pool(1) as pool:
         try:
@@ -209,34 +235,69 @@ def _isolated(task: Task[T], paths: list[Path]) -> Outcome[T]:
 
 @dataclass(frozen=True)
 class DaskRunner:
-    """Recordings as tasks on the Dask distributed scheduler at ``address`` (``tcp://host:port``).
+    """Recordings as tasks on the Dask distributed scheduler at ``address`` (``tcp://host:port``),
+    through ``client`` (connected by :meth:`started`, else for each call).
 
-    The paths must name the logs where the workers run (a shared file system or URLs they see).
+    The paths must name the logs where the workers run (a shared file system or URLs they see):
+    the workers also read whether each input starts a recording (:meth:`each`), so the client
+    need not see the logs at all.
     """
 
     address: str
     timeout_s: float = 30.0
+    client: Any = None
 
-    def started(self) -> AbstractContextManager[DaskRunner]:
-        """This runner as it is (its workers are the cluster's)."""
-        return nullcontext(self)
+    @contextmanager
+    def started(self) -> Iterator[DaskRunner]:
+        """This runner connected to its scheduler until leaving."""
+        if self.client is not None:
+            yield self
+            return
+        with self._connected() as client:
+            yield replace(self, client=client)
 
-    def run(
-        self, task: Task[T], groups: list[list[Path]], progress: ProgressFn
-    ) -> list[Outcome[T]]:
+    @contextmanager
+    def _connected(self) -> Iterator[Any]:
+        if self.client is not None:
+            yield self.client
+            return
         distributed = _distributed()
-        meter = _Bytes(groups, progress)
         try:
             client = distributed.Client(self.address, timeout=self.timeout_s)
         except (OSError, TimeoutError, ValueError) as err:
             raise InputError(f"cannot reach the Dask scheduler at {self.address}: {err}") from err
         with client:
-            futures = [client.submit(_run_here, task, g, no_progress, pure=False) for g in groups]
+            yield client
+
+    def each(self, fn: Callable[[Path], U], paths: Sequence[Path]) -> list[U]:
+        """``fn`` of each input on the workers, in order (raises what ``fn`` raises).
+
+        Raises:
+            LogError: a worker died (``fn`` is meant to be cheap: a worker dying on it is the
+                cluster's failure, not one log's).
+        """
+        distributed = _distributed()
+        with self._connected() as client:
+            futures = client.map(fn, list(paths), pure=False)
+            try:
+                return [future.result() for future in futures]
+            except distributed.KilledWorker as err:
+                raise LogError(f"a Dask worker died before any log was extracted: {err}") from err
+
+    def run(
+        self, task: Task[T], groups: Sequence[Recording], progress: ProgressFn
+    ) -> list[Outcome[T]]:
+        distributed = _distributed()
+        meter = _Bytes(groups, progress)
+        with self._connected() as client:
+            futures = [
+                client.submit(_run_here, task, g.paths, no_progress, pure=False) for g in groups
+            ]
             outcomes: dict[int, Outcome[T]] = {}
             index_of = {f.key: i for i, f in enumerate(futures)}
             for future in distributed.as_completed(futures):
                 index = index_of[future.key]
-                outcomes[index] = _dask_outcome(future, groups[index], distributed)
+                outcomes[index] = _dask_outcome(future, groups[index].paths, distributed)
                 meter.finished(index)
         return [outcomes[i] for i in range(len(groups))]
 
@@ -251,7 +312,7 @@ def _distributed() -> Any:
     return distributed
 
 
-def _dask_outcome(future: Any, paths: list[Path], distributed: Any) -> Outcome[Any]:
+def _dask_outcome(future: Any, paths: Sequence[Path], distributed: Any) -> Outcome[Any]:
     try:
         return future.result()  # type: ignore[no-any-return]
     except distributed.KilledWorker:

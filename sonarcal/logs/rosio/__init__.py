@@ -8,7 +8,7 @@ from ._damage import Damage
 from ._source import TopicInfo
 from .batch import RawBatch
 from .cdr.decode import decode_fields, leaf_fields
-from .reader import LOG_SIGNATURES, LogFile, open_log, require_topics
+from .reader import LOG_SIGNATURES, LogFile, open_log, require_topics, topic_names
 
 __all__ = [
     "LOG_SIGNATURES",
@@ -20,4 +20,5 @@ __all__ = [
     "leaf_fields",
     "open_log",
     "require_topics",
+    "topic_names",
 ]

@@ -28,6 +28,7 @@ from .bags.ros1 import MAGIC as ROS1_MAGIC
 from .bags.ros1 import Ros1BagSource
 from .batch import RawBatch
 from .cdr.schemas import DECODE_ERRORS, fallback_typestore, typestore_from_schema
+from .mcap.channels import summary_topics
 from .mcap.records import MAGIC as MCAP_MAGIC
 from .mcap.source import McapSource
 
@@ -278,6 +279,25 @@ def open_log(path: str | Path) -> LogFile:
     if not path.is_file():
         raise LogError(f"{path} is neither a file nor a folder")
     return LogFile(path, [_open_file(path, None)], extra)
+
+
+def topic_names(path: str | Path) -> frozenset[str]:
+    """The log's topic names, as :meth:`LogFile.topics` has them; an intact MCAP file's from its
+    summary's Channel records alone (:mod:`.mcap.channels`), without opening it for reading.
+
+    Raises:
+        LogError: as :func:`open_log`.
+    """
+    path = Path(path)
+    if path.is_file() and path.suffix != ".db3":
+        try:
+            names = summary_topics(path)
+        except OSError as err:
+            raise LogError(f"{path} cannot be read: {err.strerror or err}") from err
+        if names is not None:
+            return names
+    with open_log(path) as log:
+        return frozenset(log.topics())
 
 
 def _open_file(path: Path, distro_hint: str | None) -> Source:

@@ -40,6 +40,7 @@ OP_STATISTICS = int(Opcode.STATISTICS)
 OP_METADATA = int(Opcode.METADATA)
 OP_METADATA_INDEX = int(Opcode.METADATA_INDEX)
 OP_DATA_END = int(Opcode.DATA_END)
+OP_SUMMARY_OFFSET = int(Opcode.SUMMARY_OFFSET)
 
 RECORD_HEADER = struct.Struct("<BQ")  # opcode, body length
 MESSAGE_HEADER = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
