@@ -233,6 +233,39 @@ def _draw_segments(
     return turns, lengths
 
 
+@dataclass(frozen=True, eq=False)
+class _Outcomes:
+    """How each of a chunk's ``count`` episodes went, filled in order by :func:`_plan_chunk`.
+
+    Attributes:
+        start: (count, 3) start poses, m and rad; used: (count,) segments driven (the last one
+            cut short by a collision); hit_at: (count,) travel in the colliding segment, m (inf:
+            none); contact: (count, 2) contact points, m (NaN: none); back: (count,) back-off, m.
+    """
+
+    start: FloatArray
+    used: IntArray
+    hit_at: FloatArray
+    contact: FloatArray
+    back: FloatArray
+
+    @classmethod
+    def empty(cls, count: int, segments: int) -> _Outcomes:
+        return cls(
+            np.empty((count, 3)),
+            np.full(count, segments, dtype=np.int64),
+            np.full(count, np.inf),
+            np.full((count, 2), np.nan),
+            np.zeros(count),
+        )
+
+    def collide(self, episode: int, segment: int, travel: float, point: FloatArray) -> None:
+        """Episode ``episode`` ends in a collision ``travel`` m into its ``segment`` (0-based)."""
+        self.used[episode] = segment + 1
+        self.hit_at[episode] = travel
+        self.contact[episode] = point
+
+
 def _plan_chunk(
     cfg: SimConfig,
     world: World,
@@ -249,66 +282,53 @@ def _plan_chunk(
     (relocate) and are all tested at once up front; runs of episodes without a collision are
     tested as one long polyline of up to ``WINDOW`` episodes.
     """
-    radius, drv = cfg.robot.radius, cfg.drive
-    n_seg = drv.segments
+    radius, n_seg = cfg.robot.radius, cfg.drive.segments
     turns, lengths = _draw_segments(cfg, count, path_rng)
-    relocate = drv.after_collision == "relocate"
+    relocate = cfg.drive.after_collision == "relocate"
     pool = (
-        sample_free_poses(world, radius, CHUNK, rng=pose_rng, clearance=drv.clearance)
+        sample_free_poses(world, radius, CHUNK, rng=pose_rng, clearance=cfg.drive.clearance)
         if relocate
         else np.zeros((0, 3))
     )
-    start = np.empty((count, 3))
-    used = np.full(count, n_seg, dtype=np.int64)
-    hit_at = np.full(count, np.inf)  # travel in the colliding segment
-    contact = np.full((count, 2), np.nan)
-    back = np.zeros(count)  # back-off distance (reverse mode)
+    went = _Outcomes.empty(count, n_seg)
     if relocate and count > 1:  # every episode as if its predecessor had collided
         spec = _polylines(world, pool[: count - 1], turns[1:], lengths[1:], radius)
-
-    pose = state.pose
-    e = 0
+    pose, e = state.pose, 0
     while e < count:
-        if relocate and e > 0 and np.isfinite(hit_at[e - 1]):
+        if relocate and e > 0 and np.isfinite(went.hit_at[e - 1]):
             dist, cont, yaws, origins = (a[e - 1] for a in spec)
-            start[e] = pool[e - 1]
+            went.start[e] = pool[e - 1]
             seg_of = np.zeros(n_seg, dtype=np.int64)
-            first = e
         else:
             w = min(WINDOW, count - e)
             dist, cont, yaws, origins = _window_polyline(
-                world, pose, turns[e : e + w], lengths[e : e + w], radius, start=start[e : e + w]
+                world,
+                pose,
+                turns[e : e + w],
+                lengths[e : e + w],
+                radius,
+                start=went.start[e : e + w],
             )
             seg_of = np.repeat(np.arange(w), n_seg)
-            first = e
         hits = np.flatnonzero(np.isfinite(dist))
         if not hits.size:  # the whole polyline is free
             done = int(seg_of[-1]) + 1
-            pose = _polyline_end(origins[-1], yaws[-1], lengths[first + done - 1, -1])
-            e = first + done
+            pose = _polyline_end(origins[-1], yaws[-1], lengths[e + done - 1, -1])
+            e += done
             continue
         g = int(hits[0])
-        c = first + int(seg_of[g])
-        used[c] = g - int(seg_of[g]) * n_seg + 1
-        hit_at[c] = dist[g]
-        contact[c] = cont[g]
+        c = e + int(seg_of[g])
+        went.collide(c, g - int(seg_of[g]) * n_seg, dist[g], cont[g])
         heading = np.array([math.cos(yaws[g]), math.sin(yaws[g])])
         stop = np.array([*(origins[g] + dist[g] * heading), yaws[g]])
         if not relocate:
-            back[c] = _back_off(cfg, world, stop)
-            pose = np.array([*(stop[:2] - back[c] * heading), float(motion.wrap_angle(yaws[g]))])
+            went.back[c] = _back_off(cfg, world, stop)
+            pose = np.array(
+                [*(stop[:2] - went.back[c] * heading), float(motion.wrap_angle(yaws[g]))]
+            )
         e = c + 1
-    state.pose = pool[count - 1] if relocate and np.isfinite(hit_at[-1]) else pose
-    return _assemble(
-        cfg,
-        start=start,
-        turns=turns,
-        lengths=lengths,
-        used=used,
-        hit_at=hit_at,
-        contact=contact,
-        back=back,
-    )
+    state.pose = pool[count - 1] if relocate and np.isfinite(went.hit_at[-1]) else pose
+    return _assemble(cfg, went, turns, lengths)
 
 
 def _window_polyline(
@@ -352,18 +372,10 @@ def _back_off(cfg: SimConfig, world: World, stop: FloatArray) -> float:
     return dist if dist >= cfg.robot.speed * MIN_DT else 0.0
 
 
-def _assemble(
-    cfg: SimConfig,
-    *,
-    start: FloatArray,
-    turns: FloatArray,
-    lengths: FloatArray,
-    used: IntArray,
-    hit_at: FloatArray,
-    contact: FloatArray,
-    back: FloatArray,
-) -> ChunkPlan:
-    """The phases of every episode from its start pose and outcome, vectorised over the chunk."""
+def _assemble(cfg: SimConfig, went: _Outcomes, turns: FloatArray, lengths: FloatArray) -> ChunkPlan:
+    """The phases of every episode from its start pose and outcome, vectorised over the chunk
+    (``turns``, ``lengths``: (count, segments) rad and m)."""
+    start, used, hit_at, contact, back = went.start, went.used, went.hit_at, went.contact, went.back
     count, n_seg = turns.shape
     speed, turn_rate, radius = cfg.robot.speed, cfg.robot.turn_rate, cfg.robot.radius
     collided = np.isfinite(hit_at)
