@@ -501,18 +501,11 @@ def convert_logs(
     check_output(output, force=force)
     if npz is not None:
         check_output(npz, force=force)
-    passes = 2.0 if options.reading_prior == "readings" else 1.0
-
-    def phase(index: int, status: str) -> ProgressFn:
-        def report(done: float, total: float, _status: str = "") -> None:
-            progress(index * total + done, passes * total, status)
-
-        return report
-
+    passes = 2 if options.reading_prior == "readings" else 1
     ring = load_ring(options.ring) if options.ring else None
     bases: dict[str, list[FloatArray | None]] = {}
     if options.reading_prior == "readings":
-        bases = _base_rates(paths, models, options, ring, phase(0, "base rates"))
+        bases = _base_rates(paths, models, options, ring, _pass(progress, 0, passes, "base rates"))
     with (
         atomic_output(output, force=force) as tmp,
         tmp.open("wb") as stream,
@@ -529,22 +522,36 @@ def convert_logs(
             convert,
             strict=options.strict,
             totals=run.totals,
-            progress=phase(int(passes) - 1, "converting"),
+            progress=_pass(progress, passes - 1, passes, "converting"),
         )
-        if run.converted == 0:
-            inputs = ", ".join(map(str, paths))
-            topics = options.range_topic
-            topics = topics if isinstance(topics, str) else ", ".join(topics)
-            raise LogError(
-                f"no reading of {topics} could be converted in {inputs} "
-                "(no valid readings, or none with odometry)"
-            )
+        _require_readings(run, paths, options)
         _finish(run)
     summary, warnings = run_summary(run, output)
     if npz is not None:
         write_npz(npz, map_arrays(run), maps_meta(run, summary), force=force)
     adapted = adapted_model(run, paths) if run.adaptation is not None else None
     return ConvertResult(summary, warnings, adapted)
+
+
+def _pass(progress: ProgressFn, index: int, passes: int, status: str) -> ProgressFn:
+    """Progress of pass ``index`` of ``passes`` over the inputs, as a part of the whole run."""
+
+    def report(done: float, total: float, _status: str = "") -> None:
+        progress(index * total + done, float(passes) * total, status)
+
+    return report
+
+
+def _require_readings(run: ConvertRun, paths: list[Path], options: ConvertOptions) -> None:
+    """Raises LogError if no reading was converted."""
+    if run.converted == 0:
+        inputs = ", ".join(map(str, paths))
+        topics = options.range_topic
+        topics = topics if isinstance(topics, str) else ", ".join(topics)
+        raise LogError(
+            f"no reading of {topics} could be converted in {inputs} "
+            "(no valid readings, or none with odometry)"
+        )
 
 
 def _finish(run: ConvertRun) -> None:
