@@ -40,14 +40,10 @@ class SensorModelChoice(StrEnum):
     tuned_cone = "tuned-cone"
 
 
-class CompareChoice(StrEnum):
-    gaussian = "gaussian"
-    histogram = "histogram"
-    base_rate = "base_rate"
-    prior = "prior"
-    cone = "cone"
-    range_sensor_layer = "range-sensor-layer"
-    tuned_cone = "tuned-cone"
+CompareChoice = StrEnum(  # type: ignore[misc]  # every sensor model but the network
+    "CompareChoice",
+    {m.name: m.value for m in SensorModelChoice if m is not SensorModelChoice.network},
+)
 
 
 class FusionChoice(StrEnum):
