@@ -250,9 +250,6 @@ class DaskRunner:
     @contextmanager
     def started(self) -> Iterator[DaskRunner]:
         """This runner connected to its scheduler until leaving."""
-        if self.client is not None:
-            yield self
-            return
         with self._connected() as client:
             yield replace(self, client=client)
 
@@ -282,7 +279,9 @@ class DaskRunner:
             try:
                 return [future.result() for future in futures]
             except distributed.KilledWorker as err:
-                raise LogError(f"a Dask worker died before any log was extracted: {err}") from err
+                raise LogError(
+                    f"a Dask worker died reading the logs' topics or hashes: {err}"
+                ) from err
 
     def run(
         self, task: Task[T], groups: Sequence[Recording], progress: ProgressFn
