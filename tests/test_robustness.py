@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import errno
 import struct
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -218,6 +219,36 @@ def test_crafted_object_array_is_refused_by_every_reader(tmp_path: Path) -> None
     for args in (("train", evil, "-o", tmp_path / "m.npz"), ("evaluate", evil, evil)):
         error = assert_clean_error(run_sonarcal(*args))
         assert "object array" in error or "pickle" in error
+
+
+def _scramble_member(source: Path, target: Path, member: str) -> None:
+    """Copy ``source`` with bytes inside ``member``'s deflate stream inverted (its CRC, checked
+    only after inflating, is never reached: zlib fails first)."""
+    info = zipfile.ZipFile(source).getinfo(member)
+    data = bytearray(source.read_bytes())
+    start = info.header_offset + 30 + len(info.filename) + len(info.extra)
+    for k in range(start + 20, start + 60):
+        data[k] ^= 0xFF
+    target.write_bytes(bytes(data))
+
+
+def test_a_corrupt_npz_member_is_a_clean_error_for_every_reader(log: Path, tmp_path: Path) -> None:
+    samples, model = tmp_path / "s.npz", tmp_path / "m.npz"
+    assert run_sonarcal("extract", log, "-o", samples).returncode == 0
+    assert run_sonarcal("train", samples, "-o", model).returncode == 0
+    bad_model, bad_samples = tmp_path / "bad_m.npz", tmp_path / "bad_s.npz"
+    _scramble_member(model, bad_model, "meta.npy")
+    _scramble_member(samples, bad_samples, "labels.npy")
+    for args, bad in (
+        (("info", bad_model), bad_model),
+        (("evaluate", bad_model, samples), bad_model),
+        (("plot", bad_model, "-o", tmp_path / "f.png"), bad_model),
+        (("convert", log, "--model", bad_model, "-o", tmp_path / "g.mcap"), bad_model),
+        (("train", bad_samples, "-o", tmp_path / "x.npz"), bad_samples),
+    ):
+        error = assert_clean_error(run_sonarcal(*args))
+        assert f"{bad} is" in error, (args, error)
+        assert ".npz file" in error, (args, error)
 
 
 def test_samples_without_labels_cannot_train(tmp_path: Path) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 import json
 import zipfile
+import zlib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,9 @@ from ..errors import InputError
 from .outputs import atomic_output
 
 _FIXED_TIME = (1980, 1, 1, 0, 0, 0)
+
+UNREADABLE_NPZ = (OSError, zipfile.BadZipFile, EOFError, zlib.error)
+"""What reading a damaged ``.npz`` raises (``zlib.error``: a member whose deflate stream is bad)."""
 
 
 def write_npz(
@@ -67,7 +71,7 @@ def read_npz(
         if "pickle" in str(err).lower():
             raise InputError(f"{path} holds an object array; refusing to unpickle it") from err
         raise InputError(f"{path} is not a readable .npz file: {err}") from err
-    except (OSError, zipfile.BadZipFile, EOFError) as err:
+    except UNREADABLE_NPZ as err:
         raise InputError(f"{path} is not a readable .npz file ({err})") from err
     if "meta" not in arrays or arrays["meta"].dtype.kind != "U" or arrays["meta"].ndim != 0:
         raise InputError(f"{path} is not a sonarcal {kind} file (no 'meta' entry)")

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core import se2
+from ..core.npzfile import UNREADABLE_NPZ
 from ..core.ring import Ring
 from ..errors import InputError
 from ..logs.contacts import SUPPORTED as CONTACT_TYPES
@@ -115,7 +116,7 @@ def _npz_kind(path: Path) -> str | None:
     try:
         with zipfile.ZipFile(path) as archive, archive.open("meta.npy") as member:
             meta = json.loads(str(np.lib.format.read_array(member, allow_pickle=False)))
-    except (KeyError, OSError, ValueError, zipfile.BadZipFile) as err:
+    except (KeyError, ValueError, *UNREADABLE_NPZ) as err:
         raise InputError(
             f"{path} is an .npz file without a readable sonarcal meta ({err})"
         ) from err
