@@ -251,6 +251,45 @@ def test_a_corrupt_npz_member_is_a_clean_error_for_every_reader(log: Path, tmp_p
         assert ".npz file" in error, (args, error)
 
 
+def test_no_output_writes_over_an_input_even_with_force(log: Path, tmp_path: Path) -> None:
+    samples, model = tmp_path / "s.npz", tmp_path / "m.npz"
+    assert run_sonarcal("extract", log, "-o", samples).returncode == 0
+    assert run_sonarcal("train", samples, "-o", model).returncode == 0
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "part.mcap").write_bytes(log.read_bytes())
+    before = {p: p.read_bytes() for p in (log, samples, model, bag / "part.mcap")}
+    for args, output, what in (
+        (("extract", log, "-o", log), log, "also an input"),
+        (
+            ("extract", bag, "-o", bag / "part.mcap"),
+            bag / "part.mcap",
+            f"a file of the input {bag}",
+        ),
+        (("convert", log, "--model", model, "-o", log), log, "also an input"),
+        (("convert", log, "--model", model, "-o", model), model, "also an input"),
+        (("train", samples, "-o", samples), samples, "also an input"),
+        (("simulate", "--config", model, "-o", model), model, "also an input"),
+    ):
+        error = assert_clean_error(run_sonarcal(*args, "--force"))
+        assert error == f"error: {output} is {what}: write the output to another file"
+    assert {p: p.read_bytes() for p in before} == before
+
+
+def test_an_input_given_twice_is_refused(log: Path, tmp_path: Path) -> None:
+    samples = tmp_path / "s.npz"
+    assert run_sonarcal("extract", log, "-o", samples).returncode == 0
+    same = tmp_path / "link.mcap"
+    same.symlink_to(log)
+    for args, twice in (
+        (("extract", log, same, "-o", tmp_path / "x.npz"), same),
+        (("convert", log, log, "--model", tmp_path / "m.npz", "-o", tmp_path / "g.mcap"), log),
+        (("train", samples, samples, "-o", tmp_path / "m.npz"), samples),
+    ):
+        error = assert_clean_error(run_sonarcal(*args))
+        assert error == f"error: {twice} is given twice (inputs 1 and 2): give each input once"
+
+
 def test_samples_without_labels_cannot_train(tmp_path: Path) -> None:
     samples = tmp_path / "unlabelled.npz"
     write_npz(

@@ -8,6 +8,7 @@ from typing import Annotated, Any
 
 import typer
 
+from ..core.inputs import require_distinct
 from ..core.outputs import check_output
 from ..logs.topics import LOCAL_MAP_TOPIC, ODOM_TOPIC, RANGE_TOPIC, SENSOR_GRID_TOPIC
 from ..maps.convert import ConvertOptions, convert_logs
@@ -170,8 +171,9 @@ def convert_command(
     outputs = [p for p in (output, npz, save_model_path) if p is not None]
     if len({p.resolve() for p in outputs}) < len(outputs):
         raise typer.BadParameter("-o, --npz and --save-model must be different files")
+    require_distinct(logs)
     for path in outputs:
-        check_output(path, force=force)
+        check_output(path, force=force, inputs=[*logs, *model_paths])
     options = ConvertOptions(
         range_topic=tuple(range_topic) if range_topic else RANGE_TOPIC,
         ring=ring,

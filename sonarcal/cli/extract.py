@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from ..core.grid import Grid
+from ..core.inputs import require_distinct
 from ..core.outputs import check_output
 from ..core.samples import save_samples
 from ..core.trainstats import save_stats
@@ -104,7 +105,8 @@ def extract_command(
     if free_footprint not in ("center", "body"):
         raise typer.BadParameter("must be 'center' or 'body'", param_hint="--free-footprint")
     footprint: Footprint = "center" if free_footprint == "center" else "body"
-    check_output(output, force=force)
+    require_distinct(logs)
+    check_output(output, force=force, inputs=logs)
     runner = _runner(jobs, scheduler)
     options = ExtractOptions(
         range_topic=tuple(range_topic) if range_topic else RANGE_TOPIC,

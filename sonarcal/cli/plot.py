@@ -102,7 +102,8 @@ def plot_command(
 ) -> None:
     """Draw a figure: the learned model (the paper's figure 4), its calibration, its training
     curve, a simulated world, or a fused map."""
-    check_output(output, force=force)
+    read = [p for p in (model, samples, log, grids) if p is not None]
+    check_output(output, force=force, inputs=read)
     names = tuple(
         name.strip() for item in compare or () for name in item.split(",") if name.strip()
     )

@@ -75,7 +75,8 @@ def simulate_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Simulate a sonar robot doing sense-and-drive and write the ROS 2 MCAP log."""
-    check_output(output, force=force)
+    read = [p for p in (config, world) if p is not None]
+    check_output(output, force=force, inputs=read)
     cfg = load_config(config) if config is not None else default_config()
     overrides = {
         "drive.odom_rate_hz": odom_rate,

@@ -12,6 +12,7 @@ from typing import Annotated, Any
 
 import typer
 
+from ..core.inputs import require_distinct
 from ..core.outputs import check_output
 from ..core.samples import Samples, file_sha256, load_samples
 from ..core.trainstats import file_kind, load_training_stats
@@ -98,7 +99,8 @@ def train_command(
     ] = False,
 ) -> None:
     """Train the paper's RBF network (and the gaussian, histogram, base-rate, prior baselines)."""
-    check_output(output, force=force)
+    require_distinct(inputs)
+    check_output(output, force=force, inputs=inputs)
     chosen: Optimizer = "delta" if optimizer is OptimizerChoice.delta else "fast"
     fit = partial(
         train_model,
@@ -178,7 +180,7 @@ def _train_per_sensor(
     """``train --per-sensor``: every output checked first, then one model per transducer."""
     jobs = per_sensor_outputs(output, load_samples(source), source)
     for path, _ in jobs:
-        check_output(path, force=force)
+        check_output(path, force=force, inputs=[source])
     digest = file_sha256(source)
     summaries = []
     for path, part in jobs:

@@ -10,14 +10,21 @@ import contextlib
 import errno
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from ..errors import OutputError
+from .inputs import same_path, written_over
 
 
-def check_output(path: Path, *, force: bool) -> None:
-    """Refuse an output early, before any long work: it exists (without force) or cannot be made."""
+def check_output(path: Path, *, force: bool, inputs: Sequence[Path] = ()) -> None:
+    """Refuse an output early, before any long work: it would write over one of ``inputs``
+    (even with force: it destroys what the run reads), it exists (without force) or it cannot
+    be made."""
+    source = written_over(path, inputs)
+    if source is not None:
+        what = "also an input" if same_path(path, source) else f"a file of the input {source}"
+        raise OutputError(f"{path} is {what}: write the output to another file")
     if path.is_dir():
         raise OutputError(f"{path} is a folder; give a file name")
     if path.exists() and not force:

@@ -498,9 +498,9 @@ def convert_logs(
     models = model if isinstance(model, ModelSet) else ModelSet.of([model], ["the model"])
     if options.adapt and len(models.models) > 1:
         raise InputError("--adapt adapts one model: give one --model, not one per transducer")
-    check_output(output, force=force)
+    check_output(output, force=force, inputs=paths)
     if npz is not None:
-        check_output(npz, force=force)
+        check_output(npz, force=force, inputs=paths)
     passes = 2 if options.reading_prior == "readings" else 1
     ring = load_ring(options.ring) if options.ring else None
     bases: dict[str, list[FloatArray | None]] = {}

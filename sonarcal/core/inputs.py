@@ -1,0 +1,40 @@
+"""A command's input paths, checked before any work: each read once, none written over."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+from ..errors import InputError
+
+
+def same_path(a: Path, b: Path) -> bool:
+    """Whether ``a`` and ``b`` name one file or folder (links and relative names resolved)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist (yet)
+        return a.resolve() == b.resolve()
+
+
+def written_over(output: Path, inputs: Sequence[Path]) -> Path | None:
+    """The input that writing ``output`` would destroy: ``output`` itself, or an input folder
+    (a rosbag2 folder, read file by file) that holds the existing file ``output``."""
+    for path in inputs:
+        if same_path(output, path):
+            return path
+        if output.exists() and path.is_dir() and output.resolve().is_relative_to(path.resolve()):
+            return path
+    return None
+
+
+def require_distinct(paths: Sequence[Path]) -> None:
+    """Raises InputError if one input is given twice (its data would count twice: appended logs
+    fuse or label every reading twice, pooled samples weigh twice)."""
+    for later, path in enumerate(paths):
+        for first in range(later):
+            if same_path(paths[first], path):
+                raise InputError(
+                    f"{path} is given twice (inputs {first + 1} and {later + 1}): give each "
+                    "input once"
+                )
