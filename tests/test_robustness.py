@@ -290,6 +290,17 @@ def test_an_input_given_twice_is_refused(log: Path, tmp_path: Path) -> None:
         assert error == f"error: {twice} is given twice (inputs 1 and 2): give each input once"
 
 
+def test_a_note_without_a_loss_is_not_called_damage(log: Path, tmp_path: Path) -> None:
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "a.mcap").write_bytes(log.read_bytes())
+    result = run_sonarcal("extract", bag, "-o", tmp_path / "s.npz")
+    assert result.returncode == 0, result.stderr
+    assert result.stderr.splitlines() == [
+        "warning: bag: the folder has no metadata.yaml: read its 1 .mcap file(s) in name order"
+    ]
+
+
 def test_samples_without_labels_cannot_train(tmp_path: Path) -> None:
     samples = tmp_path / "unlabelled.npz"
     write_npz(

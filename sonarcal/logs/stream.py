@@ -447,15 +447,14 @@ class StreamTotals:
     def warnings(self, kept: str) -> list[str]:
         """Damage (``kept`` says what was still made), unmounted sensors, dropped messages."""
         out: list[str] = []
-        if self.damage_notes:
+        if self.chunks_lost or self.messages_lost or self.messages_lost_unknown:
             lost = (
                 "an unknown number of" if self.messages_lost_unknown else f"{self.messages_lost:,}"
             )
             out.append(
                 f"damaged input: {self.chunks_lost} chunk(s) and {lost} message(s) lost; {kept}"
             )
-            out.extend(self.damage_notes)
-        return out
+        return out + self.damage_notes  # notes alone when nothing was lost (a missing index)
 
     def frame_warnings(self) -> list[str]:
         out = [
