@@ -7,6 +7,7 @@ was printed, what the warning says, and that no output (or temporary file) is le
 from __future__ import annotations
 
 import errno
+import json
 import struct
 import zipfile
 from pathlib import Path
@@ -288,6 +289,23 @@ def test_an_input_given_twice_is_refused(log: Path, tmp_path: Path) -> None:
     ):
         error = assert_clean_error(run_sonarcal(*args))
         assert error == f"error: {twice} is given twice (inputs 1 and 2): give each input once"
+
+
+def test_a_figure_of_a_damaged_log_says_what_was_lost(log: Path, tmp_path: Path) -> None:
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(log.read_bytes()[: log.stat().st_size * 2 // 3])
+    result = run_sonarcal("plot", "-o", tmp_path / "w.png", "--log", cut, "--json")
+    assert result.returncode == 0, result.stderr
+    damage = json.loads(result.stdout)["damage"]
+    assert len(damage) == 1
+    assert damage[0].startswith(f"{cut.name}: file ends at byte ")
+    assert result.stderr.splitlines() == [
+        "warning: damaged input: the figure shows what was still read",
+        f"warning: {damage[0]}",
+    ]
+    whole = run_sonarcal("plot", "-o", tmp_path / "x.png", "--log", log, "--json")
+    assert json.loads(whole.stdout)["damage"] == []
+    assert whole.stderr == ""
 
 
 def test_a_note_without_a_loss_is_not_called_damage(log: Path, tmp_path: Path) -> None:

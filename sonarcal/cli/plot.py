@@ -15,7 +15,7 @@ import typer
 from ..core.outputs import check_output
 from ..report.drawing import PlotRequest, draw, parse_ranges
 from ..report.size import DEFAULT_DPI, FigureSize
-from ._app import app, friendly, print_json, stdout
+from ._app import app, friendly, print_json, stdout, warn
 
 
 class KindChoice(StrEnum):
@@ -121,6 +121,7 @@ def plot_command(
         size=FigureSize(width, height, dpi),
     )
     summary = draw(request, output, force=force)
+    warn(summary.warnings)
     if json_output:
         print_json(summary.to_json())
         return

@@ -166,6 +166,7 @@ def _world_figure(request: PlotRequest) -> tuple[Figure, WorldShown]:
         world=view.index,
         readings=view.readings,
         collisions=len(view.collisions),
+        damage=view.damage,
     )
 
 
@@ -182,6 +183,7 @@ def _map_figure(request: PlotRequest) -> tuple[Figure, MapShown]:
         fused=grids.fused.stats(),
         ground_truth=grids.truth is not None,
         aligned=grids.truth_pose is not None,
+        damage=grids.damage,
     )
 
 

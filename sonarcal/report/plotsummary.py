@@ -48,12 +48,14 @@ class CurveShown:
 
 @dataclass(frozen=True)
 class WorldShown:
-    """A simulated log's world ``world`` (from 0): its readings and collisions."""
+    """A simulated log's world ``world`` (from 0): its readings and collisions; ``damage``: the
+    log's damage notes (the figure shows what was still read)."""
 
     log: str
     world: int
     readings: int
     collisions: int
+    damage: tuple[str, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -63,13 +65,14 @@ class WorldShown:
 class MapShown:
     """A grids file's fused map: how many maps its topic holds, the last one's ``fused`` stats
     (:meth:`sonarcal.report.views.OccupancyMap.stats`), whether a ground truth was drawn beside
-    it and whether it was aligned with the fused map."""
+    it and whether it was aligned with the fused map; ``damage``: the file's damage notes."""
 
     grids: str
     maps: int
     fused: dict[str, Any]
     ground_truth: bool
     aligned: bool
+    damage: tuple[str, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -88,6 +91,12 @@ class PlotSummary:
     width_px: int
     height_px: int
     dpi: float
+
+    @property
+    def warnings(self) -> list[str]:
+        """What a damaged input cost the figure: a line, then its damage notes."""
+        notes = self.shown.damage if isinstance(self.shown, WorldShown | MapShown) else ()
+        return ["damaged input: the figure shows what was still read", *notes] if notes else []
 
     def to_json(self) -> dict[str, Any]:
         return {

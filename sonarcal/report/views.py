@@ -177,7 +177,8 @@ class WorldView:
     """One world of a simulated log and what the robot did in it (all in the ``map`` frame).
 
     ``paths``: true positions (k, 2) m, one array per stretch between relocations;
-    ``collisions``: (m, 2) contact points m; ``readings``: range readings taken in this world.
+    ``collisions``: (m, 2) contact points m; ``readings``: range readings taken in this world;
+    ``damage``: what the log lost (its damage notes; empty when read whole).
     """
 
     truth: OccupancyMap
@@ -186,6 +187,7 @@ class WorldView:
     paths: list[FloatArray]
     collisions: FloatArray
     readings: int
+    damage: tuple[str, ...] = ()
 
 
 def simulator_config(record: Mapping[str, str]) -> tuple[dict[str, Any] | None, str | None]:
@@ -280,6 +282,7 @@ def read_world(path: Path, *, index: int = 0) -> WorldView:
                 break  # the next world has begun: everything of this one has been read
         config = _simulator_config(log)
         worlds = topics[TRUE_MAP_TOPIC].count or len(map_times)
+        damage = log.damage.notes
     if chosen is None:
         raise LogError(
             f"{path} holds {worlds} world(s) on {TRUE_MAP_TOPIC}; "
@@ -297,7 +300,7 @@ def read_world(path: Path, *, index: int = 0) -> WorldView:
     paths, collisions = _paths_and_collisions(t, pose, ct[keep_c], cxy[keep_c], config)
     rt = np.concatenate(ranges_t) if ranges_t else np.zeros(0, np.int64)
     readings = int(np.count_nonzero((rt >= start) & (rt < end)))
-    return WorldView(chosen, index, worlds, paths, collisions, readings)
+    return WorldView(chosen, index, worlds, paths, collisions, readings, damage)
 
 
 @dataclass(frozen=True)
@@ -307,13 +310,15 @@ class GridsView:
     ``truth_pose``: the pose (3,) of the truth's frame (``map``) in the fused map's frame
     (``odom``), from the grids file's static ``map`` → ``odom`` (convert writes it for simulated
     input: the first reading's true pose against its odometry); None when the file has none.
-    ``maps``: how many maps the fused topic holds (the last is the whole drive's).
+    ``maps``: how many maps the fused topic holds (the last is the whole drive's); ``damage``:
+    what the file lost (its damage notes; empty when read whole).
     """
 
     fused: OccupancyMap
     truth: OccupancyMap | None
     truth_pose: FloatArray | None
     maps: int
+    damage: tuple[str, ...] = ()
 
 
 def _static_pose(log: LogFile, parent: str, child: str) -> FloatArray | None:
@@ -352,5 +357,6 @@ def read_grids(path: Path, *, topic: str = MAP_TOPIC) -> GridsView:
         odom_in_map = None
         if truth is not None:
             odom_in_map = _static_pose(grids, truth.frame.lstrip("/"), fused.frame.lstrip("/"))
+        damage = grids.damage.notes
     pose = None if odom_in_map is None else se2.invert(odom_in_map)
-    return GridsView(fused, truth, pose, found[topic].count)
+    return GridsView(fused, truth, pose, found[topic].count, damage)
