@@ -319,6 +319,21 @@ def test_a_note_without_a_loss_is_not_called_damage(log: Path, tmp_path: Path) -
     ]
 
 
+def test_a_cut_inside_a_record_before_the_data_end_is_a_loss(log: Path, tmp_path: Path) -> None:
+    data = log.read_bytes()
+    _, start, end = next(r for r in records(data) if r[0] == "channel")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: (start + end) // 2])
+    result = run_sonarcal("info", cut)
+    assert result.returncode == 0, result.stderr
+    assert (
+        f"warning: cut.mcap: file ends at byte {(start + end) // 2:,} inside the channel record "
+        f"at byte {start:,} before the end of its data: whatever the recording held after it "
+        "was lost"
+    ) in result.stderr
+    assert "an unknown number of message(s) lost" in result.stdout
+
+
 def test_samples_without_labels_cannot_train(tmp_path: Path) -> None:
     samples = tmp_path / "unlabelled.npz"
     write_npz(

@@ -28,6 +28,7 @@ from .._damage import DamageLog
 from .chunks import MAX_CHUNK, ChunkError
 from .records import (
     FOOTER_SIZE,
+    KIND,
     MAGIC,
     OP_CHANNEL,
     OP_CHUNK,
@@ -360,10 +361,14 @@ class McapLayout:
                 nbytes=stop - pos,
                 messages={channel.topic if channel else "(unknown topic)": 1},
             )
-        elif 0 < opcode <= OP_DATA_END:
-            self.damage.note(
-                f"file ends at byte {size:,} inside an index or summary record, after its last "
-                "complete chunk: read by scanning, nothing lost"
+        elif 0 < opcode <= OP_DATA_END:  # before the data end: the recording went on
+            self.damage.lose(
+                f"file ends at byte {size:,} inside the {KIND[opcode]} record at byte {pos:,} "
+                "before the end of its data: whatever the recording held after it was lost",
+                key=pos,
+                chunks=0,
+                nbytes=stop - pos,
+                messages=None,
             )
         elif not any(self._mm[pos:stop]):
             self.damage.lose(
