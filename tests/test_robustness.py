@@ -334,6 +334,33 @@ def test_a_cut_inside_a_record_before_the_data_end_is_a_loss(log: Path, tmp_path
     assert "an unknown number of message(s) lost" in result.stdout
 
 
+def test_logs_and_samples_of_sensors_with_other_limits_are_said_to_differ(
+    log: Path, tmp_path: Path
+) -> None:
+    config = tmp_path / "short.toml"
+    config.write_text("[sonar]\nmax_range = 3.0\n")
+    short = tmp_path / "short.mcap"
+    assert (
+        run_sonarcal("simulate", "--config", config, "-o", short, "--episodes", 20).returncode == 0
+    )
+    both = run_sonarcal("extract", log, short, "-o", tmp_path / "both.npz")
+    assert both.returncode == 0, both.stderr
+    assert (
+        "warning: sensors report different limits (sonar: 0.15–5 m, sonar: 0.15–3 m); "
+        "the samples record 0.15–5 m"
+    ) in both.stderr
+    for name, source in (("long.npz", log), ("short.npz", short)):
+        assert run_sonarcal("extract", source, "-o", tmp_path / name).returncode == 0
+    trained = run_sonarcal(
+        "train", tmp_path / "long.npz", tmp_path / "short.npz", "-o", tmp_path / "m.npz"
+    )
+    assert trained.returncode == 0, trained.stderr
+    assert (
+        f"warning: the inputs' sensors report different limits ({tmp_path / 'long.npz'}: "
+        f"0.15–5 m, {tmp_path / 'short.npz'}: 0.15–3 m); the model is trained for 0.15–5 m"
+    ) in trained.stderr
+
+
 def test_samples_without_labels_cannot_train(tmp_path: Path) -> None:
     samples = tmp_path / "unlabelled.npz"
     write_npz(

@@ -21,7 +21,7 @@ from ..models.modelfile import TrainedModel, save_model
 from ..models.network import Optimizer
 from ..models.training import train_model, train_model_stats
 from ..models.trainsummary import TrainSummary
-from ._app import app, friendly, print_json, print_table, progress_bar
+from ._app import app, friendly, print_json, print_table, progress_bar, warn
 
 
 class OptimizerChoice(StrEnum):
@@ -133,7 +133,8 @@ def train_command(
                 "the delta rule trains on the samples themselves, one at a time: give it one "
                 "samples file (not statistics, not several files), or use --optimizer fast"
             )
-        stats, sources = load_training_stats(inputs)
+        stats, sources, warnings = load_training_stats(inputs)
+        warn(warnings)
         with progress_bar("training (fast, from statistics)") as progress:
             model = train_model_stats(
                 stats,

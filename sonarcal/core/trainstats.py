@@ -443,9 +443,13 @@ def file_kind(path: Path) -> str:
     return "stats"
 
 
-def load_training_stats(paths: list[Path]) -> tuple[TrainingStats, list[dict[str, str]]]:
+def load_training_stats(
+    paths: list[Path],
+) -> tuple[TrainingStats, list[dict[str, str]], list[str]]:
     """Samples and statistics files merged into one statistics (each samples file is one
-    recording), with each input's path, kind and sha256.
+    recording), with each input's path, kind and sha256, and a warning if their sensors'
+    limits differ (the merged limits cover all: a reading a shorter sensor calls "no echo"
+    then trains as "nothing within the longer one's range").
 
     Raises:
         InputError: an input is neither, or their grids differ.
@@ -458,4 +462,14 @@ def load_training_stats(paths: list[Path]) -> tuple[TrainingStats, list[dict[str
         )
         parts.append(stats)
         sources.append({"path": str(path), "kind": kind, "sha256": file_sha256(path)})
-    return merge_stats(parts), sources
+    merged = merge_stats(parts)
+    limits = [(p.sensor.min_range, p.sensor.max_range) for p in parts]
+    warnings = []
+    if len(set(limits)) > 1:
+        pairs = zip(paths, limits, strict=True)
+        each = ", ".join(f"{path}: {lo:g}–{hi:g} m" for path, (lo, hi) in pairs)
+        warnings.append(
+            f"the inputs' sensors report different limits ({each}); the model is trained for "
+            f"{merged.sensor.min_range:g}–{merged.sensor.max_range:g} m"
+        )
+    return merged, sources, warnings

@@ -382,10 +382,12 @@ def merge_outcomes(
 
 
 def _sensor_limits(streams: StreamTotals, warnings: list[str]) -> SensorLimits:
-    values = list(streams.limits.values())
+    values = [v for per_frame in streams.limits.values() for v in per_frame]
     sensor = SensorLimits(min(v[0] for v in values), max(v[1] for v in values), values[0][2])
     if len({v[:2] for v in values}) > 1:
-        each = ", ".join(f"{k}: {v[0]:g}–{v[1]:g} m" for k, v in streams.limits.items())
+        each = ", ".join(
+            f"{k}: {v[0]:g}–{v[1]:g} m" for k, seen in streams.limits.items() for v in seen
+        )
         warnings.append(
             f"sensors report different limits ({each}); "
             f"the samples record {sensor.min_range:g}–{sensor.max_range:g} m"

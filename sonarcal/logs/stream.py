@@ -37,6 +37,18 @@ MIN_WINDOW_MESSAGES = 20_000  # messages of the wanted topics decoded together .
 MAX_WINDOW_READINGS = 500  # ... unless that many readings come first (bounds per-reading outputs)
 
 
+Limits = dict[str, list[tuple[float, float, float]]]
+"""Sensor frame -> the distinct (min_range m, max_range m, field_of_view rad) its readings gave,
+in the order first seen (a frame normally has one; a sensor replaced or reconfigured between
+logs has more)."""
+
+
+def add_limits(limits: Limits, frame: str, values: list[tuple[float, float, float]]) -> None:
+    """Record ``frame``'s limits ``values`` in ``limits`` (those not recorded yet, in order)."""
+    known = limits.setdefault(frame, [])
+    known += [value for value in values if value not in known]
+
+
 @dataclass
 class SensorFrames:
     """Sensor (transducer) frames seen in readings, each with its mount in the body frame.
@@ -47,7 +59,7 @@ class SensorFrames:
 
     frames: list[str] = field(default_factory=list)
     mounts: list[FloatArray | None] = field(default_factory=list)
-    limits: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    limits: Limits = field(default_factory=dict)
     ring: Ring | None = None
 
     def index(self, frame_ids: NDArray[np.str_]) -> NDArray[np.int64]:
@@ -275,14 +287,15 @@ class LogStream:
         ranges = RangeBatch.concat(parts)
         valid, values = self.filter.apply(ranges)
         sensor = self.sensors.index(ranges.frame_id[valid])
-        for name, lo, hi, fov in zip(
+        seen = zip(
             ranges.frame_id[valid].tolist(),
             ranges.min_range[valid].tolist(),
             ranges.max_range[valid].tolist(),
             ranges.field_of_view[valid].tolist(),
             strict=True,
-        ):
-            self.sensors.limits.setdefault(name, (lo, hi, fov))
+        )
+        for name, lo, hi, fov in dict.fromkeys(seen):
+            add_limits(self.sensors.limits, name, [(lo, hi, fov)])
         return Readings(ranges.time_ns[valid], values[valid], sensor)
 
     def _decoded(self, topic: str, batch: RawBatch) -> RangeBatch:
@@ -357,7 +370,7 @@ class StreamTotals:
 
     readings: int = 0
     filters: list[RangeFilter] = field(default_factory=list)
-    limits: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    limits: Limits = field(default_factory=dict)
     unmounted: set[str] = field(default_factory=set)
     untransformed: dict[str, FloatArray] = field(default_factory=dict)
     varying: set[str] = field(default_factory=set)
@@ -379,8 +392,8 @@ class StreamTotals:
         self.filters.append(stream.filter)
         self.dropped_late += stream.dropped_late
         self.late_messages += stream.log.late_messages
-        for name, value in stream.sensors.limits.items():
-            self.limits.setdefault(name, value)
+        for name, values in stream.sensors.limits.items():
+            add_limits(self.limits, name, values)
         self.unmounted |= stream.sensors.unmounted()
         stream.mounts()
         for frame, mount in stream.sensors.untransformed(stream.tree, stream.body).items():
@@ -398,8 +411,8 @@ class StreamTotals:
         """Add the totals of inputs read elsewhere (a worker) as if read here next."""
         self.readings += other.readings
         self.filters += other.filters
-        for name, value in other.limits.items():
-            self.limits.setdefault(name, value)
+        for name, values in other.limits.items():
+            add_limits(self.limits, name, values)
         self.unmounted |= other.unmounted
         self.varying |= other.varying
         self.moved |= other.moved

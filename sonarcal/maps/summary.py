@@ -139,7 +139,7 @@ def run_summary(run: ConvertRun, output: Path) -> tuple[ConvertSummary, list[str
             "the model file records no fusion policy (made before sonarcal learned one): "
             "its evidence was fused in every cell at full weight; retrain it for better maps"
         )
-    limits = {v[:2] for v in totals.limits.values()}
+    limits = {v[:2] for per_frame in totals.limits.values() for v in per_frame}
     model_limits = (run.model.sensor.min_range, run.model.sensor.max_range)
     if any(not np.allclose(lim, model_limits, rtol=1e-6) for lim in limits):  # float32 fields
         warnings.append(
