@@ -135,6 +135,12 @@ def test_panel_ranges_default_within_the_limits_and_refuse_outside(
     assert parse_ranges("0.5, 1,inf") == (0.5, 1.0, np.inf)
     with pytest.raises(InputError, match="not a number"):
         parse_ranges("0.5,far")
+    with pytest.raises(InputError, match="that --hide-no-echo leaves out"):
+        panel_ranges(model, PlotRequest(ranges=(1.0, np.inf), no_echo=False))
+    twelve = tuple(np.linspace(0.5, 2.5, 11).tolist())
+    assert len(panel_ranges(model, PlotRequest(ranges=twelve))) == 12
+    with pytest.raises(InputError, match="13 panels .* give at most 12"):
+        panel_ranges(model, PlotRequest(ranges=(*twelve, 2.9)))
 
 
 def _grid(data: np.ndarray, frame: str, origin: tuple[float, float, float]) -> OccupancyMap:

@@ -39,6 +39,9 @@ KINDS: tuple[Kind, ...] = ("model", "reliability", "curve", "world", "map")
 DEFAULT_RANGES = (0.5, 1.0, 1.5, 2.0, 2.5)
 
 
+MAX_PANELS = 12  # columns of the model figure (the paper's figure 4 has 5)
+
+
 @dataclass(frozen=True)
 class PlotRequest:
     """What to draw (the flags of ``sonarcal plot``).
@@ -103,8 +106,17 @@ def panel_ranges(model: TrainedModel, request: PlotRequest) -> tuple[float, ...]
                 f"--ranges {', '.join(f'{s:g}' for s in outside)} m lie outside the model's "
                 f"sensor limits [{lo:g}, {hi:g}] m; the model has not seen such readings"
             )
+    if not request.no_echo and math.inf in chosen:
+        raise InputError(
+            "--ranges asks for the no-echo (inf) panel that --hide-no-echo leaves out: give one"
+        )
     if request.no_echo and math.inf not in chosen:
         chosen.append(math.inf)
+    if len(chosen) > MAX_PANELS:
+        raise InputError(
+            f"--ranges: {len(chosen)} panels (no-echo included) are more than a figure shows "
+            f"legibly; give at most {MAX_PANELS}"
+        )
     return tuple(chosen)
 
 
