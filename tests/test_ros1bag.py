@@ -201,3 +201,40 @@ def test_a_bag_cut_short_yields_its_complete_chunks_with_a_warning(
     strict = run_sonarcal("extract", cut, "-o", tmp_path / "strict.npz", "--strict")
     assert_clean_error(strict)
     assert not (tmp_path / "strict.npz").exists()
+
+
+@pytest.mark.parametrize("copies", ["the index's", "every"])
+def test_a_damaged_connection_record_costs_at_most_its_topic(
+    logs: dict[str, Path], tmp_path: Path, copies: str
+) -> None:
+    bag = tmp_path / "plain.bag"
+    write_ros1_copy(logs["mcap"], bag, compression="none")  # the definitions are plain text
+    data = bag.read_bytes()
+    definition = (
+        b"message_definition=std_msgs/Header header\ngeometry_msgs/Pose pose"  # PoseStamped
+    )
+    found = [i for i in range(len(data)) if data.startswith(definition, i)]
+    assert len(found) >= 2  # in a chunk, and in the index at the end
+    damaged = bytearray(data)
+    for start in found if copies == "every" else found[-1:]:
+        end = start + len(definition)
+        damaged[end - 4 : end] = b")(*&"  # the field name of its pose
+    broken = tmp_path / "broken.bag"
+    broken.write_bytes(bytes(damaged))
+    with open_log(bag) as log:
+        full = {t: i.count for t, i in log.topics().items()}
+    with open_log(broken) as log:
+        counts = {t: i.count for t, i in log.topics().items()}
+        notes = log.damage.notes
+    assert any("its connection record for /ground_truth/pose is damaged" in n for n in notes)
+    if copies == "every":
+        assert counts == {t: n for t, n in full.items() if t != "/ground_truth/pose"}
+        assert any(
+            "every record of the connection of /ground_truth/pose holds a definition that does "
+            "not parse (damaged): its messages were skipped" in n
+            for n in notes
+        ), notes
+    else:
+        assert counts == full  # read by scanning, through the chunk's intact record
+    result = run_sonarcal("extract", broken, "-o", tmp_path / "s.npz")
+    assert result.returncode == 0, result.stderr

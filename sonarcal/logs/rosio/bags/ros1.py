@@ -37,6 +37,15 @@ class _Connection:
     msgdef: str
 
 
+def _parses(connection: _Connection) -> bool:
+    """Whether the connection's stored definition parses (a damaged record's does not)."""
+    try:
+        typestore_from_schema(connection.msgtype, "ros1msg", connection.msgdef)
+    except (TypesysError, *DECODE_ERRORS):
+        return False
+    return True
+
+
 @dataclass(frozen=True)
 class _Chunk:
     """A chunk record: where its (compressed) data lies and how it is compressed."""
@@ -73,6 +82,7 @@ class Ros1BagSource:
         except ReaderError as err:
             raise LogError(f"{self.path} has an unreadable bag header ({err})") from err
         self._connections: dict[int, _Connection] = {}
+        self._damaged: dict[int, _Connection] = {}  # connections whose definition did not parse
         self._counts: dict[int, int] = {}
         self._times: tuple[int, int] | None = None
         try:
@@ -92,9 +102,14 @@ class Ros1BagSource:
             self._chunks = [
                 self._chunk_at(info.pos) for info in sorted(reader.chunk_infos, key=lambda c: c.pos)
             ]
-            for c in reader.connections:
-                self._connections[c.id] = _Connection(c.topic, c.msgtype, c.msgdef.data)
-                self._counts[c.id] = c.msgcount
+            connections = {
+                c.id: _Connection(c.topic, c.msgtype, c.msgdef.data) for c in reader.connections
+            }
+            damaged = [c.topic for c in connections.values() if not _parses(c)]
+            if damaged:  # an intact copy may lie in a chunk: the scan finds it
+                raise ReaderError(f"its connection record for {damaged[0]} is damaged")
+            self._connections.update(connections)
+            self._counts.update({c.id: c.msgcount for c in reader.connections})
             if reader.message_count:
                 self._times = (reader.start_time, reader.end_time - 1)
         finally:
@@ -117,7 +132,14 @@ class Ros1BagSource:
                 op = header.get_uint8("op")
                 size = read_uint32(self._file)
             except ReaderError:
-                self._lose_tail(pos, "a record")
+                self.damage.lose(
+                    f"unreadable record header at byte {pos:,}: the remaining "
+                    f"{self.size_bytes - pos:,} bytes were not read",
+                    key=pos,
+                    chunks=0,
+                    nbytes=self.size_bytes - pos,
+                    messages=None,
+                )
                 break
             data_pos = self._file.tell()
             if data_pos + size > self.size_bytes:
@@ -136,6 +158,16 @@ class Ros1BagSource:
                 last = time if last is None else max(last, time)
         if first is not None and last is not None:
             self._times = (first, last)
+        for conn, c in self._damaged.items():
+            if conn not in self._connections:
+                self.damage.lose(
+                    f"every record of the connection of {c.topic} holds a definition that does "
+                    "not parse (damaged): its messages were skipped",
+                    key=("connection", conn),
+                    chunks=0,
+                    nbytes=0,
+                    messages={c.topic: self._counts.pop(conn, 0)},
+                )
 
     def _lose_tail(self, pos: int, what: str) -> None:
         self.damage.lose(
@@ -156,10 +188,13 @@ class Ros1BagSource:
         fields = Header.read(stream)
         msgtype = fields.get_string("type")
         pkg, _, name = msgtype.partition("/")
-        self._connections.setdefault(
-            conn,
-            _Connection(topic, f"{pkg}/msg/{name}", fields.get_string("message_definition")),
-        )
+        if conn not in self._connections:
+            definition = fields.get_string("message_definition")
+            connection = _Connection(topic, f"{pkg}/msg/{name}", definition)
+            if _parses(connection):
+                self._connections[conn] = connection
+            else:  # a damaged copy: another record of the connection may be intact
+                self._damaged.setdefault(conn, connection)
 
     # --- reading ---------------------------------------------------------------------------------
 
