@@ -17,8 +17,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sonarcal.core.npzfile import write_npz
-from sonarcal.core.samples import load_samples
+from sonarcal.core.npzfile import read_npz, write_npz
+from sonarcal.core.samples import DEFAULT_FIELD_OF_VIEW, SensorLimits, load_samples
 from sonarcal.errors import SonarcalError
 from sonarcal.labels.extract import ExtractOptions, extract_samples
 from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
@@ -582,3 +582,45 @@ def test_same_inputs_give_byte_identical_figures_and_grids(
         assert result.returncode == 0, result.stderr
     assert_same_bytes(tmp_path / "a.png", tmp_path / "b.png")
     assert_same_bytes(tmp_path / "a.mcap", tmp_path / "b.mcap")
+
+
+def test_a_field_of_view_of_zero_is_unknown_from_extract_to_convert(tmp_path: Path) -> None:
+    """Drivers that do not know the beam publish ``field_of_view = 0``; a model's meta may hold a
+    negative one: every stage runs, records it as unknown and warns, convert uses 30°."""
+    config = tmp_path / "fov0.toml"
+    config.write_text("[sonar]\nfield_of_view = 0.0\n")
+    log, samples, model = tmp_path / "fov0.mcap", tmp_path / "s.npz", tmp_path / "m.npz"
+    assert (
+        run_sonarcal("simulate", "--config", config, "-o", log, "--episodes", "30").returncode == 0
+    )
+    for args in (("extract", log, "-o", samples), ("train", samples, "-o", model)):
+        done = run_sonarcal(*args)
+        assert done.returncode == 0, done.stderr
+        assert "warning: beam width unknown" in done.stderr
+        assert "30°" in done.stderr
+    assert load_samples(samples).sensor.to_json()["field_of_view"] is None
+    arrays, meta = read_npz(model, kind="model", max_version=99)
+    assert meta["sensor"]["field_of_view"] is None
+    negative = tmp_path / "negative.npz"
+    write_npz(
+        negative, arrays, {**meta, "sensor": {**meta["sensor"], "field_of_view": -0.5}}, force=False
+    )
+    for trained in (model, negative):
+        for name in ("network", "cone", "range-sensor-layer", "tuned-cone"):
+            grids = tmp_path / f"{trained.stem}-{name}.mcap"
+            done = run_sonarcal(
+                "convert", log, "--model", trained, "-o", grids, "--sensor-model", name
+            )
+            assert done.returncode == 0, done.stderr
+            assert "Traceback" not in done.stderr
+            assert "beam width unknown" in done.stderr
+            assert grids.stat().st_size > 0
+
+
+@pytest.mark.parametrize("fov", [0.0, -0.5, float("nan"), float("inf")])
+def test_a_field_of_view_not_above_zero_is_unknown(fov: float) -> None:
+    limits = SensorLimits.from_json({"min_range": 0.1, "max_range": 5.0, "field_of_view": fov})
+    assert limits.to_json()["field_of_view"] is None
+    assert limits.cone_width() == DEFAULT_FIELD_OF_VIEW
+    assert limits.warnings()
+    assert SensorLimits(0.1, 5.0, 0.5).warnings() == []

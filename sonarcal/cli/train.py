@@ -149,6 +149,7 @@ def train_command(
             )
     seconds = time.perf_counter() - start
     save_model(output, model, force=force)
+    warn(model.sensor.warnings())
     summary = TrainSummary.of(model, output, seconds)
     if json_output:
         print_json(summary.to_json())
@@ -190,6 +191,7 @@ def _train_per_sensor(
         with progress_bar(f"training {frame}") as progress:
             model = fit(part, samples_sha256=digest, progress=progress)
         save_model(path, model, force=force)
+        warn(model.sensor.warnings())
         summaries.append(TrainSummary.of(model, path, time.perf_counter() - start, frame))
     if json_output:
         print_json({"models": [summary.to_json() for summary in summaries]})

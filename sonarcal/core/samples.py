@@ -27,23 +27,41 @@ from .npzfile import read_npz, write_npz
 FORMAT_VERSION = 1
 UNKNOWN, FREE, HIT = -1, 0, 1
 DEFAULT_FIELD_OF_VIEW = math.radians(30.0)
-"""rad: a sensor's cone width when its Range messages did not record ``field_of_view``."""
+"""rad: a sensor's cone width when its field of view is unknown."""
 
 
 @dataclass(frozen=True)
 class SensorLimits:
-    """What the Range messages said about the sensor (REP 117 limits), metres and radians."""
+    """What the Range messages said about the sensor (REP 117 limits), metres and radians.
+
+    ``field_of_view`` NaN: unknown. Drivers that do not know the beam publish 0, so any value that
+    is not finite and > 0 is stored as unknown.
+    """
 
     min_range: float
     max_range: float
     field_of_view: float = float("nan")
 
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.field_of_view) and self.field_of_view > 0):
+            object.__setattr__(self, "field_of_view", float("nan"))
+
     def cone_width(self) -> float:
         """rad: the recorded ``field_of_view``, else :data:`DEFAULT_FIELD_OF_VIEW`."""
-        return self.field_of_view if np.isfinite(self.field_of_view) else DEFAULT_FIELD_OF_VIEW
+        return DEFAULT_FIELD_OF_VIEW if math.isnan(self.field_of_view) else self.field_of_view
+
+    def warnings(self) -> list[str]:
+        """What extract, train and convert warn of these limits: an unknown field of view."""
+        if not math.isnan(self.field_of_view):
+            return []
+        return [
+            "beam width unknown: the sensor gives no field_of_view (0, negative or NaN), so it is "
+            f"recorded as unknown; the cone models and convert's reading novelty use "
+            f"{math.degrees(DEFAULT_FIELD_OF_VIEW):g}° instead, and no cell counts as in the beam"
+        ]
 
     def to_json(self) -> dict[str, float | None]:
-        fov = None if np.isnan(self.field_of_view) else self.field_of_view
+        fov = None if math.isnan(self.field_of_view) else self.field_of_view
         return {"min_range": self.min_range, "max_range": self.max_range, "field_of_view": fov}
 
     @classmethod

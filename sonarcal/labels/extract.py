@@ -392,6 +392,7 @@ def _sensor_limits(streams: StreamTotals, warnings: list[str]) -> SensorLimits:
             f"sensors report different limits ({each}); "
             f"the samples record {sensor.min_range:g}–{sensor.max_range:g} m"
         )
+    warnings += sensor.warnings()
     return sensor
 
 

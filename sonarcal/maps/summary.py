@@ -146,6 +146,7 @@ def run_summary(run: ConvertRun, output: Path) -> tuple[ConvertSummary, list[str
             f"the log's sensor limits {sorted(limits)} differ from the model's {model_limits} m; "
             "readings are clipped onto the model's"
         )
+    warnings += run.model.sensor.warnings()
     counts = totals.reading_counts()
     summary = ConvertSummary(
         output=str(output),

@@ -250,7 +250,7 @@ class GaussianModel:
             return coarse.sse(probs.reshape(ranges.shape[0], -1)) * scale
 
         fov = sensor.field_of_view
-        beam = min(fov / 2.0, 0.9 * _MAX_BEAM) if np.isfinite(fov) and fov > 0 else 0.25
+        beam = min(fov / 2.0, 0.9 * _MAX_BEAM) if np.isfinite(fov) else 0.25
         x0 = np.array(
             [
                 math.log(floor / 2.0),

@@ -19,6 +19,6 @@ def in_beam_cells(grid: Grid, sensor: SensorLimits) -> NDArray[np.bool_]:
     centres = grid.cell_centres()
     r = np.hypot(centres[..., 0], centres[..., 1])
     alpha = np.arctan2(centres[..., 1], centres[..., 0])
-    if not np.isfinite(sensor.field_of_view):
+    if np.isnan(sensor.field_of_view):
         return np.zeros((grid.cells, grid.cells), dtype=bool)
     return (np.abs(alpha) <= sensor.field_of_view / 2.0) & (r <= sensor.max_range)
