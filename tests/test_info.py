@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from sonarcal.core.samples import save_samples
+from sonarcal.core.samples import Samples, save_samples
 from sonarcal.errors import InputError
 from sonarcal.logs.simlog import write_simulation_log
 from sonarcal.models.modelfile import save_model
@@ -224,3 +224,19 @@ def test_a_malformed_simulator_config_is_reported(files: dict[str, Any], tmp_pat
         "warning: the simulator config stored in the log's 'sonarcal' metadata is not a JSON"
         in (result.stderr.replace("\n", " "))
     )
+
+
+def test_a_samples_file_of_no_samples_is_described(files: dict[str, Any], tmp_path: Path) -> None:
+    full = files["samples_object"]
+    empty = tmp_path / "empty.npz"
+    none = Samples(full.ranges[:0], full.labels[:0], full.stamps[:0], full.grid, full.sensor)
+    save_samples(empty, none, meta={"sources": [{"path": "x.mcap"}]}, force=False)
+    info = describe(empty)
+    assert isinstance(info, SamplesDescription)
+    assert (info.samples, info.samples_with_hit, info.ranges_m) == (0, 0, None)
+    assert (info.labels.free, info.labels.hit, info.labels.per_sample_max) == (0, 0, 0)
+    assert [b.samples for b in info.per_range_bin] == [0] * 7
+    result = run_sonarcal("info", empty)
+    assert result.returncode == 0, result.stderr
+    assert "│ samples " in result.stdout
+    assert json.loads(run_sonarcal("info", empty, "--json").stdout)["samples"] == 0

@@ -35,7 +35,7 @@ def describe_samples(path: Path) -> SamplesDescription:
         grid=samples.grid,
         sensor=samples.sensor,
         labels=_label_counts(samples),
-        samples_with_hit=int((labels == HIT).reshape(len(samples), -1).any(axis=1).sum()),
+        samples_with_hit=int((labels == HIT).any(axis=(1, 2)).sum()),
         no_echo=int(np.count_nonzero(s == np.inf)),
         too_close=int(np.count_nonzero(s == -np.inf)),
         ranges_m=None
@@ -55,7 +55,7 @@ def _label_counts(samples: Samples) -> LabelCounts:
     """The samples' free, hit and unknown cells, and how many of them are labelled."""
     labels = samples.labels
     labelled = labels != UNKNOWN
-    per_sample = labelled.reshape(len(samples), -1).sum(axis=1)
+    per_sample = labelled.sum(axis=(1, 2))
     n_free, n_hit = int((labels == FREE).sum()), int((labels == HIT).sum())
     return LabelCounts(
         free=n_free,
