@@ -166,3 +166,14 @@ def test_clean_errors(files: dict[str, Path], tmp_path: Path) -> None:
     )
     usage = run_sonarcal("train", files["train"], "-o", tmp_path / "x.npz", "--optimizer", "adam")
     assert usage.returncode == 2
+
+
+def test_per_sensor_on_one_sensors_samples_says_it_does_not_apply(
+    files: dict[str, Path], tmp_path: Path
+) -> None:
+    result = run_sonarcal("train", files["train"], "-o", tmp_path / "p.npz", "--per-sensor")
+    error = assert_clean_error(result)
+    assert "holds one sensor's samples" in error
+    assert "train it without --per-sensor" in error
+    assert "extract it again" not in error
+    assert list(tmp_path.iterdir()) == []

@@ -162,8 +162,8 @@ def per_sensor_outputs(output: Path, samples: Samples, source: Path) -> list[tup
     parts = samples.per_transducer()
     if not parts:
         raise InputError(
-            f"--per-sensor: {source} does not say which transducer made each sample "
-            "(extract it again with this sonarcal)"
+            f"--per-sensor: {source} holds one sensor's samples (it names no transducers), so "
+            "there is nothing to train per sensor: train it without --per-sensor"
         )
     return [
         (output.with_name(f"{output.stem}.{part.transducers[0].frame}{output.suffix}"), part)
