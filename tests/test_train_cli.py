@@ -142,6 +142,10 @@ def test_clean_errors(files: dict[str, Path], tmp_path: Path) -> None:
     assert "not a sonarcal model file" in assert_clean_error(
         run_sonarcal("evaluate", files["test"], files["test"])
     )
+    for inputs in ([files["model"]], [files["train"], files["model"]]):
+        error = assert_clean_error(run_sonarcal("train", *inputs, "-o", tmp_path / "m.npz"))
+        told = "is a sonarcal model file; train takes samples or statistics files"
+        assert f"{files['model']} {told}" in error
     with np.load(files["model"], allow_pickle=False) as archive:
         arrays = {name: archive[name] for name in archive.files if name != "meta"}
         meta = json.loads(str(archive["meta"]))

@@ -1,4 +1,5 @@
-"""Deterministic, pickle-free ``.npz`` files with a JSON ``meta`` entry (samples and models).
+"""Deterministic, pickle-free ``.npz`` files with a JSON ``meta`` entry (samples, statistics,
+models, maps).
 
 ``numpy.savez`` stamps each member with the wall-clock time, so two identical runs would give
 different bytes; this writer fixes the timestamps. Reading never unpickles (``allow_pickle=False``):
@@ -21,6 +22,9 @@ from ..errors import InputError
 from .outputs import atomic_output
 
 _FIXED_TIME = (1980, 1, 1, 0, 0, 0)
+KINDS = ("samples", "stats", "model", "maps")
+"""The ``meta.kind`` of the files sonarcal writes: extract's, extract --stats', train's, convert
+--npz's."""
 
 UNREADABLE_NPZ = (OSError, zipfile.BadZipFile, EOFError, zlib.error)
 """What reading a damaged ``.npz`` raises (``zlib.error``: a member whose deflate stream is bad)."""
@@ -58,7 +62,37 @@ def read_npz(
         InputError: not a readable npz, an object array, no valid ``meta``, another kind, or a
             ``format_version`` newer than ``max_version``.
     """
-    path = Path(path)
+    arrays, meta = _read(Path(path), f"sonarcal {kind}", meta_only=meta_only)
+    if meta.get("kind") != kind:
+        raise InputError(
+            f"{path} is not a sonarcal {kind} file (it says kind={meta.get('kind')!r})"
+        )
+    version = meta.get("format_version")
+    if not isinstance(version, int):
+        raise InputError(f"{path} has no integer format_version in its meta")
+    if version > max_version:
+        raise InputError(
+            f"{path} has format_version {version}, newer than this sonarcal reads ({max_version}); "
+            "upgrade sonarcal"
+        )
+    return arrays, meta
+
+
+def npz_kind(path: Path) -> str | None:
+    """What a sonarcal ``.npz`` says it is: its ``meta.kind`` (one of :data:`KINDS` for the files
+    sonarcal writes; None when the meta names none).
+
+    Raises:
+        InputError: not a readable npz, or no valid ``meta``.
+    """
+    kind = _read(Path(path), "sonarcal", meta_only=True)[1].get("kind")
+    return kind if isinstance(kind, str) else None
+
+
+def _read(
+    path: Path, what: str, *, meta_only: bool
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The arrays (none with ``meta_only``) and the parsed ``meta`` object of a ``what`` file."""
     if not path.is_file():
         raise InputError(f"{path} does not exist or is not a file")
     if not zipfile.is_zipfile(path):
@@ -74,20 +108,11 @@ def read_npz(
     except UNREADABLE_NPZ as err:
         raise InputError(f"{path} is not a readable .npz file ({err})") from err
     if "meta" not in arrays or arrays["meta"].dtype.kind != "U" or arrays["meta"].ndim != 0:
-        raise InputError(f"{path} is not a sonarcal {kind} file (no 'meta' entry)")
+        raise InputError(f"{path} is not a {what} file (no 'meta' entry)")
     try:
         meta = json.loads(str(arrays.pop("meta")))
     except json.JSONDecodeError as err:
         raise InputError(f"{path}: its 'meta' entry is not valid JSON ({err})") from err
-    if not isinstance(meta, dict) or meta.get("kind") != kind:
-        found = meta.get("kind") if isinstance(meta, dict) else None
-        raise InputError(f"{path} is not a sonarcal {kind} file (it says kind={found!r})")
-    version = meta.get("format_version")
-    if not isinstance(version, int):
-        raise InputError(f"{path} has no integer format_version in its meta")
-    if version > max_version:
-        raise InputError(
-            f"{path} has format_version {version}, newer than this sonarcal reads ({max_version}); "
-            "upgrade sonarcal"
-        )
+    if not isinstance(meta, dict):
+        raise InputError(f"{path} is not a {what} file (its 'meta' is not a JSON object)")
     return arrays, meta

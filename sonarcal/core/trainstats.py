@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 from .._version import __version__
 from ..errors import InputError
 from .grid import Grid
-from .npzfile import read_npz, write_npz
+from .npzfile import KINDS, npz_kind, read_npz, write_npz
 from .samples import HIT, Samples, SensorLimits, Transducer, file_sha256, load_samples
 
 FORMAT_VERSION = 2
@@ -429,18 +429,18 @@ def _check(path: Path, stats: TrainingStats) -> None:
 
 
 def file_kind(path: Path) -> str:
-    """``"samples"`` or ``"stats"``: what a sonarcal ``.npz`` says it is.
+    """``"samples"`` or ``"stats"``: what an input of train says it is.
 
     Raises:
-        InputError: not a readable sonarcal samples or statistics file.
+        InputError: not a readable sonarcal samples or statistics file (e.g. a model file).
     """
-    try:
-        read_npz(path, kind="stats", max_version=FORMAT_VERSION, meta_only=True)
-    except InputError as err:
-        if "kind='samples'" in str(err):
-            return "samples"
-        raise
-    return "stats"
+    kind = npz_kind(path)
+    if kind in ("samples", "stats"):
+        return kind
+    what = f"a sonarcal {kind} file" if kind in KINDS else f"an .npz of kind {kind!r}"
+    raise InputError(
+        f"{path} is {what}; train takes samples or statistics files (extract, extract --stats)"
+    )
 
 
 def load_training_stats(
