@@ -11,7 +11,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from sonarcal.core.samples import Samples, save_samples
+from sonarcal.core.samples import Samples, load_samples, save_samples
+from sonarcal.core.trainstats import load_stats
 from sonarcal.errors import InputError
 from sonarcal.logs.simlog import write_simulation_log
 from sonarcal.models.modelfile import save_model
@@ -20,8 +21,10 @@ from sonarcal.models.training import train_model
 from sonarcal.report.description import TransformEntry
 from sonarcal.report.info import (
     LogDescription,
+    MapsDescription,
     ModelDescription,
     SamplesDescription,
+    StatsDescription,
     describe,
     detect_kind,
 )
@@ -175,8 +178,8 @@ def test_what_is_not_a_sonarcal_file_is_refused(tmp_path: Path, invoke: Callable
     text = tmp_path / "notes.txt"
     text.write_text("hello")
     for path, message in (
-        (plain, "without a readable sonarcal meta"),
-        (text, "is not a log, samples, model or grids file"),
+        (plain, "is not a sonarcal file \\(no 'meta' entry\\)"),
+        (text, "is not a log, samples, statistics, model, maps or grids file"),
         (tmp_path / "missing.mcap", "does not exist"),
     ):
         with pytest.raises(InputError, match=message):
@@ -240,3 +243,55 @@ def test_a_samples_file_of_no_samples_is_described(files: dict[str, Any], tmp_pa
     assert result.returncode == 0, result.stderr
     assert "│ samples " in result.stdout
     assert json.loads(run_sonarcal("info", empty, "--json").stdout)["samples"] == 0
+
+
+def test_statistics_and_maps_files_are_described(files: dict[str, Any], tmp_path: Path) -> None:
+    """The two .npz kinds extract --stats and convert --npz write, as a table and as --json."""
+    log, stats, samples = files["log"], tmp_path / "st.npz", tmp_path / "s.npz"
+    for args in (("-o", stats, "--stats"), ("-o", samples)):
+        assert run_sonarcal("extract", log, *args).returncode == 0
+    maps, one_world = tmp_path / "maps.npz", tmp_path / "one-world.mcap"
+    write_simulation_log(one_world, default_config(), episodes=30, seed=1)
+    done = run_sonarcal("convert", one_world, "--model", files["model"], "-o", tmp_path / "g.mcap",
+                        "--npz", maps)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    info = describe(stats)
+    assert isinstance(info, StatsDescription)
+    table = load_stats(stats)
+    labels = load_samples(samples).labels
+    assert (info.samples, info.readings) == (len(labels), 60)
+    assert (info.distinct_ranges, info.blocks) == (table.ranges.size, table.block_samples.size)
+    assert (info.free_labels, info.hit_labels) == ((labels == 0).sum(), (labels == 1).sum())
+    assert info.counts["readings"] == 60
+    assert info.sources[0]["path"] == str(log)
+    shown = run_sonarcal("info", stats)
+    assert shown.returncode == 0, shown.stderr
+    assert f"{stats}: statistics (extract --stats)" in shown.stdout
+    assert "what extract counted" in shown.stdout
+    data = json.loads(run_sonarcal("info", stats, "--json").stdout)
+    assert data == json.loads(json.dumps(info.to_json()))
+    assert (data["kind"], data["samples"], data["blocks"]) == ("stats", info.samples, info.blocks)
+
+    described = describe(maps)
+    assert isinstance(described, MapsDescription)
+    with np.load(maps) as arrays:
+        shapes = {n: arrays[n].shape for n in arrays.files if n != "meta"}
+        origin = tuple(arrays["odom_origin"])
+    assert {a.name: a.shape for a in described.arrays} == shapes
+    assert described.origin == origin
+    assert (described.resolution, described.converted, described.odom_frame) == (
+        0.25,
+        30,
+        "odom",
+    )
+    assert described.ground_truth is not None
+    network = described.ground_truth["models"]["network"]
+    shown = run_sonarcal("info", maps)
+    assert shown.returncode == 0, shown.stderr
+    assert f"{maps}: maps (convert --npz)" in shown.stdout
+    assert "odom_probability" in shown.stdout
+    assert "the odom map against the ground truth" in shown.stdout
+    assert f"{network['brier']:.4g}" in shown.stdout
+    data = json.loads(run_sonarcal("info", maps, "--json").stdout)
+    assert data["kind"] == "maps"
+    assert data["arrays"][0] == {"name": "local_known", "shape": [64, 64], "dtype": "bool"}

@@ -1,4 +1,4 @@
-"""``sonarcal info``: what a log, samples, model or grids file holds."""
+"""``sonarcal info``: what a log, samples, statistics, model, maps or grids file holds."""
 
 from __future__ import annotations
 
@@ -10,9 +10,18 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
+from ..core.grid import Grid
 from ..core.ring import load_ring
+from ..core.samples import SensorLimits
 from ..report.description import LogDamage, TransducerEntry
-from ..report.info import LogDescription, ModelDescription, SamplesDescription, describe
+from ..report.info import (
+    LogDescription,
+    MapsDescription,
+    ModelDescription,
+    SamplesDescription,
+    StatsDescription,
+    describe,
+)
 from ._app import RingOption, app, friendly, print_json, print_table, stdout, warn
 
 
@@ -23,7 +32,8 @@ def info_command(
         Path,
         typer.Argument(
             metavar="FILE",
-            help="A log (.mcap, .db3, rosbag2 folder, ROS 1 .bag), samples, model or grids file.",
+            help="A log (.mcap, .db3, rosbag2 folder, ROS 1 .bag), samples, statistics, model, "
+            "maps (convert --npz) or grids file.",
         ),
     ],
     ring: RingOption = None,
@@ -31,8 +41,9 @@ def info_command(
         bool, typer.Option("--json", help="Print everything as one JSON object.")
     ] = False,
 ) -> None:
-    """Say what a file holds: a log's topics, sensors, transducers and damage; samples' labels; a
-    model's hyper-parameters and scores; a grids file's maps."""
+    """Say what a file holds: a log's topics, sensors, transducers and damage; samples' labels;
+    statistics' blocks and counts; a model's hyper-parameters and scores; a grids or maps file's
+    maps."""
     description = describe(path, ring=load_ring(ring) if ring else None)
     if json_output:
         print_json(description.to_json())
@@ -40,6 +51,10 @@ def info_command(
         _print_samples(description)
     elif isinstance(description, ModelDescription):
         _print_model(description)
+    elif isinstance(description, StatsDescription):
+        _print_stats(description)
+    elif isinstance(description, MapsDescription):
+        _print_maps_file(description)
     else:
         _print_log(description)
 
@@ -219,14 +234,21 @@ def _print_damage(damage: LogDamage) -> None:
         stdout.print("damage: none found (every chunk was read and checked)", markup=False)
 
 
+def _grid_rows(grid: Grid, sensor: SensorLimits) -> list[tuple[str, str]]:
+    """The rows of an ``.npz`` file's sensor grid and limits."""
+    return [
+        ("grid", f"{grid.cells}×{grid.cells} cells of {grid.resolution:g} m"),
+        ("sensor limits [m]", f"{sensor.min_range:g}–{sensor.max_range:g}"),
+    ]
+
+
 def _print_samples(samples: SamplesDescription) -> None:
     labels, ranges, grid, sensor = samples.labels, samples.ranges_m, samples.grid, samples.sensor
     print_table(
         f"{samples.path}: samples",
         [
             ("samples", samples.samples),
-            ("grid", f"{grid.cells}×{grid.cells} cells of {grid.resolution:g} m"),
-            ("sensor limits [m]", f"{sensor.min_range:g}–{sensor.max_range:g}"),
+            *_grid_rows(grid, sensor),
             ("free labels", labels.free),
             ("hit labels", labels.hit),
             ("samples ending in a hit", samples.samples_with_hit),
@@ -254,6 +276,62 @@ def _print_samples(samples: SamplesDescription) -> None:
     )
 
 
+def _print_stats(stats: StatsDescription) -> None:
+    grid, sensor = stats.grid, stats.sensor
+    print_table(
+        f"{stats.path}: statistics (extract --stats)",
+        [
+            ("samples", stats.samples),
+            ("range readings read", stats.readings),
+            ("distinct ranges (1 mm steps)", stats.distinct_ranges),
+            ("blocks (for the time split)", stats.blocks),
+            ("free labels", stats.free_labels),
+            ("hit labels", stats.hit_labels),
+            ("time span [s]", stats.time_span_s),
+            *_grid_rows(grid, sensor),
+            ("largest rounding of a reading [m]", stats.max_shift_m),
+            ("transducers", _served(stats.transducers)),
+            ("written by", f"sonarcal {stats.sonarcal_version}"),
+            ("sources", ", ".join(s["path"] for s in stats.sources) or "–"),
+        ],
+    )
+    rows = [
+        (f"{key}: {part}" if isinstance(value, Mapping) else key, count)
+        for key, value in stats.counts.items()
+        for part, count in (value.items() if isinstance(value, Mapping) else [(key, value)])
+    ]
+    if rows:
+        _table("what extract counted", ("count", "value"), rows)
+
+
+def _print_maps_file(maps: MapsDescription) -> None:
+    options, origin = maps.options, maps.origin
+    print_table(
+        f"{maps.path}: maps (convert --npz)",
+        [
+            ("converted readings", maps.converted),
+            ("cell size [m]", maps.resolution),
+            ("odom map origin [m]", "–" if origin is None else f"{origin[0]:.3f}, {origin[1]:.3f}"),
+            ("frames (odom, body)", f"{maps.odom_frame or '–'}, {maps.body_frame or '–'}"),
+            ("local map [cells]", maps.local_cells),
+            ("sensor model, fusion", f"{options.get('sensor_model')}, {options.get('fusion')}"),
+            ("written by", f"sonarcal {maps.sonarcal_version}"),
+        ],
+    )
+    _table(
+        "maps",
+        ("array", "shape", "dtype"),
+        [(a.name, "×".join(map(str, a.shape)), a.dtype) for a in maps.arrays],
+    )
+    scored = (maps.ground_truth or {}).get("models", {})
+    if scored:
+        _table(
+            "the odom map against the ground truth",
+            ("model", "Brier", "AUC", "observed fraction"),
+            [(n, s.get("brier"), s.get("auc"), s.get("observed")) for n, s in scored.items()],
+        )
+
+
 def _print_model(model: ModelDescription) -> None:
     hyper, data, grid, sensor = (
         model.hyper_parameters,
@@ -262,8 +340,7 @@ def _print_model(model: ModelDescription) -> None:
         model.sensor,
     )
     rows: list[tuple[str, Any]] = [
-        ("grid", f"{grid.cells}×{grid.cells} cells of {grid.resolution:g} m"),
-        ("sensor limits [m]", f"{sensor.min_range:g}–{sensor.max_range:g}"),
+        *_grid_rows(grid, sensor),
         ("network", f"{hyper.get('hidden')} hidden units, {hyper.get('optimizer')} optimiser"),
         (
             "ridge, steps",

@@ -25,6 +25,8 @@ _FIXED_TIME = (1980, 1, 1, 0, 0, 0)
 KINDS = ("samples", "stats", "model", "maps")
 """The ``meta.kind`` of the files sonarcal writes: extract's, extract --stats', train's, convert
 --npz's."""
+MAPS_FORMAT_VERSION = 1
+"""``convert --npz``'s maps file (written by :mod:`sonarcal.maps.summary`, read by ``info``)."""
 
 UNREADABLE_NPZ = (OSError, zipfile.BadZipFile, EOFError, zlib.error)
 """What reading a damaged ``.npz`` raises (``zlib.error``: a member whose deflate stream is bad)."""

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .._version import __version__
+from ..core.npzfile import MAPS_FORMAT_VERSION
 from ..core.samples import file_sha256
 from ..logs.stream import DamageSummary, Dropped, natural_key
 from ..logs.topics import MAP_TOPIC
@@ -25,9 +26,6 @@ from .truthstream import OdometryDrift
 
 if TYPE_CHECKING:
     from .run import ConvertOptions, ConvertRun
-
-MAPS_KIND = "maps"
-MAPS_FORMAT_VERSION = 1
 
 
 def _sources(paths: list[Path]) -> list[dict[str, str]]:
@@ -219,7 +217,7 @@ def map_arrays(run: ConvertRun) -> dict[str, np.ndarray]:
 
 def maps_meta(run: ConvertRun, summary: ConvertSummary) -> dict[str, Any]:
     return {
-        "kind": MAPS_KIND,
+        "kind": "maps",
         "format_version": MAPS_FORMAT_VERSION,
         "sonarcal_version": __version__,
         "resolution": run.model.grid.resolution,

@@ -1,10 +1,11 @@
 """What ``sonarcal info`` says about a file: one frozen description per kind, which the CLI renders
 and ``info --json`` prints as :meth:`to_json` (``docs/formats.md`` lists the keys).
 
-:class:`LogDescription` (a log or a grids file), :class:`SamplesDescription` and
-:class:`ModelDescription`; :mod:`sonarcal.report.info` reads files into them. What a samples or
-model file's ``meta`` stores as it likes (sources, options, hyper-parameters, scores, …) is kept as
-that JSON. Lengths in metres, angles in radians, rates in Hz, durations in seconds.
+:class:`LogDescription` (a log or a grids file), :class:`SamplesDescription`,
+:class:`ModelDescription`, :class:`StatsDescription` and :class:`MapsDescription`;
+:mod:`sonarcal.report.info` reads files into them. What an ``.npz`` file's ``meta`` stores as it
+likes (sources, options, hyper-parameters, scores, …) is kept as that JSON. Lengths in metres,
+angles in radians, rates in Hz, durations in seconds.
 """
 
 from __future__ import annotations
@@ -25,6 +26,13 @@ def _json_dict(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 
 def _as_json(description: Any) -> dict[str, Any]:
     return asdict(description, dict_factory=_json_dict)
+
+
+def _with_grid_json(description: Any) -> dict[str, Any]:
+    """``kind`` and the fields of an ``.npz`` file's description, its grid and sensor as stored."""
+    out = {"kind": description.kind, **_as_json(description)}
+    out["grid"], out["sensor"] = description.grid.to_json(), description.sensor.to_json()
+    return out
 
 
 # ----------------------------------------------------------------------------- logs
@@ -289,9 +297,7 @@ class SamplesDescription:
     damage: Mapping[str, Any] | None
 
     def to_json(self) -> dict[str, Any]:
-        out = {"kind": self.kind, **_as_json(self)}
-        out["grid"], out["sensor"] = self.grid.to_json(), self.sensor.to_json()
-        return out
+        return _with_grid_json(self)
 
 
 @dataclass(frozen=True)
@@ -329,10 +335,76 @@ class ModelDescription:
     adaptation: Any
 
     def to_json(self) -> dict[str, Any]:
-        out = {"kind": self.kind, **_as_json(self)}
-        out["grid"], out["sensor"] = self.grid.to_json(), self.sensor.to_json()
-        return out
+        return _with_grid_json(self)
 
 
-Description = LogDescription | SamplesDescription | ModelDescription
-"""What :func:`sonarcal.report.info.describe` returns: one of the three."""
+@dataclass(frozen=True)
+class StatsDescription:
+    """A statistics file (``extract --stats``): its format and writer, the samples it sums, the
+    range readings extract read (None: not recorded), its distinct (1 mm) ranges, blocks, the
+    free and hit labels, the time span (s, first to last block stamp), grid and sensor, the
+    largest rounding of a reading (m), and its ``meta``'s transducers, sources, extract's counts,
+    options and damage record as stored."""
+
+    kind: ClassVar[Literal["stats"]] = "stats"
+    path: str
+    format_version: int | None
+    sonarcal_version: str | None
+    samples: int
+    readings: int | None
+    distinct_ranges: int
+    blocks: int
+    free_labels: int
+    hit_labels: int
+    time_span_s: float
+    grid: Grid
+    sensor: SensorLimits
+    max_shift_m: float
+    transducers: Sequence[Mapping[str, Any]]
+    sources: Sequence[Mapping[str, Any]]
+    counts: Mapping[str, Any]
+    options: Mapping[str, Any]
+    damage: Mapping[str, Any] | None
+
+    def to_json(self) -> dict[str, Any]:
+        return _with_grid_json(self)
+
+
+@dataclass(frozen=True)
+class MapArray:
+    """One array of a maps file: its ``name``, ``shape`` (rows = y, cols = x) and ``dtype``."""
+
+    name: str
+    shape: tuple[int, ...]
+    dtype: str
+
+
+@dataclass(frozen=True)
+class MapsDescription:
+    """A maps file (``convert --npz``): its format and writer, its arrays, the cell size (m), the
+    odom map's ``origin`` (x, y m of cell (0, 0)'s lower-left corner; None: not stored), and its
+    ``meta``'s frames, local map cells, converted readings, options and ground-truth report as
+    stored (None: not recorded)."""
+
+    kind: ClassVar[Literal["maps"]] = "maps"
+    path: str
+    format_version: int | None
+    sonarcal_version: str | None
+    arrays: tuple[MapArray, ...]
+    resolution: float | None
+    origin: tuple[float, float] | None
+    odom_frame: str | None
+    body_frame: str | None
+    local_cells: int | None
+    converted: int | None
+    options: Mapping[str, Any]
+    ground_truth: Mapping[str, Any] | None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"kind": self.kind, **_as_json(self)}
+
+
+Description = (
+    LogDescription | SamplesDescription | ModelDescription | StatsDescription | MapsDescription
+)
+"""What :func:`sonarcal.report.info.describe` returns: one of the five."""

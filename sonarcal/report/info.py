@@ -1,4 +1,5 @@
-"""``sonarcal info``: what a log, samples, model or grids file holds, as a frozen description.
+"""``sonarcal info``: what a log, samples, statistics, model, maps or grids file holds, as a frozen
+description.
 
 :func:`describe` detects the kind from the file itself (a folder or MCAP/SQLite magic: a log, or a
 grids file when it carries ``/sonarcal/…`` occupancy grids; a zip: an ``.npz`` whose ``meta``
@@ -9,10 +10,8 @@ names its kind) and returns its :mod:`~sonarcal.report.description` (``to_json()
 from __future__ import annotations
 
 import datetime as dt
-import json
 import shlex
-import zipfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -20,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core import se2
-from ..core.npzfile import UNREADABLE_NPZ
+from ..core.npzfile import KINDS, npz_kind
 from ..core.ring import Ring
 from ..errors import InputError
 from ..logs.contacts import SUPPORTED as CONTACT_TYPES
@@ -53,34 +52,46 @@ from .description import (
     LogDamage,
     LogDescription,
     MapEntry,
+    MapsDescription,
     MapSize,
     MapStats,
     ModelDescription,
     OdometryEntry,
     SamplesDescription,
     SensorEntry,
+    StatsDescription,
     TopicEntry,
     TransducerEntry,
     TransformEntry,
     WriterRecord,
 )
-from .npzinfo import describe_model, describe_samples
+from .npzinfo import describe_maps, describe_model, describe_samples, describe_stats
 from .transducers import TransducerTable
 from .views import GridTopic, GridTopicSummary, OccupancyMap, simulator_config
 
-__all__ = [  # the descriptions live in .description; these three and their union are re-exported
+__all__ = [  # the descriptions live in .description; these five and their union are re-exported
     "Description",
     "LogDescription",
+    "MapsDescription",
     "ModelDescription",
     "SamplesDescription",
+    "StatsDescription",
     "describe",
     "describe_log",
+    "describe_maps",
     "describe_model",
     "describe_samples",
+    "describe_stats",
     "detect_kind",
 ]
 
-Kind = Literal["log", "grids", "samples", "model"]
+Kind = Literal["log", "grids", "samples", "model", "stats", "maps"]
+_NPZ_DESCRIPTIONS: dict[str, Callable[[Path], Description]] = {
+    "samples": describe_samples,
+    "model": describe_model,
+    "stats": describe_stats,
+    "maps": describe_maps,
+}
 ZIP_MAGIC = b"PK\x03\x04"
 
 
@@ -88,7 +99,7 @@ def detect_kind(path: Path) -> Kind:
     """The kind of file at ``path`` from its content (not its name).
 
     Raises:
-        InputError: it does not exist, or is none of the four kinds.
+        InputError: it does not exist, or is none of the six kinds.
     """
     path = Path(path)
     if path.is_dir():
@@ -100,27 +111,14 @@ def detect_kind(path: Path) -> Kind:
     if head.startswith(LOG_SIGNATURES):
         return _log_or_grids(path)
     if head.startswith(ZIP_MAGIC):
-        kind = _npz_kind(path)
-        if kind in ("samples", "model"):
+        kind = npz_kind(path)
+        if kind in KINDS:
             return kind  # type: ignore[return-value]
-        raise InputError(
-            f"{path} is an .npz file but not a sonarcal samples or model file (kind={kind!r})"
-        )
+        raise InputError(f"{path} is an .npz file but not one sonarcal writes (kind={kind!r})")
     raise InputError(
-        f"{path} is not a log, samples, model or grids file (a log is an MCAP, a .db3, a "
-        "rosbag2 folder or a ROS 1 .bag)"
+        f"{path} is not a log, samples, statistics, model, maps or grids file (a log is an MCAP, "
+        "a .db3, a rosbag2 folder or a ROS 1 .bag)"
     )
-
-
-def _npz_kind(path: Path) -> str | None:
-    try:
-        with zipfile.ZipFile(path) as archive, archive.open("meta.npy") as member:
-            meta = json.loads(str(np.lib.format.read_array(member, allow_pickle=False)))
-    except (KeyError, ValueError, *UNREADABLE_NPZ) as err:
-        raise InputError(
-            f"{path} is an .npz file without a readable sonarcal meta ({err})"
-        ) from err
-    return meta.get("kind") if isinstance(meta, dict) else None
 
 
 def _log_or_grids(path: Path) -> Kind:
@@ -143,15 +141,13 @@ def describe(path: Path, *, ring: Ring | None = None) -> Description:
     ``ring`` places a log's transducer frames that no transform places.
 
     Raises:
-        InputError, LogError: the file is not one of the four kinds, or is unreadable.
+        InputError, LogError: the file is not one of the six kinds, or is unreadable.
     """
     path = Path(path)
     kind = detect_kind(path)
-    if kind == "samples":
-        return describe_samples(path)
-    if kind == "model":
-        return describe_model(path)
-    return describe_log(path, ring=ring)
+    if kind in ("log", "grids"):
+        return describe_log(path, ring=ring)
+    return _NPZ_DESCRIPTIONS[kind](path)
 
 
 # ----------------------------------------------------------------------------- logs

@@ -1,5 +1,6 @@
 """``sonarcal info`` of the ``.npz`` kinds: a samples file's counts and label statistics, a model
-file's hyper-parameters, training data and scores (:mod:`~sonarcal.report.description`)."""
+file's hyper-parameters, training data and scores, a statistics file's blocks and counts, a maps
+file's arrays (:mod:`~sonarcal.report.description`)."""
 
 from __future__ import annotations
 
@@ -7,15 +8,21 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.npzfile import MAPS_FORMAT_VERSION, read_npz
 from ..core.samples import FREE, HIT, UNKNOWN, Samples, load_samples
+from ..core.trainstats import FORMAT_VERSION as STATS_FORMAT_VERSION
+from ..core.trainstats import load_stats
 from ..models.evaluation import range_bin_index, range_bins
 from ..models.modelfile import load_model
 from .description import (
     LabelCounts,
+    MapArray,
+    MapsDescription,
     ModelDescription,
     RangeBin,
     RangeSpread,
     SamplesDescription,
+    StatsDescription,
     TrainingData,
 )
 
@@ -110,4 +117,58 @@ def describe_model(path: Path) -> ModelDescription:
         scores=meta.get("scores", {}),
         baselines=meta.get("baselines", {}),
         adaptation=meta.get("adaptation"),
+    )
+
+
+def describe_stats(path: Path) -> StatsDescription:
+    """Samples, readings, ranges, blocks and labels of a statistics file."""
+    stats = load_stats(path)
+    _, meta = read_npz(path, kind="stats", max_version=STATS_FORMAT_VERSION, meta_only=True)
+    counts = meta.get("counts", {})
+    hits = int(stats.hits.sum())
+    stamps = stats.block_stamps
+    return StatsDescription(
+        path=str(path),
+        format_version=meta.get("format_version"),
+        sonarcal_version=meta.get("sonarcal_version"),
+        samples=stats.n_samples,
+        readings=counts.get("readings"),
+        distinct_ranges=int(stats.ranges.shape[0]),
+        blocks=int(stats.block_samples.shape[0]),
+        free_labels=int(stats.labelled.sum()) - hits,
+        hit_labels=hits,
+        time_span_s=float(stamps.max() - stamps.min()) if stamps.size else 0.0,
+        grid=stats.grid,
+        sensor=stats.sensor,
+        max_shift_m=stats.max_shift_m,
+        transducers=[t.to_json() for t in stats.transducers],
+        sources=meta.get("sources", []),
+        counts=counts,
+        options=meta.get("options", {}),
+        damage=meta.get("damage"),
+    )
+
+
+def describe_maps(path: Path) -> MapsDescription:
+    """The arrays, cell size, origin and meta of a maps file (``convert --npz``)."""
+    arrays, meta = read_npz(path, kind="maps", max_version=MAPS_FORMAT_VERSION)
+    origin = arrays.get("odom_origin")
+    return MapsDescription(
+        path=str(path),
+        format_version=meta.get("format_version"),
+        sonarcal_version=meta.get("sonarcal_version"),
+        arrays=tuple(
+            MapArray(name, tuple(int(n) for n in a.shape), str(a.dtype))
+            for name, a in sorted(arrays.items())
+        ),
+        resolution=meta.get("resolution"),
+        origin=None
+        if origin is None or origin.shape != (2,)
+        else (float(origin[0]), float(origin[1])),
+        odom_frame=meta.get("odom_frame"),
+        body_frame=meta.get("body_frame"),
+        local_cells=meta.get("local_cells"),
+        converted=meta.get("converted"),
+        options=meta.get("options", {}),
+        ground_truth=meta.get("ground_truth"),
     )
