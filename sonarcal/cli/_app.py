@@ -2,7 +2,8 @@
 
 Commands live one per module (``sonarcal/cli/<command>.py``) and register on :data:`app`. Each
 wraps its body in :func:`friendly`, which turns a :class:`~sonarcal.errors.SonarcalError` into one
-line ``error: …`` on stderr and exit code 1 (``--debug`` shows the traceback instead).
+line ``error: …`` on stderr and exit code 1 (``--debug`` shows the traceback instead). Every float
+flag is a :func:`float_option`: finite numbers only.
 """
 
 from __future__ import annotations
@@ -55,6 +56,35 @@ RingOption = Annotated[
         "pioneer3dx-front or a ring FILE.toml (docs/logs.md#sonar-rings).",
     ),
 ]
+
+
+def float_option(*names: str, help: str, lo: float | None = None, hi: float | None = None) -> Any:
+    """A float flag that takes finite numbers in [lo, hi] only; anything else is a usage error.
+
+    Its own parser, not typer's ``min``/``max``: those let ``inf`` through (and, in typer 0.29,
+    answer ``nan`` with "greater than or equal to"), and this works the same in every typer.
+    """
+    bounds = (
+        f"{lo}<=x<={hi}" if lo is not None and hi is not None
+        else f"x>={lo}" if lo is not None
+        else f"x<={hi}" if hi is not None
+        else ""
+    )  # fmt: skip
+
+    def parse(value: str | float) -> float:
+        try:
+            number = float(value)
+        except ValueError:
+            raise typer.BadParameter(f"must be a number, got {value!r}") from None
+        if not math.isfinite(number):
+            raise typer.BadParameter(f"must be a finite number, got {value!r}")
+        if (lo is not None and number < lo) or (hi is not None and number > hi):
+            raise typer.BadParameter(f"{value} is not in the range {bounds}")
+        return number
+
+    parse.__name__ = "float"  # the value's name in the help
+    return typer.Option(*names, parser=parse, help=f"{help} [{bounds}]" if bounds else help)
+
 
 METRICS = (("brier", "Brier"), ("log_loss", "log-loss"), ("ece", "ECE"))
 """The scores tables show: (key in the scores, heading)."""

@@ -22,6 +22,7 @@ from ._app import (
     RingOption,
     app,
     dropped_rows,
+    float_option,
     friendly,
     print_json,
     print_table,
@@ -94,11 +95,11 @@ def convert_command(
         bool, typer.Option("--adapt", help="Adapt the network online to the fused local map.")
     ] = False,
     adapt_learning_rate: Annotated[
-        float, typer.Option("--adapt-learning-rate", min=0.0, help="Delta-rule step γ.")
+        float, float_option("--adapt-learning-rate", lo=0.0, help="Delta-rule step γ.")
     ] = AdaptSettings.learning_rate,
     adapt_min_confidence: Annotated[
         float,
-        typer.Option(
+        float_option(
             "--adapt-min-confidence",
             help="Train only on cells with P(occ) ≥ this or ≤ 1 − this in the map.",
         ),
@@ -146,10 +147,10 @@ def convert_command(
     ] = FusionChoice.model,
     temper: Annotated[
         float | None,
-        typer.Option(
+        float_option(
             "--temper",
-            min=0.0,
-            max=1.0,
+            lo=0.0,
+            hi=1.0,
             help="Factor on each reading's evidence, in (0, 1] (default: the model file's).",
         ),
     ] = None,
@@ -157,7 +158,7 @@ def convert_command(
         bool, typer.Option("--max-is-no-echo", help="Readings equal to max_range mean no echo.")
     ] = False,
     max_gap: Annotated[
-        float, typer.Option("--max-gap", min=0.001, help="Oldest odometry a reading may use, s.")
+        float, float_option("--max-gap", lo=0.001, help="Oldest odometry a reading may use, s.")
     ] = 1.0,
     strict: Annotated[bool, typer.Option("--strict", help="Refuse damaged logs.")] = False,
     force: Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")] = False,

@@ -14,7 +14,7 @@ from rich.table import Table
 from ..demo import DemoOptions, DemoResult, run_demo
 from ..maps.mapscore import MapScores
 from ..models.evaluation import ModelScores
-from ._app import METRICS, app, friendly, print_json, progress_bar, stdout, warn
+from ._app import METRICS, app, float_option, friendly, print_json, progress_bar, stdout, warn
 
 
 @app.command("demo")
@@ -30,7 +30,7 @@ def demo_command(
         int, typer.Option(min=50, help="Episodes of the test drive (the demo world).")
     ] = DemoOptions.test_episodes,
     mapping_seconds: Annotated[
-        float, typer.Option(min=10.0, help="Length of the mapping drive (the demo world), s.")
+        float, float_option(lo=10.0, help="Length of the mapping drive (the demo world), s.")
     ] = DemoOptions.mapping_seconds,
     force: Annotated[
         bool, typer.Option("--force", help="Overwrite the outputs of an earlier demo in OUTDIR.")

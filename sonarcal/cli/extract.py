@@ -29,6 +29,7 @@ from ._app import (
     RingOption,
     app,
     dropped_rows,
+    float_option,
     friendly,
     print_json,
     print_table,
@@ -55,7 +56,7 @@ def extract_command(
         int, typer.Option("--cells", min=2, max=1024, help="Grid cells per side.")
     ] = 16,
     resolution: Annotated[
-        float, typer.Option("--resolution", min=0.001, help="Cell size, metres.")
+        float, float_option("--resolution", lo=0.001, help="Cell size, metres.")
     ] = 0.25,
     free_footprint: Annotated[
         str,
@@ -65,15 +66,16 @@ def extract_command(
     ] = "center",
     robot_radius: Annotated[
         float,
-        typer.Option(
-            "--robot-radius", min=0.0, help="Robot radius for contacts without a point, m."
+        float_option(
+            "--robot-radius", lo=0.0, help="Robot radius for contacts without a point, m."
         ),
     ] = 0.25,
     max_is_no_echo: Annotated[
         bool, typer.Option("--max-is-no-echo", help="Readings equal to max_range mean no echo.")
     ] = False,
     max_gap: Annotated[
-        float, typer.Option("--max-gap", min=0.0, help="Longest odometry gap inside a path, s.")
+        float,
+        float_option("--max-gap", lo=0.001, help="Longest odometry gap inside a path, s."),
     ] = 1.0,
     strict: Annotated[
         bool, typer.Option("--strict", help="Refuse damaged logs and fail if any log fails.")

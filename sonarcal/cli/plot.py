@@ -15,7 +15,7 @@ import typer
 from ..core.outputs import check_output
 from ..report.drawing import PlotRequest, draw, parse_ranges
 from ..report.size import DEFAULT_DPI, FigureSize
-from ._app import app, friendly, print_json, stdout, warn
+from ._app import app, float_option, friendly, print_json, stdout, warn
 
 
 class KindChoice(StrEnum):
@@ -86,14 +86,14 @@ def plot_command(
     ] = None,
     world: Annotated[int, typer.Option(min=0, help="Which world of the log, counting from 0.")] = 0,
     robot_radius: Annotated[
-        float, typer.Option(min=0.0, help="Radius of the robot outline drawn, m (0: none).")
+        float, float_option(lo=0.0, help="Radius of the robot outline drawn, m (0: none).")
     ] = 0.25,
     dpi: Annotated[int, typer.Option(min=10, max=1200, help="Dots per inch.")] = DEFAULT_DPI,
     width: Annotated[
-        float | None, typer.Option(help="Figure width, inches [default: per figure].")
+        float | None, float_option(help="Figure width, inches [default: per figure].")
     ] = None,
     height: Annotated[
-        float | None, typer.Option(help="Figure height, inches [default: per figure].")
+        float | None, float_option(help="Figure height, inches [default: per figure].")
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
     json_output: Annotated[

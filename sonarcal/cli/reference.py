@@ -19,8 +19,9 @@ _HEADER = """# Command-line reference
 
 Generated from the commands themselves by `python -m sonarcal.cli.reference docs/cli.md`; a test
 keeps it current. Every command also has `--help`. Exit codes: 0 success, 1 an input or output
-problem explained in one `error:` line on stderr, 2 a usage error. Progress bars go to stderr (only
-on a terminal), summaries to stdout; `--json` prints the summary as one JSON object instead.
+problem explained in one `error:` line on stderr, 2 a usage error. A number flag takes finite
+numbers only (`inf` or `nan` is a usage error). Progress bars go to stderr (only on a terminal),
+summaries to stdout; `--json` prints the summary as one JSON object instead.
 """
 
 

@@ -16,7 +16,7 @@ from ..logs.rosaria import write_rosaria_simulation
 from ..logs.simlog import write_simulation_log
 from ..sim.config import default_config, with_overrides
 from ..sim.files import load_config
-from ._app import app, friendly, print_json, print_table, progress_bar
+from ._app import app, float_option, friendly, print_json, print_table, progress_bar
 
 FORMATS = ("mcap", "ros1-pointcloud")
 
@@ -36,7 +36,7 @@ def simulate_command(
         Path | None, typer.Option("--world", help="TOML world file used for every episode.")
     ] = None,
     odom_rate: Annotated[
-        float | None, typer.Option("--odom-rate", help="Odometry rate while moving, Hz [10].")
+        float | None, float_option("--odom-rate", help="Odometry rate while moving, Hz [10].")
     ] = None,
     segments: Annotated[
         int | None, typer.Option("--segments", help="Most straight segments per path [5].")
@@ -46,9 +46,9 @@ def simulate_command(
     ] = None,
     mapping: Annotated[
         float | None,
-        typer.Option(
+        float_option(
             "--mapping",
-            min=0.0,
+            lo=0.0,
             help="A continuous mapping drive of this many seconds instead of sense-and-drive "
             "(mapping.duration; --episodes is ignored).",
         ),

@@ -21,7 +21,7 @@ from ..models.modelfile import TrainedModel, save_model
 from ..models.network import Optimizer
 from ..models.training import train_model, train_model_stats
 from ..models.trainsummary import TrainSummary
-from ._app import app, friendly, print_json, print_table, progress_bar, warn
+from ._app import app, float_option, friendly, print_json, print_table, progress_bar, warn
 
 
 class OptimizerChoice(StrEnum):
@@ -65,21 +65,21 @@ def train_command(
     ] = None,
     learning_rate: Annotated[
         float | None,
-        typer.Option(
+        float_option(
             help="Delta-rule learning rate (default 0.002; halved after each epoch that does "
             "not lower the validation loss)."
         ),
     ] = None,
     validation_fraction: Annotated[
         float,
-        typer.Option(
+        float_option(
             help="Last fraction (by time) of the samples before the test part, on which the "
             "network chooses its ridge and stops early."
         ),
     ] = 0.2,
     test_fraction: Annotated[
         float,
-        typer.Option(
+        float_option(
             help="Last fraction of the samples (by time) held out from every fit and choice, "
             "for the summary's scores (0: none)."
         ),
