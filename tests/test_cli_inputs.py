@@ -12,8 +12,8 @@ from sonarcal.cli import app
 from tests.conftest import run_sonarcal
 
 
-def _float_flags() -> list[tuple[str, str]]:
-    """(command, flag) of every option whose value the help calls a float, from the app."""
+def _options() -> list[tuple[str, str, str]]:
+    """(command, flag, how the help shows it) of every option of every command, from the app."""
     group = typer.main.get_command(app)
     root = group.make_context("sonarcal", [], resilient_parsing=True)
     found = []
@@ -21,18 +21,20 @@ def _float_flags() -> list[tuple[str, str]]:
         ctx = command.make_context(name, [], parent=root, resilient_parsing=True)
         for param in command.get_params(ctx):
             record = param.get_help_record(ctx)
-            if param.param_type_name == "option" and record and "float" in record[0].lower():
-                found.append((name, max(param.opts, key=len)))
+            if param.param_type_name == "option" and record:
+                found.append((name, max(param.opts, key=len), record[0]))
     return sorted(found)
 
 
-FLOAT_FLAGS = _float_flags()
+FLOAT_FLAGS = [(name, flag) for name, flag, shown in _options() if "float" in shown.lower()]
+SEED_FLAGS = [(name, flag) for name, flag, _ in _options() if flag == "--seed"]
 
 
 def test_the_float_flags_are_found() -> None:
     assert ("extract", "--max-gap") in FLOAT_FLAGS
     assert ("plot", "--width") in FLOAT_FLAGS
     assert len(FLOAT_FLAGS) >= 16
+    assert SEED_FLAGS == [("simulate", "--seed"), ("train", "--seed")]
 
 
 @pytest.mark.parametrize(("command", "flag"), FLOAT_FLAGS)
@@ -71,3 +73,20 @@ def test_a_bounded_float_flag_names_its_range() -> None:
     word = CliRunner().invoke(app, ["plot", "--width", "wide"])
     assert word.exit_code == 2
     assert "must be a number, got 'wide'" in word.output
+
+
+@pytest.mark.parametrize(("command", "flag"), SEED_FLAGS)
+def test_every_seed_is_at_least_0(command: str, flag: str) -> None:
+    """train took -1: numpy refused it only with --optimizer delta, in a traceback."""
+    result = CliRunner().invoke(app, [command, flag, "-1"])
+    assert result.exit_code == 2, result.output
+    assert f"Invalid value for '{flag}'" in result.output
+
+
+@pytest.mark.parametrize("hidden", ["3", "257", "100000"])
+def test_train_hidden_is_bounded(hidden: str, tmp_path: Path) -> None:
+    """100000 units asked for a 37 GiB array after loading the samples."""
+    result = run_sonarcal("train", tmp_path / "s.npz", "-o", tmp_path / "m.npz", "--hidden", hidden)
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    assert "Invalid value for '--hidden'" in result.stderr

@@ -161,9 +161,9 @@ def test_clean_errors(files: dict[str, Path], tmp_path: Path) -> None:
     assert "object array" in assert_clean_error(
         run_sonarcal("evaluate", tmp_path / "pickled.npz", files["test"])
     )
-    assert "--hidden" in assert_clean_error(
-        run_sonarcal("train", files["train"], "-o", tmp_path / "h.npz", "--hidden", "2")
-    )
+    few = run_sonarcal("train", files["train"], "-o", tmp_path / "h.npz", "--hidden", "2")
+    assert few.returncode == 2  # a usage error, like too many units (tests/test_cli_inputs.py)
+    assert "Invalid value for '--hidden'" in few.stderr
     assert not (tmp_path / "h.npz").exists()
     assert "--test-fraction" in assert_clean_error(
         run_sonarcal("train", files["train"], "-o", tmp_path / "t.npz", "--test-fraction", "1")

@@ -48,14 +48,22 @@ def train_command(
     ],
     *,
     output: Annotated[Path, typer.Option("--output", "-o", help="Model file to write.")],
-    hidden: Annotated[int, typer.Option(help="Gaussian hidden units (two sit at ±inf).")] = 20,
+    hidden: Annotated[
+        int,
+        typer.Option(
+            min=4,
+            max=256,
+            help="Gaussian hidden units (two sit at ±inf; the fast fit's memory grows with their "
+            "square: docs/models.md).",
+        ),
+    ] = 20,
     optimizer: Annotated[
         OptimizerChoice,
         typer.Option(
             help="fast: exact least squares + BFGS on the widths; delta: the paper's rule."
         ),
     ] = OptimizerChoice.fast,
-    seed: Annotated[int, typer.Option(help="Seed for everything random.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed for everything random.")] = 0,
     learn_centres: Annotated[
         bool, typer.Option("--learn-centres", help="Learn the centres as well as the widths.")
     ] = False,
