@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -155,6 +156,8 @@ def check_outdir(outdir: Path, *, force: bool) -> None:
     """Refuse a folder that holds an earlier demo's outputs (without force), or a file."""
     if outdir.exists() and not outdir.is_dir():
         raise OutputError(f"{outdir} is a file; give a folder for the demo's outputs")
+    if outdir.is_dir() and not os.access(outdir, os.R_OK | os.W_OK | os.X_OK):
+        raise OutputError(f"folder {outdir} cannot be read and written: permission denied")
     if outdir.is_dir() and not force:
         found = sorted(name for name in FILES if (outdir / name).exists())
         if found:

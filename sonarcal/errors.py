@@ -25,5 +25,10 @@ class OutputError(SonarcalError):
     """An output that cannot be written: exists without ``--force``, unwritable, disk full."""
 
 
+def unreadable(path: object, err: OSError) -> str:
+    """Why an input cannot be read, in one line: ``<path> cannot be read: Permission denied``."""
+    return f"{path} cannot be read: {err.strerror or err}"
+
+
 class OutOfMemoryError(SonarcalError):
     """The machine ran out of memory (decompressing a log's chunk, say): not damage in the input."""

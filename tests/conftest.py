@@ -6,7 +6,7 @@ import hashlib
 import os
 import subprocess
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import pytest
@@ -17,11 +17,14 @@ from sonarcal.cli import app
 REPO = Path(__file__).resolve().parents[1]
 
 
-def run_sonarcal(*args: str | Path, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    """Run ``python -m sonarcal ARGS`` as a user would, capturing text output."""
+def run_sonarcal(
+    *args: str | Path, cwd: Path | None = None, prefix: Sequence[str] = ()
+) -> subprocess.CompletedProcess[str]:
+    """Run ``python -m sonarcal ARGS`` as a user would (under the command ``prefix``, if given),
+    capturing text output."""
     env = {**os.environ, "COLUMNS": "160", "NO_COLOR": "1"}
     return subprocess.run(
-        [sys.executable, "-m", "sonarcal", *map(str, args)],
+        [*prefix, sys.executable, "-m", "sonarcal", *map(str, args)],
         capture_output=True,
         text=True,
         cwd=cwd,

@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import os
+import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 import typer.main
 from typer.testing import CliRunner
 
 from sonarcal.cli import app
-from tests.conftest import run_sonarcal
+from sonarcal.models.modelfile import save_model
+from tests.conftest import assert_clean_error, run_sonarcal
+from tests.convert_support import known_grid_model
 
 
 def _options() -> list[tuple[str, str, str]]:
@@ -90,3 +95,66 @@ def test_train_hidden_is_bounded(hidden: str, tmp_path: Path) -> None:
     assert result.returncode == 2
     assert "Traceback" not in result.stderr
     assert "Invalid value for '--hidden'" in result.stderr
+
+
+def _unable_to_read_everything() -> list[str]:
+    """A command prefix under which a chmod-000 file cannot be read: root drops the capabilities
+    that let it read anything (skipped where it cannot)."""
+    if os.geteuid() != 0:
+        return []
+    if shutil.which("setpriv") is None:
+        pytest.skip("root reads chmod-000 files and setpriv, to drop that, is missing")
+    caps = "-dac_override,-dac_read_search"
+    return ["setpriv", f"--inh-caps={caps}", f"--bounding-set={caps}"]
+
+
+UNREADABLE_INPUTS = [
+    ("info", "{u}"),
+    ("info", "{folder}"),
+    ("extract", "{u}", "-o", "{out}"),
+    ("extract", "{folder}", "-o", "{out}"),
+    ("train", "{u}", "-o", "{out}"),
+    ("evaluate", "{u}", "{model}"),
+    ("evaluate", "{model}", "{u}"),
+    ("convert", "{u}", "--model", "{model}", "-o", "{out}"),
+    ("convert", "{out}", "--model", "{u}", "-o", "{out}"),
+    ("plot", "{u}", "-o", "{out}.png"),
+    ("plot", "{model}", "--samples", "{u}", "-o", "{out}.png"),
+    ("plot", "--log", "{u}", "-o", "{out}.png"),
+    ("plot", "--grids", "{u}", "-o", "{out}.png"),
+    ("simulate", "-o", "{out}", "--config", "{u}"),
+    ("simulate", "-o", "{out}", "--world", "{u}"),
+]
+
+
+@pytest.mark.parametrize("args", UNREADABLE_INPUTS, ids=" ".join)
+def test_an_unreadable_input_is_one_line_naming_it(args: tuple[str, ...], tmp_path: Path) -> None:
+    """Not typer's exit 2 and multi-line 'Invalid value for FILE: ... is not readable'."""
+    prefix = _unable_to_read_everything()
+    model, _ = known_grid_model(np.full((4, 4), 0.5))
+    save_model(tmp_path / "m.npz", model, force=False)
+    unreadable, folder = tmp_path / "u.npz", tmp_path / "bag"
+    unreadable.write_bytes(b"never read")
+    folder.mkdir()
+    names = {"u": unreadable, "folder": folder, "model": tmp_path / "m.npz", "out": tmp_path / "o"}
+    which = folder if "{folder}" in args else unreadable
+    which.chmod(0)
+    try:
+        result = run_sonarcal(*(a.format(**names) for a in args), prefix=prefix)
+    finally:
+        which.chmod(0o700)
+    # simulate says which file it is: "configuration …", "world file …"
+    assert assert_clean_error(result).endswith(f" {which} cannot be read: Permission denied")
+
+
+def test_demo_refuses_a_folder_it_cannot_use(tmp_path: Path) -> None:
+    prefix = _unable_to_read_everything()
+    outdir = tmp_path / "demo"
+    outdir.mkdir(mode=0)
+    try:
+        result = run_sonarcal("demo", outdir, prefix=prefix)
+    finally:
+        outdir.chmod(0o700)
+    assert assert_clean_error(result) == (
+        f"error: folder {outdir} cannot be read and written: permission denied"
+    )

@@ -79,7 +79,7 @@ def test_the_table_and_another_ring(logs: dict[str, Path], tmp_path: Path) -> No
     assert "0.148, 0.078" in row
     assert "│          30 │" in row
     error = assert_clean_error(run_sonarcal("info", logs["bag"], "--ring", tmp_path / "no.toml"))
-    assert "cannot read it" in error
+    assert "no.toml cannot be read" in error
 
 
 def test_a_model_names_the_transducers_it_serves_from_samples_and_statistics(

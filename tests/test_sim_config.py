@@ -130,7 +130,7 @@ def test_invalid_files_name_the_key(tmp_path: Path, toml: str, pattern: str) -> 
 
 
 def test_unreadable_and_malformed_files(tmp_path: Path) -> None:
-    with pytest.raises(InputError, match="cannot read configuration"):
+    with pytest.raises(InputError, match=r"configuration .* cannot be read"):
         load_config(tmp_path / "missing.toml")
     bad = tmp_path / "bad.toml"
     bad.write_text("[sonar\n")

@@ -314,7 +314,7 @@ def test_bad_arguments() -> None:
     named = with_overrides(default_config(), world__file="/nonexistent.toml")
     with pytest.raises(InputError, match=r"names the world file /nonexistent\.toml"):
         list(run_simulation(named, episodes=1))  # the pure core reads no file
-    with pytest.raises(InputError, match="cannot read world file"):
+    with pytest.raises(InputError, match=r"world file .* cannot be read"):
         configured_world(named)
 
 

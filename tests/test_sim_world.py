@@ -69,7 +69,7 @@ def test_bad_world_files_name_the_problem(tmp_path: Path, text: str, message: st
 
 
 def test_missing_world_file_is_an_input_error(tmp_path: Path) -> None:
-    with pytest.raises(InputError, match="cannot read world file"):
+    with pytest.raises(InputError, match=r"world file .* cannot be read"):
         load_world(tmp_path / "nope.toml")
 
 

@@ -3,7 +3,8 @@
 Commands live one per module (``sonarcal/cli/<command>.py``) and register on :data:`app`. Each
 wraps its body in :func:`friendly`, which turns a :class:`~sonarcal.errors.SonarcalError` into one
 line ``error: …`` on stderr and exit code 1 (``--debug`` shows the traceback instead). Every float
-flag is a :func:`float_option`: finite numbers only.
+flag is a :func:`float_option`: finite numbers only. Every path is declared ``readable=False``:
+typer's check would be a usage error; sonarcal's readers say ``<path> cannot be read: <why>``.
 """
 
 from __future__ import annotations

@@ -63,19 +63,26 @@ class PriorChoice(StrEnum):
 def convert_command(
     logs: Annotated[
         list[Path],
-        typer.Argument(help="Logs (MCAP, rosbag2 folders, ROS 1 bags) of one recording, in order."),
+        typer.Argument(
+            readable=False,
+            help="Logs (MCAP, rosbag2 folders, ROS 1 bags) of one recording, in order.",
+        ),
     ],
     model_paths: Annotated[
         list[Path],
         typer.Option(
             "--model",
+            readable=False,
             metavar="MODEL.npz",
             help="Model file written by `sonarcal train`; repeat it for `train --per-sensor`'s "
             "files, each converting the readings of the transducer it names.",
         ),
     ],
     output: Annotated[
-        Path, typer.Option("-o", "--output", metavar="GRIDS.mcap", help="Grids file to write.")
+        Path,
+        typer.Option(
+            "-o", "--output", readable=False, metavar="GRIDS.mcap", help="Grids file to write."
+        ),
     ],
     range_topic: RangeTopicsOption = None,
     ring: RingOption = None,
@@ -113,12 +120,17 @@ def convert_command(
     save_model_path: Annotated[
         Path | None,
         typer.Option(
-            "--save-model", metavar="MODEL2.npz", help="Write the adapted model (needs --adapt)."
+            "--save-model",
+            readable=False,
+            metavar="MODEL2.npz",
+            help="Write the adapted model (needs --adapt).",
         ),
     ] = None,
     npz: Annotated[
         Path | None,
-        typer.Option("--npz", metavar="PATH", help="Also write the final maps as arrays."),
+        typer.Option(
+            "--npz", readable=False, metavar="PATH", help="Also write the final maps as arrays."
+        ),
     ] = None,
     compare: Annotated[
         list[CompareChoice] | None,

@@ -21,7 +21,10 @@ from ._app import METRICS, app, float_option, friendly, print_json, progress_bar
 @friendly
 def demo_command(
     outdir: Annotated[
-        Path, typer.Argument(metavar="OUTDIR", help="Folder for everything the demo makes.")
+        Path,
+        typer.Argument(
+            readable=False, metavar="OUTDIR", help="Folder for everything the demo makes."
+        ),
     ] = Path("sonarcal-demo"),
     episodes: Annotated[
         int, typer.Option(min=100, help="Episodes of the calibration run (random worlds).")

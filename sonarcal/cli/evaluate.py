@@ -19,10 +19,14 @@ from ._app import METRICS, app, friendly, print_json, stdout, warn
 @friendly
 def evaluate_command(
     model_path: Annotated[
-        Path, typer.Argument(metavar="MODEL.npz", help="Model file written by `sonarcal train`.")
+        Path,
+        typer.Argument(
+            readable=False, metavar="MODEL.npz", help="Model file written by `sonarcal train`."
+        ),
     ],
     samples_path: Annotated[
-        Path, typer.Argument(metavar="SAMPLES.npz", help="Samples file to score it on.")
+        Path,
+        typer.Argument(readable=False, metavar="SAMPLES.npz", help="Samples file to score it on."),
     ],
     json_output: Annotated[
         bool, typer.Option("--json", help="Print the scores as one JSON object.")

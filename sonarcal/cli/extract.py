@@ -43,9 +43,13 @@ from ._app import (
 def extract_command(
     logs: Annotated[
         list[Path],
-        typer.Argument(help="MCAP files, rosbag2 folders or ROS 1 bags, appended in order."),
+        typer.Argument(
+            readable=False, help="MCAP files, rosbag2 folders or ROS 1 bags, appended in order."
+        ),
     ],
-    output: Annotated[Path, typer.Option("-o", "--output", help="The samples file to write.")],
+    output: Annotated[
+        Path, typer.Option("-o", "--output", readable=False, help="The samples file to write.")
+    ],
     range_topic: RangeTopicsOption = None,
     ring: RingOption = None,
     odom_topic: OdomTopicOption = ODOM_TOPIC,

@@ -31,6 +31,7 @@ def info_command(
     path: Annotated[
         Path,
         typer.Argument(
+            readable=False,
             metavar="FILE",
             help="A log (.mcap, .db3, rosbag2 folder, ROS 1 .bag), samples, statistics, model, "
             "maps (convert --npz) or grids file.",

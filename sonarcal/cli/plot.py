@@ -41,13 +41,15 @@ def plot_command(
     model: Annotated[
         Path | None,
         typer.Argument(
+            readable=False,
             metavar="MODEL.npz",
             help="Model file (for the model, reliability and curve figures).",
         ),
     ] = None,
     *,
     output: Annotated[
-        Path, typer.Option("--output", "-o", help="Figure to write: .png, .svg or .pdf.")
+        Path,
+        typer.Option("--output", "-o", readable=False, help="Figure to write: .png, .svg or .pdf."),
     ],
     kind: Annotated[
         KindChoice | None,
@@ -75,14 +77,20 @@ def plot_command(
     ] = False,
     samples: Annotated[
         Path | None,
-        typer.Option(help="Samples file to score the model on (the reliability figure)."),
+        typer.Option(
+            readable=False, help="Samples file to score the model on (the reliability figure)."
+        ),
     ] = None,
     log: Annotated[
         Path | None,
-        typer.Option(help="Simulated log: its world, paths and collisions (the world figure)."),
+        typer.Option(
+            readable=False,
+            help="Simulated log: its world, paths and collisions (the world figure).",
+        ),
     ] = None,
     grids: Annotated[
-        Path | None, typer.Option(help="Grids file written by convert (the map figure).")
+        Path | None,
+        typer.Option(readable=False, help="Grids file written by convert (the map figure)."),
     ] = None,
     world: Annotated[int, typer.Option(min=0, help="Which world of the log, counting from 0.")] = 0,
     robot_radius: Annotated[

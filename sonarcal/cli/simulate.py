@@ -24,16 +24,20 @@ FORMATS = ("mcap", "ros1-pointcloud")
 @app.command("simulate")
 @friendly
 def simulate_command(
-    output: Annotated[Path, typer.Option("-o", "--output", help="The MCAP log to write.")],
+    output: Annotated[
+        Path, typer.Option("-o", "--output", readable=False, help="The MCAP log to write.")
+    ],
     episodes: Annotated[
         int, typer.Option("--episodes", min=1, help="Sense-and-drive episodes (readings).")
     ] = 2000,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of every random choice.")] = 0,
     config: Annotated[
-        Path | None, typer.Option("--config", help="TOML file overriding simulator parameters.")
+        Path | None,
+        typer.Option("--config", readable=False, help="TOML file overriding simulator parameters."),
     ] = None,
     world: Annotated[
-        Path | None, typer.Option("--world", help="TOML world file used for every episode.")
+        Path | None,
+        typer.Option("--world", readable=False, help="TOML world file used for every episode."),
     ] = None,
     odom_rate: Annotated[
         float | None, float_option("--odom-rate", help="Odometry rate while moving, Hz [10].")

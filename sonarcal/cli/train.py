@@ -42,12 +42,15 @@ def train_command(
     inputs: Annotated[
         list[Path],
         typer.Argument(
+            readable=False,
             metavar="SAMPLES.npz...",
             help="Samples or statistics files (`extract [--stats]`); several merge exactly.",
         ),
     ],
     *,
-    output: Annotated[Path, typer.Option("--output", "-o", help="Model file to write.")],
+    output: Annotated[
+        Path, typer.Option("--output", "-o", readable=False, help="Model file to write.")
+    ],
     hidden: Annotated[
         int,
         typer.Option(

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, unreadable
 from .outputs import atomic_output
 
 _FIXED_TIME = (1980, 1, 1, 0, 0, 0)
@@ -97,7 +97,12 @@ def _read(
     """The arrays (none with ``meta_only``) and the parsed ``meta`` object of a ``what`` file."""
     if not path.is_file():
         raise InputError(f"{path} does not exist or is not a file")
-    if not zipfile.is_zipfile(path):
+    try:
+        with path.open("rb") as stream:
+            is_zip = zipfile.is_zipfile(stream)
+    except OSError as err:
+        raise InputError(unreadable(path, err)) from err
+    if not is_zip:
         raise InputError(f"{path} is not a readable .npz file (not a zip archive)")
     try:
         with np.load(path, allow_pickle=False) as archive:

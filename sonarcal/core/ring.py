@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ConfigError
+from ..errors import ConfigError, unreadable
 
 FloatArray = NDArray[np.float64]
 ECHO_TOLERANCE = 1e-3  # metres: ARIA reports whole millimetres; float32 points round below that
@@ -237,7 +237,7 @@ def load_ring(spec: str) -> Ring:
     try:
         data = tomllib.loads(path.read_text())
     except OSError as err:
-        raise ConfigError(f"--ring {spec}: cannot read it ({err.strerror or err})") from err
+        raise ConfigError(f"--ring {unreadable(spec, err)}") from err
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ConfigError(f"--ring {spec}: not valid TOML ({err})") from err
     return ring_from_dict(data, path.name)

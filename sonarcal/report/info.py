@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from ..core import se2
 from ..core.npzfile import KINDS, npz_kind
 from ..core.ring import Ring
-from ..errors import InputError
+from ..errors import InputError, unreadable
 from ..logs.contacts import SUPPORTED as CONTACT_TYPES
 from ..logs.decode import decode_ranges
 from ..logs.rosio import (
@@ -106,8 +106,11 @@ def detect_kind(path: Path) -> Kind:
         return _log_or_grids(path)
     if not path.is_file():
         raise InputError(f"{path} does not exist")
-    with path.open("rb") as stream:
-        head = stream.read(16)
+    try:
+        with path.open("rb") as stream:
+            head = stream.read(16)
+    except OSError as err:
+        raise InputError(unreadable(path, err)) from err
     if head.startswith(LOG_SIGNATURES):
         return _log_or_grids(path)
     if head.startswith(ZIP_MAGIC):

@@ -13,7 +13,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from ..errors import ConfigError, InputError
+from ..errors import ConfigError, InputError, unreadable
 from .config import SimConfig, config_from_dict
 from .world import World, world_from_dict
 
@@ -22,8 +22,10 @@ def _read_toml(path: Path, what: str) -> dict[str, Any]:
     """The parsed contents of the TOML file ``path`` (``what`` names it in errors)."""
     try:
         text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"cannot read {what} {path}: {err}") from err
+    except OSError as err:
+        raise InputError(f"{what} {unreadable(path, err)}") from err
+    except UnicodeDecodeError as err:
+        raise InputError(f"{what} {path} is not UTF-8 text: {err}") from err
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:

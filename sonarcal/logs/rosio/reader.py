@@ -18,7 +18,7 @@ from rosbags.typesys import TypesysError
 from rosbags.typesys.store import Typestore
 
 from ...core.progress import ProgressFn, no_progress
-from ...errors import LogError
+from ...errors import LogError, unreadable
 from ._damage import Damage, DamageLog, combine
 from ._source import Source, TopicInfo, merge_topic_info
 from .bags.db3 import MAGIC as DB3_MAGIC
@@ -293,7 +293,7 @@ def topic_names(path: str | Path) -> frozenset[str]:
         try:
             names = summary_topics(path)
         except OSError as err:
-            raise LogError(f"{path} cannot be read: {err.strerror or err}") from err
+            raise LogError(unreadable(path, err)) from err
         if names is not None:
             return names
     with open_log(path) as log:
@@ -309,7 +309,7 @@ def _open_file(path: Path, distro_hint: str | None) -> Source:
                 return Ros1BagSource(path)
         source: Source = McapSource(path)
     except OSError as err:
-        raise LogError(f"{path} cannot be read: {err.strerror or err}") from err
+        raise LogError(unreadable(path, err)) from err
     source.distro_hint = distro_hint
     return source
 

@@ -9,7 +9,7 @@ from pathlib import Path
 from ruamel.yaml import YAML
 from ruamel.yaml.error import YAMLError
 
-from ....errors import LogError
+from ....errors import LogError, unreadable
 
 STORAGE_SUFFIX = {"mcap": ".mcap", "sqlite3": ".db3"}
 
@@ -32,7 +32,9 @@ def natural_key(path: Path) -> list[object]:
 def _load_metadata(meta: Path) -> dict[str, object]:
     try:
         doc = YAML(typ="safe", pure=True).load(meta.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, YAMLError) as err:
+    except OSError as err:
+        raise LogError(unreadable(meta, err)) from err
+    except (UnicodeDecodeError, YAMLError) as err:
         raise LogError(f"{meta} cannot be read as YAML: {err}") from err
     info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
     if not isinstance(info, dict):
@@ -48,10 +50,13 @@ def bag_files(folder: Path) -> BagFiles:
     that was interrupted before it updated the metadata), are reported in ``notes``.
     """
     meta = folder / "metadata.yaml"
-    present = sorted(
-        (p for p in folder.iterdir() if p.suffix in (".mcap", ".db3") and p.is_file()),
-        key=natural_key,
-    )
+    try:
+        present = sorted(
+            (p for p in folder.iterdir() if p.suffix in (".mcap", ".db3") and p.is_file()),
+            key=natural_key,
+        )
+    except OSError as err:
+        raise LogError(unreadable(folder, err)) from err
     if not meta.exists():
         mcaps = [p for p in present if p.suffix == ".mcap"] or present
         if not mcaps:
