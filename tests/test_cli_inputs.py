@@ -74,7 +74,7 @@ def test_a_bounded_float_flag_names_its_range() -> None:
     assert "must be a finite number, got 'nan'" in nan.output  # not "greater than or equal"
     above = CliRunner().invoke(app, ["convert", "--temper", "1.5"])
     assert above.exit_code == 2
-    assert "1.5 is not in the range 0.0<=x<=1.0" in above.output
+    assert "1.5 is not in the range 0.0<x<=1.0" in above.output
     word = CliRunner().invoke(app, ["plot", "--width", "wide"])
     assert word.exit_code == 2
     assert "must be a number, got 'wide'" in word.output

@@ -148,7 +148,8 @@ def test_the_fusion_policy_masks_tempers_and_can_be_turned_off(tmp_path: Path) -
         "--temper",
         "0",
     )
-    assert "--temper" in assert_clean_error(bad)
+    assert bad.returncode == 2  # (0, 1]: no evidence at all is a usage error
+    assert "Invalid value for '--temper': 0 is not in the range 0.0<x<=1.0" in bad.stderr
 
 
 def test_another_sensor_model_makes_the_grids(inputs: tuple[Path, Path], tmp_path: Path) -> None:

@@ -16,7 +16,7 @@ from sonarcal.sim.files import load_world
 from sonarcal.sim.mapping import run_mapping_drive
 from sonarcal.sim.simulator import run_simulation
 from sonarcal.sim.world import random_world
-from tests.conftest import run_sonarcal
+from tests.conftest import assert_clean_error, run_sonarcal
 
 
 def _drive(seconds: float, *, style: str = "wander", seed: int = 1, exact: bool = False) -> list:
@@ -81,6 +81,18 @@ def test_random_worlds_are_driven_without_many_bumps() -> None:
 def test_a_zero_duration_is_refused() -> None:
     with pytest.raises(InputError, match=r"mapping\.duration"):
         next(run_mapping_drive(default_config(), seed=0))
+
+
+def test_simulate_refuses_a_mapping_drive_too_short_for_a_reading(tmp_path: Path) -> None:
+    """--mapping 0 used to run 2000 sense-and-drive episodes without a word."""
+    zero = run_sonarcal("simulate", "-o", tmp_path / "z.mcap", "--mapping", "0")
+    assert zero.returncode == 2
+    assert "Invalid value for '--mapping': 0 is not in the range x>0.0" in zero.stderr
+    short = run_sonarcal("simulate", "-o", tmp_path / "s.mcap", "--mapping", "0.001")
+    assert assert_clean_error(short) == (
+        "error: a mapping drive needs mapping.duration ≥ 1 / sonar rate, got 0.001"
+    )
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_simulate_writes_a_mapping_drive(tmp_path: Path) -> None:

@@ -59,15 +59,23 @@ RingOption = Annotated[
 ]
 
 
-def float_option(*names: str, help: str, lo: float | None = None, hi: float | None = None) -> Any:
-    """A float flag that takes finite numbers in [lo, hi] only; anything else is a usage error.
+def float_option(
+    *names: str,
+    help: str,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+) -> Any:
+    """A float flag that takes finite numbers in [lo, hi] only (above ``lo`` if ``lo_open``);
+    anything else is a usage error.
 
     Its own parser, not typer's ``min``/``max``: those let ``inf`` through (and, in typer 0.29,
     answer ``nan`` with "greater than or equal to"), and this works the same in every typer.
     """
+    above, below = (">", "<") if lo_open else (">=", "<=")
     bounds = (
-        f"{lo}<=x<={hi}" if lo is not None and hi is not None
-        else f"x>={lo}" if lo is not None
+        f"{lo}{below}x<={hi}" if lo is not None and hi is not None
+        else f"x{above}{lo}" if lo is not None
         else f"x<={hi}" if hi is not None
         else ""
     )  # fmt: skip
@@ -79,7 +87,8 @@ def float_option(*names: str, help: str, lo: float | None = None, hi: float | No
             raise typer.BadParameter(f"must be a number, got {value!r}") from None
         if not math.isfinite(number):
             raise typer.BadParameter(f"must be a finite number, got {value!r}")
-        if (lo is not None and number < lo) or (hi is not None and number > hi):
+        too_low = lo is not None and (number <= lo if lo_open else number < lo)
+        if too_low or (hi is not None and number > hi):
             raise typer.BadParameter(f"{value} is not in the range {bounds}")
         return number
 

@@ -163,6 +163,7 @@ def convert_command(
             "--temper",
             lo=0.0,
             hi=1.0,
+            lo_open=True,
             help="Factor on each reading's evidence, in (0, 1] (default: the model file's).",
         ),
     ] = None,

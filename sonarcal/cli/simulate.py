@@ -53,8 +53,10 @@ def simulate_command(
         float_option(
             "--mapping",
             lo=0.0,
-            help="A continuous mapping drive of this many seconds instead of sense-and-drive "
-            "(mapping.duration; --episodes is ignored).",
+            lo_open=True,
+            help="A continuous mapping drive of this many seconds (at least one sonar period, "
+            "1 / mapping.sonar_rate_hz) instead of sense-and-drive (mapping.duration; "
+            "--episodes is ignored).",
         ),
     ] = None,
     ring: Annotated[
