@@ -67,14 +67,29 @@ def test_the_summary_table(inputs: tuple[Path, Path], tmp_path: Path) -> None:
     assert "odom maps written" in result.stdout
 
 
+@pytest.mark.parametrize(
+    ("flag", "value"),
+    [
+        ("--adapt-learning-rate", "0.5"),
+        ("--adapt-min-confidence", "0.9"),
+        ("--adapt-min-observations", "5"),
+        ("--save-model", "m2.npz"),
+    ],
+)
+def test_an_adaptation_flag_without_adapt_is_a_usage_error(
+    inputs: tuple[Path, Path], tmp_path: Path, flag: str, value: str
+) -> None:
+    """--adapt-learning-rate without --adapt used to be ignored without a word."""
+    log, model = inputs
+    result = run_sonarcal("convert", log, "--model", model, "-o", tmp_path / "g.mcap", flag, value)
+    assert result.returncode == 2
+    assert f"Invalid value for {flag}: needs --adapt" in result.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_clean_errors_and_no_partial_output(inputs: tuple[Path, Path], tmp_path: Path) -> None:
     log, model = inputs
     out = tmp_path / "g.mcap"
-    usage = run_sonarcal(
-        "convert", log, "--model", model, "-o", out, "--save-model", tmp_path / "m.npz"
-    )
-    assert usage.returncode == 2
-    assert "--adapt" in usage.stderr
     missing = run_sonarcal("convert", log, "--model", model, "-o", out, "--range-topic", "/nope")
     message = assert_clean_error(missing)
     assert "/nope" in message

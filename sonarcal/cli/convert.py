@@ -101,22 +101,32 @@ def convert_command(
     adapt: Annotated[
         bool, typer.Option("--adapt", help="Adapt the network online to the fused local map.")
     ] = False,
+    # the --adapt-* flags default to None, so that one given without --adapt can be refused
     adapt_learning_rate: Annotated[
-        float, float_option("--adapt-learning-rate", lo=0.0, help="Delta-rule step γ.")
-    ] = AdaptSettings.learning_rate,
+        float | None,
+        float_option(
+            "--adapt-learning-rate",
+            lo=0.0,
+            help=f"Delta-rule step γ [{AdaptSettings.learning_rate:g}].",
+        ),
+    ] = None,
     adapt_min_confidence: Annotated[
-        float,
+        float | None,
         float_option(
             "--adapt-min-confidence",
-            help="Train only on cells with P(occ) ≥ this or ≤ 1 − this in the map.",
+            help="Train only on cells with P(occ) ≥ this or ≤ 1 − this in the map "
+            f"[{AdaptSettings.min_confidence:g}].",
         ),
-    ] = AdaptSettings.min_confidence,
+    ] = None,
     adapt_min_observations: Annotated[
-        int,
+        int | None,
         typer.Option(
-            "--adapt-min-observations", min=1, help="… seen by at least this many earlier readings."
+            "--adapt-min-observations",
+            min=1,
+            help="… seen by at least this many earlier readings "
+            f"[{AdaptSettings.min_observations}].",
         ),
-    ] = AdaptSettings.min_observations,
+    ] = None,
     save_model_path: Annotated[
         Path | None,
         typer.Option(
@@ -178,10 +188,15 @@ def convert_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Convert range readings into fused occupancy grids (view the output in Foxglove)."""
-    if save_model_path is not None and not adapt:
-        raise typer.BadParameter(
-            "needs --adapt (only an adapted model is worth saving)", param_hint="--save-model"
-        )
+    tuning: dict[str, Any] = {
+        "adapt_learning_rate": adapt_learning_rate,
+        "adapt_min_confidence": adapt_min_confidence,
+        "adapt_min_observations": adapt_min_observations,
+    }
+    given = {name: value for name, value in tuning.items() if value is not None}
+    if not adapt and (given or save_model_path is not None):
+        flag = next(iter(given), "save_model").replace("_", "-")
+        raise typer.BadParameter("needs --adapt", param_hint=f"--{flag}")
     outputs = [p for p in (output, npz, save_model_path) if p is not None]
     if len({p.resolve() for p in outputs}) < len(outputs):
         raise typer.BadParameter("-o, --npz and --save-model must be different files")
@@ -195,9 +210,7 @@ def convert_command(
         sensor_model=sensor_model.value,
         map_cells=map_cells,
         adapt=adapt,
-        adapt_learning_rate=adapt_learning_rate,
-        adapt_min_confidence=adapt_min_confidence,
-        adapt_min_observations=adapt_min_observations,
+        **given,  # the others keep ConvertOptions' defaults, AdaptSettings'
         compare=tuple(dict.fromkeys(c.value for c in compare or ())),
         max_is_no_echo=max_is_no_echo,
         strict=strict,
