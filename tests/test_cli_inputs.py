@@ -117,7 +117,7 @@ UNREADABLE_INPUTS = [
     ("evaluate", "{u}", "{model}"),
     ("evaluate", "{model}", "{u}"),
     ("convert", "{u}", "--model", "{model}", "-o", "{out}"),
-    ("convert", "{out}", "--model", "{u}", "-o", "{out}"),
+    ("convert", "{log}", "--model", "{u}", "-o", "{out}"),
     ("plot", "{u}", "-o", "{out}.png"),
     ("plot", "{model}", "--samples", "{u}", "-o", "{out}.png"),
     ("plot", "--log", "{u}", "-o", "{out}.png"),
@@ -136,7 +136,13 @@ def test_an_unreadable_input_is_one_line_naming_it(args: tuple[str, ...], tmp_pa
     unreadable, folder = tmp_path / "u.npz", tmp_path / "bag"
     unreadable.write_bytes(b"never read")
     folder.mkdir()
-    names = {"u": unreadable, "folder": folder, "model": tmp_path / "m.npz", "out": tmp_path / "o"}
+    names = {
+        "u": unreadable,
+        "folder": folder,
+        "model": tmp_path / "m.npz",
+        "out": tmp_path / "o",
+        "log": tmp_path / "l.mcap",  # not read: the model is read first
+    }
     which = folder if "{folder}" in args else unreadable
     which.chmod(0)
     try:
