@@ -139,7 +139,7 @@ def test_panel_ranges_default_within_the_limits_and_refuse_outside(
         panel_ranges(model, PlotRequest(ranges=(1.0, np.inf), no_echo=False))
     twelve = tuple(np.linspace(0.5, 2.5, 11).tolist())
     assert len(panel_ranges(model, PlotRequest(ranges=twelve))) == 12
-    with pytest.raises(InputError, match="13 panels .* give at most 12"):
+    with pytest.raises(InputError, match=r"13 panels .* give at most 12"):
         panel_ranges(model, PlotRequest(ranges=(*twelve, 2.9)))
 
 
