@@ -164,3 +164,15 @@ def test_demo_refuses_a_folder_it_cannot_use(tmp_path: Path) -> None:
     assert assert_clean_error(result) == (
         f"error: folder {outdir} cannot be read and written: permission denied"
     )
+
+
+@pytest.mark.parametrize("args", [("extract", "", "-o", "{out}"), ("info", "")], ids=" ".join)
+def test_an_empty_argument_is_refused_not_read_as_this_folder(
+    args: tuple[str, ...], tmp_path: Path
+) -> None:
+    """``sonarcal extract "$LOG"`` with LOG unset would read every .mcap here as one bag."""
+    out = tmp_path / "x.npz"
+    result = run_sonarcal(*(a.format(out=out) for a in args), cwd=tmp_path)
+    error = assert_clean_error(result, code=2)
+    assert error == "error: argument 2 is empty (an unset shell variable?): give a path or a value"
+    assert not out.exists()

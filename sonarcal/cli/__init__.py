@@ -40,6 +40,13 @@ def register(names: Sequence[str] = COMMANDS) -> None:
 
 def main() -> None:
     """Entry point of the ``sonarcal`` script."""
+    if "" in sys.argv[1:]:  # a path '' would be the current folder: read as a rosbag2 folder
+        position = sys.argv.index("", 1)
+        sys.stderr.write(
+            f"error: argument {position} is empty (an unset shell variable?): give a path or a "
+            "value\n"
+        )
+        raise SystemExit(2)
     words = [arg for arg in sys.argv[1:] if not arg.startswith("-")]  # root options take no value
     named = words[:1] if words and words[0] in COMMANDS else COMMANDS
     register(named)
