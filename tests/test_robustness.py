@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import errno
 import json
+import math
+import pickle
 import struct
 import zipfile
 from pathlib import Path
@@ -21,6 +23,7 @@ from sonarcal.core.npzfile import read_npz, write_npz
 from sonarcal.core.samples import DEFAULT_FIELD_OF_VIEW, SensorLimits, load_samples
 from sonarcal.errors import SonarcalError
 from sonarcal.labels.extract import ExtractOptions, extract_samples
+from sonarcal.logs.stream import Limits, add_limits
 from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
 
 KINDS = {
@@ -349,6 +352,17 @@ def test_logs_and_samples_of_sensors_with_other_limits_are_said_to_differ(
         "warning: sensors report different limits (sonar: 0.15–5 m, sonar: 0.15–3 m); "
         "the samples record 0.15–5 m"
     ) in both.stderr
+    narrow_config = tmp_path / "narrow.toml"
+    narrow_config.write_text("[sonar]\nfield_of_view = 0.5\n")
+    narrow = tmp_path / "narrow.mcap"
+    made = run_sonarcal("simulate", "--config", narrow_config, "-o", narrow, "--episodes", 20)
+    assert made.returncode == 0, made.stderr
+    beams = run_sonarcal("extract", log, narrow, "-o", tmp_path / "beams.npz")
+    assert beams.returncode == 0, beams.stderr
+    assert (
+        "warning: sensors report different fields of view (sonar: 30°, sonar: 28.6479°); "
+        "the samples record the first"
+    ) in beams.stderr
     for name, source in (("long.npz", log), ("short.npz", short)):
         assert run_sonarcal("extract", source, "-o", tmp_path / name).returncode == 0
     trained = run_sonarcal(
@@ -359,6 +373,19 @@ def test_logs_and_samples_of_sensors_with_other_limits_are_said_to_differ(
         f"warning: the inputs' sensors report different limits ({tmp_path / 'long.npz'}: "
         f"0.15–5 m, {tmp_path / 'short.npz'}: 0.15–3 m); the model is trained for 0.15–5 m"
     ) in trained.stderr
+
+
+def test_limits_keep_one_entry_per_distinct_value_an_unknown_beam_included() -> None:
+    limits: Limits = {}
+    unknown = [(0.15, 5.0, float("nan")) for _ in range(100)]  # a NaN per reading, as decoded
+    add_limits(limits, "sonar", unknown)
+    add_limits(limits, "sonar", pickle.loads(pickle.dumps(unknown[:1])))  # a worker's NaN
+    add_limits(limits, "sonar", [(0.15, 5.0, 0.0)])  # 0: unknown too
+    add_limits(limits, "sonar", [(0.15, 3.0, 0.5)])
+    assert len(limits["sonar"]) == 2
+    assert limits["sonar"][1] == (0.15, 3.0, 0.5)
+    assert limits["sonar"][0][:2] == (0.15, 5.0)
+    assert math.isnan(limits["sonar"][0][2])
 
 
 def test_samples_without_labels_cannot_train(tmp_path: Path) -> None:

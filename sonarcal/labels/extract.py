@@ -10,6 +10,7 @@ transducer in the samples file's table (:class:`~sonarcal.core.samples.Transduce
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
@@ -391,6 +392,15 @@ def _sensor_limits(streams: StreamTotals, warnings: list[str]) -> SensorLimits:
         warnings.append(
             f"sensors report different limits ({each}); "
             f"the samples record {sensor.min_range:g}–{sensor.max_range:g} m"
+        )
+    if len({v[2] for v in values}) > 1:
+        each = ", ".join(
+            f"{k}: {'unknown' if math.isnan(v[2]) else f'{math.degrees(v[2]):g}°'}"
+            for k, seen in streams.limits.items()
+            for v in seen
+        )
+        warnings.append(
+            f"sensors report different fields of view ({each}); the samples record the first"
         )
     warnings += sensor.warnings()
     return sensor

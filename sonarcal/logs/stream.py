@@ -14,6 +14,7 @@ read on their topic (an out-of-order chunk) are dropped and counted.
 from __future__ import annotations
 
 import fnmatch
+import math
 from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,10 +44,26 @@ in the order first seen (a frame normally has one; a sensor replaced or reconfig
 logs has more)."""
 
 
+UNKNOWN = float("nan")
+"""The one NaN a field of view is recorded as when unknown: tuples holding it compare
+equal (NaN == NaN is false, but a tuple compares identical items equal), so dict.fromkeys and
+``in`` keep one entry per distinct limits, not one per reading."""
+
+
+def _known(fov: float) -> float:
+    """A field of view as recorded: itself, or :data:`UNKNOWN` when it is not finite and > 0
+    (drivers that do not know the beam publish 0)."""
+    return fov if math.isfinite(fov) and fov > 0 else UNKNOWN
+
+
 def add_limits(limits: Limits, frame: str, values: list[tuple[float, float, float]]) -> None:
-    """Record ``frame``'s limits ``values`` in ``limits`` (those not recorded yet, in order)."""
+    """Record ``frame``'s limits ``values`` in ``limits`` (those not recorded yet, in order; an
+    unknown field of view as :data:`UNKNOWN`, also after a trip through pickle)."""
     known = limits.setdefault(frame, [])
-    known += [value for value in values if value not in known]
+    for lo, hi, fov in values:
+        value = (lo, hi, _known(fov))
+        if value not in known:
+            known.append(value)
 
 
 @dataclass
@@ -291,7 +308,7 @@ class LogStream:
             ranges.frame_id[valid].tolist(),
             ranges.min_range[valid].tolist(),
             ranges.max_range[valid].tolist(),
-            ranges.field_of_view[valid].tolist(),
+            [_known(fov) for fov in ranges.field_of_view[valid].tolist()],
             strict=True,
         )
         for name, lo, hi, fov in dict.fromkeys(seen):
