@@ -337,32 +337,28 @@ def test_a_cut_inside_a_record_before_the_data_end_is_a_loss(log: Path, tmp_path
     assert "an unknown number of message(s) lost" in result.stdout
 
 
+def _sonar_log(folder: Path, name: str, sonar: str) -> Path:
+    """A 20-episode simulated log whose sonar has the ``[sonar]`` settings ``sonar``."""
+    config = folder / f"{name}.toml"
+    config.write_text(f"[sonar]\n{sonar}\n")
+    path = folder / f"{name}.mcap"
+    made = run_sonarcal("simulate", "--config", config, "-o", path, "--episodes", 20)
+    assert made.returncode == 0, made.stderr
+    return path
+
+
 def test_logs_and_samples_of_sensors_with_other_limits_are_said_to_differ(
     log: Path, tmp_path: Path
 ) -> None:
-    config = tmp_path / "short.toml"
-    config.write_text("[sonar]\nmax_range = 3.0\n")
-    short = tmp_path / "short.mcap"
-    assert (
-        run_sonarcal("simulate", "--config", config, "-o", short, "--episodes", 20).returncode == 0
-    )
-    both = run_sonarcal("extract", log, short, "-o", tmp_path / "both.npz")
-    assert both.returncode == 0, both.stderr
-    assert (
-        "warning: sensors report different limits (sonar: 0.15–5 m, sonar: 0.15–3 m); "
-        "the samples record 0.15–5 m"
-    ) in both.stderr
-    narrow_config = tmp_path / "narrow.toml"
-    narrow_config.write_text("[sonar]\nfield_of_view = 0.5\n")
-    narrow = tmp_path / "narrow.mcap"
-    made = run_sonarcal("simulate", "--config", narrow_config, "-o", narrow, "--episodes", 20)
-    assert made.returncode == 0, made.stderr
-    beams = run_sonarcal("extract", log, narrow, "-o", tmp_path / "beams.npz")
-    assert beams.returncode == 0, beams.stderr
-    assert (
-        "warning: sensors report different fields of view (sonar: 30°, sonar: 28.6479°); "
-        "the samples record the first"
-    ) in beams.stderr
+    short = _sonar_log(tmp_path, "short", "max_range = 3.0")
+    narrow = _sonar_log(tmp_path, "narrow", "field_of_view = 0.5")
+    for other, warning in (
+        (short, "limits (sonar: 0.15–5 m, sonar: 0.15–3 m); the samples record 0.15–5 m"),
+        (narrow, "fields of view (sonar: 30°, sonar: 28.6479°); the samples record the first"),
+    ):
+        both = run_sonarcal("extract", log, other, "-o", tmp_path / f"{other.stem}-both.npz")
+        assert both.returncode == 0, both.stderr
+        assert f"warning: sensors report different {warning}" in both.stderr
     for name, source in (("long.npz", log), ("short.npz", short)):
         assert run_sonarcal("extract", source, "-o", tmp_path / name).returncode == 0
     trained = run_sonarcal(
