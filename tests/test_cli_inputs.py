@@ -176,3 +176,14 @@ def test_an_empty_argument_is_refused_not_read_as_this_folder(
     error = assert_clean_error(result, code=2)
     assert error == "error: argument 2 is empty (an unset shell variable?): give a path or a value"
     assert not out.exists()
+
+
+def test_simulate_warns_when_the_name_says_another_format(tmp_path: Path) -> None:
+    result = run_sonarcal("simulate", "-o", tmp_path / "x.bag", "--episodes", 3)
+    assert result.returncode == 0, result.stderr
+    assert result.stderr.splitlines() == [
+        f"warning: {tmp_path / 'x.bag'} gets an MCAP log (--format mcap) though its name ends in "
+        ".bag: readers go by the content, but consider x.mcap"
+    ]
+    named = run_sonarcal("simulate", "-o", tmp_path / "x.mcap", "--episodes", 3)
+    assert named.stderr == ""

@@ -16,9 +16,10 @@ from ..logs.rosaria import write_rosaria_simulation
 from ..logs.simlog import write_simulation_log
 from ..sim.config import default_config, with_overrides
 from ..sim.files import load_config
-from ._app import app, float_option, friendly, print_json, print_table, progress_bar
+from ._app import app, float_option, friendly, print_json, print_table, progress_bar, warn
 
-FORMATS = ("mcap", "ros1-pointcloud")
+FORMATS = {"mcap": (".mcap", "an MCAP log"), "ros1-pointcloud": (".bag", "a ROS 1 bag")}
+"""--format -> the file name ending and what the file is."""
 
 
 @app.command("simulate")
@@ -96,6 +97,15 @@ def simulate_command(
         raise InputError(f"--format must be one of {', '.join(FORMATS)}, got {log_format!r}")
     if log_format == "ros1-pointcloud" and ring is None:
         raise InputError("--format ros1-pointcloud writes a sonar ring's bag: give --ring")
+    suffix, kind = FORMATS[log_format]
+    if output.suffix in (".mcap", ".bag") and output.suffix != suffix:
+        warn(
+            [
+                f"{output} gets {kind} (--format {log_format}) though its name ends in "
+                f"{output.suffix}: readers go by the content, but consider "
+                f"{output.with_suffix(suffix).name}"
+            ]
+        )
     geometry = load_ring(ring) if ring else None
     write = (
         partial(write_rosaria_simulation, ring=geometry)
