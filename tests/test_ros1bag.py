@@ -204,9 +204,12 @@ def test_a_bag_cut_short_yields_its_complete_chunks_with_a_warning(
 
 
 @pytest.mark.parametrize("copies", ["the index's", "every"])
-def test_a_damaged_connection_record_costs_at_most_its_topic(
+def test_a_connection_record_whose_definition_does_not_parse(
     logs: dict[str, Path], tmp_path: Path, copies: str
 ) -> None:
+    """The index's copy damaged: the chunk's copy is read instead, every count kept. Every copy:
+    an incomplete definition (other writers store them) stays, not called damage; only decoding
+    that topic fails, with a readable message."""
     bag = tmp_path / "plain.bag"
     write_ros1_copy(logs["mcap"], bag, compression="none")  # the definitions are plain text
     data = bag.read_bytes()
@@ -225,16 +228,39 @@ def test_a_damaged_connection_record_costs_at_most_its_topic(
         full = {t: i.count for t, i in log.topics().items()}
     with open_log(broken) as log:
         counts = {t: i.count for t, i in log.topics().items()}
-        notes = log.damage.notes
-    assert any("its connection record for /ground_truth/pose is damaged" in n for n in notes)
+        damage = log.damage
+    assert counts == full
+    assert not damage.data_lost
+    chunk_copy = (
+        "the index's record of the connection of /ground_truth/pose is damaged: its definition "
+        "was read from the chunk instead"
+    )
+    assert (chunk_copy in " ".join(damage.notes)) == (copies != "every")
+    result = run_sonarcal("extract", broken, "-o", tmp_path / "s.npz", "--strict")
+    assert result.returncode == 0, result.stderr  # extract does not read /ground_truth/pose
+    world = run_sonarcal("plot", "--log", broken, "-o", tmp_path / "w.png")
     if copies == "every":
-        assert counts == {t: n for t, n in full.items() if t != "/ground_truth/pose"}
-        assert any(
-            "every record of the connection of /ground_truth/pose holds a definition that does "
-            "not parse (damaged): its messages were skipped" in n
-            for n in notes
-        ), notes
+        error = assert_clean_error(world)
+        assert "/ground_truth/pose does not match the definition stored in the bag" in error
+        assert error.isprintable()
+        assert len(error) < 400
     else:
-        assert counts == full  # read by scanning, through the chunk's intact record
-    result = run_sonarcal("extract", broken, "-o", tmp_path / "s.npz")
+        assert world.returncode == 0, world.stderr
+
+
+def test_a_connection_record_with_a_damaged_field_is_skipped_not_a_traceback(
+    logs: dict[str, Path], tmp_path: Path
+) -> None:
+    bag = tmp_path / "plain.bag"
+    write_ros1_copy(logs["mcap"], bag, compression="none")
+    data = bag.read_bytes()
+    key = b"type=geometry_msgs/PoseStamped"
+    last = data.rindex(key)  # the index's copy of /ground_truth/pose's connection record
+    broken = tmp_path / "broken.bag"
+    broken.write_bytes(data[:last] + b"tXpe" + data[last + 4 :])
+    result = run_sonarcal("info", broken)
     assert result.returncode == 0, result.stderr
+    with open_log(bag) as log:
+        full = {t: i.count for t, i in log.topics().items()}
+    with open_log(broken) as log:
+        assert {t: i.count for t, i in log.topics().items()} == full

@@ -102,18 +102,37 @@ class Ros1BagSource:
             self._chunks = [
                 self._chunk_at(info.pos) for info in sorted(reader.chunk_infos, key=lambda c: c.pos)
             ]
-            connections = {
-                c.id: _Connection(c.topic, c.msgtype, c.msgdef.data) for c in reader.connections
-            }
-            damaged = [c.topic for c in connections.values() if not _parses(c)]
-            if damaged:  # an intact copy may lie in a chunk: the scan finds it
-                raise ReaderError(f"its connection record for {damaged[0]} is damaged")
-            self._connections.update(connections)
-            self._counts.update({c.id: c.msgcount for c in reader.connections})
+            for c in reader.connections:
+                self._connections[c.id] = _Connection(c.topic, c.msgtype, c.msgdef.data)
+                self._counts[c.id] = c.msgcount
+            for info in sorted(reader.chunk_infos, key=lambda c: c.pos):
+                self._prefer_chunk_copies(info.pos, set(info.connection_counts))
             if reader.message_count:
                 self._times = (reader.start_time, reader.end_time - 1)
         finally:
             reader.close()
+
+    def _prefer_chunk_copies(self, pos: int, conns: set[int]) -> None:
+        """For each of ``conns`` (in the chunk at ``pos``) whose index definition does not parse,
+        the chunk's own copy of its record if that one parses (the index's is damaged, noted);
+        a definition that parses nowhere stays (an incomplete one fails only if its topic is
+        decoded)."""
+        doubtful = {c for c in conns if not _parses(self._connections[c])}
+        if not doubtful:
+            return
+        index_copies = {c: self._connections.pop(c) for c in doubtful}
+        chunk = next(c for c in self._chunks if c.pos == pos)
+        for _ in self._records(chunk, set()):  # learns the chunk's connection records
+            pass
+        for conn, copy in index_copies.items():
+            if conn in self._connections:
+                self.damage.note(
+                    f"the index's record of the connection of {copy.topic} is damaged: its "
+                    "definition was read from the chunk instead",
+                    key=("connection", conn),
+                )
+            else:
+                self._connections[conn] = copy
 
     def _chunk_at(self, pos: int) -> _Chunk:
         self._file.seek(pos)
@@ -158,16 +177,8 @@ class Ros1BagSource:
                 last = time if last is None else max(last, time)
         if first is not None and last is not None:
             self._times = (first, last)
-        for conn, c in self._damaged.items():
-            if conn not in self._connections:
-                self.damage.lose(
-                    f"every record of the connection of {c.topic} holds a definition that does "
-                    "not parse (damaged): its messages were skipped",
-                    key=("connection", conn),
-                    chunks=0,
-                    nbytes=0,
-                    messages={c.topic: self._counts.pop(conn, 0)},
-                )
+        for conn, copy in self._damaged.items():  # parses in no copy: kept, fails if decoded
+            self._connections.setdefault(conn, copy)
 
     def _lose_tail(self, pos: int, what: str) -> None:
         self.damage.lose(
@@ -182,19 +193,26 @@ class Ros1BagSource:
     def _add_connection(self, header: Header, stream: BinaryIO, data_pos: int) -> None:
         """A connection record whose ``header`` was read; its data, at ``data_pos`` in ``stream``
         (after the length), is a header of the type, checksum and definition."""
-        conn = header.get_uint32("conn")
-        topic = header.get_string("topic")
-        stream.seek(data_pos - 4)
-        fields = Header.read(stream)
-        msgtype = fields.get_string("type")
-        pkg, _, name = msgtype.partition("/")
-        if conn not in self._connections:
+        try:
+            conn = header.get_uint32("conn")
+            if conn in self._connections:
+                return
+            topic = header.get_string("topic")
+            stream.seek(data_pos - 4)
+            fields = Header.read(stream)
+            pkg, _, name = fields.get_string("type").partition("/")
             definition = fields.get_string("message_definition")
-            connection = _Connection(topic, f"{pkg}/msg/{name}", definition)
-            if _parses(connection):
-                self._connections[conn] = connection
-            else:  # a damaged copy: another record of the connection may be intact
-                self._damaged.setdefault(conn, connection)
+        except ReaderError:
+            self.damage.note(
+                f"a connection record at byte {data_pos:,} is unreadable and was skipped",
+                key=("connection record", data_pos),
+            )
+            return
+        connection = _Connection(topic, f"{pkg}/msg/{name}", definition)
+        if _parses(connection):
+            self._connections[conn] = connection
+        else:  # a damaged copy, or an incomplete definition: another copy may parse
+            self._damaged.setdefault(conn, connection)
 
     # --- reading ---------------------------------------------------------------------------------
 
@@ -275,9 +293,11 @@ class Ros1BagSource:
             # not store.ros1_to_cdr: it drops a Header's seq that the bag's own definition keeps
             return bytes(store.serialize_cdr(store.deserialize_ros1(payload, c.msgtype), c.msgtype))
         except (TypesysError, *DECODE_ERRORS) as err:
+            why = str(err).splitlines()[0] if str(err) else type(err).__name__
+            why = why if why.isprintable() and len(why) <= 160 else f"{why[:80]!r}…"
             raise LogError(
                 f"{self.path.name}: a {c.msgtype} message on {c.topic} does not match the "
-                f"definition stored in the bag ({err})"
+                f"definition stored in the bag ({why})"
             ) from err
 
     def windows(self, topics: frozenset[str], advance: Advance) -> Iterator[Window]:
