@@ -335,6 +335,13 @@ def test_a_cut_inside_a_record_before_the_data_end_is_a_loss(log: Path, tmp_path
         "was lost"
     ) in result.stderr
     assert "an unknown number of message(s) lost" in result.stdout
+    _, start, end = next(r for r in records(data) if r[0] == "data end")
+    cut.write_bytes(data[: start + 5])  # inside the data end record: every chunk is whole
+    result = run_sonarcal("info", cut)
+    assert (
+        "inside its data end record, after its last complete chunk: read by scanning, nothing lost"
+    ) in result.stderr
+    assert "0 chunk(s) lost, 0 message(s) lost" in result.stdout
 
 
 def _sonar_log(folder: Path, name: str, sonar: str) -> Path:

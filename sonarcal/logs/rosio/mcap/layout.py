@@ -361,7 +361,12 @@ class McapLayout:
                 nbytes=stop - pos,
                 messages={channel.topic if channel else "(unknown topic)": 1},
             )
-        elif 0 < opcode <= OP_DATA_END:  # before the data end: the recording went on
+        elif opcode == OP_DATA_END:  # written after the last chunk: nothing after it is data
+            self.damage.note(
+                f"file ends at byte {size:,} inside its data end record, after its last "
+                "complete chunk: read by scanning, nothing lost"
+            )
+        elif 0 < opcode < OP_DATA_END:  # before the data end: the recording went on
             self.damage.lose(
                 f"file ends at byte {size:,} inside the {KIND[opcode]} record at byte {pos:,} "
                 "before the end of its data: whatever the recording held after it was lost",
