@@ -306,9 +306,17 @@ def test_a_figure_of_a_damaged_log_says_what_was_lost(log: Path, tmp_path: Path)
         "warning: damaged input: the figure shows what was still read",
         f"warning: {damage[0]}",
     ]
+    assert json.loads(result.stdout)["data_lost"] is True
     whole = run_sonarcal("plot", "-o", tmp_path / "x.png", "--log", log, "--json")
     assert json.loads(whole.stdout)["damage"] == []
     assert whole.stderr == ""
+    bag = tmp_path / "bag"  # a note that lost nothing has no 'damaged input' line
+    bag.mkdir()
+    (bag / "a.mcap").write_bytes(log.read_bytes())
+    noted = run_sonarcal("plot", "-o", tmp_path / "b.png", "--log", bag)
+    assert noted.stderr.splitlines() == [
+        "warning: bag: the folder has no metadata.yaml: read its 1 .mcap file(s) in name order"
+    ]
 
 
 def test_a_note_without_a_loss_is_not_called_damage(log: Path, tmp_path: Path) -> None:

@@ -178,7 +178,8 @@ def _world_figure(request: PlotRequest) -> tuple[Figure, WorldShown]:
         world=view.index,
         readings=view.readings,
         collisions=len(view.collisions),
-        damage=view.damage,
+        damage=view.damage.notes,
+        data_lost=view.damage.data_lost,
     )
 
 
@@ -195,7 +196,8 @@ def _map_figure(request: PlotRequest) -> tuple[Figure, MapShown]:
         fused=grids.fused.stats(),
         ground_truth=grids.truth is not None,
         aligned=grids.truth_pose is not None,
-        damage=grids.damage,
+        damage=grids.damage.notes,
+        data_lost=grids.damage.data_lost,
     )
 
 

@@ -49,13 +49,14 @@ class CurveShown:
 @dataclass(frozen=True)
 class WorldShown:
     """A simulated log's world ``world`` (from 0): its readings and collisions; ``damage``: the
-    log's damage notes (the figure shows what was still read)."""
+    log's damage notes, ``data_lost``: whether it lost data (the figure shows what was read)."""
 
     log: str
     world: int
     readings: int
     collisions: int
     damage: tuple[str, ...] = ()
+    data_lost: bool = False
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -65,7 +66,7 @@ class WorldShown:
 class MapShown:
     """A grids file's fused map: how many maps its topic holds, the last one's ``fused`` stats
     (:meth:`sonarcal.report.views.OccupancyMap.stats`), whether a ground truth was drawn beside
-    it and whether it was aligned with the fused map; ``damage``: the file's damage notes."""
+    it and whether it was aligned with the fused map; ``damage``, ``data_lost``: as for a world."""
 
     grids: str
     maps: int
@@ -73,6 +74,7 @@ class MapShown:
     ground_truth: bool
     aligned: bool
     damage: tuple[str, ...] = ()
+    data_lost: bool = False
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -94,9 +96,11 @@ class PlotSummary:
 
     @property
     def warnings(self) -> list[str]:
-        """What a damaged input cost the figure: a line, then its damage notes."""
-        notes = self.shown.damage if isinstance(self.shown, WorldShown | MapShown) else ()
-        return ["damaged input: the figure shows what was still read", *notes] if notes else []
+        """The input's damage notes, after a line saying the figure lacks what it lost (if any)."""
+        if not isinstance(self.shown, WorldShown | MapShown):
+            return []
+        head = "damaged input: the figure shows what was still read"
+        return [head] * self.shown.data_lost + list(self.shown.damage)
 
     def to_json(self) -> dict[str, Any]:
         return {

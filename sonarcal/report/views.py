@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from ..core import se2
 from ..errors import LogError
 from ..logs.decode import decode_planar_poses
-from ..logs.rosio import LogFile, RawBatch, decode_fields, open_log, require_topics
+from ..logs.rosio import Damage, LogFile, RawBatch, decode_fields, open_log, require_topics
 from ..logs.topics import (
     CONTACT_TOPIC,
     MAP_TOPIC,
@@ -178,7 +178,7 @@ class WorldView:
 
     ``paths``: true positions (k, 2) m, one array per stretch between relocations;
     ``collisions``: (m, 2) contact points m; ``readings``: range readings taken in this world;
-    ``damage``: what the log lost (its damage notes; empty when read whole).
+    ``damage``: what the log lost (falsy when read whole).
     """
 
     truth: OccupancyMap
@@ -187,7 +187,7 @@ class WorldView:
     paths: list[FloatArray]
     collisions: FloatArray
     readings: int
-    damage: tuple[str, ...] = ()
+    damage: Damage = field(default_factory=Damage)
 
 
 def simulator_config(record: Mapping[str, str]) -> tuple[dict[str, Any] | None, str | None]:
@@ -282,7 +282,7 @@ def read_world(path: Path, *, index: int = 0) -> WorldView:
                 break  # the next world has begun: everything of this one has been read
         config = _simulator_config(log)
         worlds = topics[TRUE_MAP_TOPIC].count or len(map_times)
-        damage = log.damage.notes
+        damage = log.damage
     if chosen is None:
         raise LogError(
             f"{path} holds {worlds} world(s) on {TRUE_MAP_TOPIC}; "
@@ -311,14 +311,14 @@ class GridsView:
     (``odom``), from the grids file's static ``map`` → ``odom`` (convert writes it for simulated
     input: the first reading's true pose against its odometry); None when the file has none.
     ``maps``: how many maps the fused topic holds (the last is the whole drive's); ``damage``:
-    what the file lost (its damage notes; empty when read whole).
+    what the file lost (falsy when read whole).
     """
 
     fused: OccupancyMap
     truth: OccupancyMap | None
     truth_pose: FloatArray | None
     maps: int
-    damage: tuple[str, ...] = ()
+    damage: Damage = field(default_factory=Damage)
 
 
 def _static_pose(log: LogFile, parent: str, child: str) -> FloatArray | None:
@@ -357,6 +357,6 @@ def read_grids(path: Path, *, topic: str = MAP_TOPIC) -> GridsView:
         odom_in_map = None
         if truth is not None:
             odom_in_map = _static_pose(grids, truth.frame.lstrip("/"), fused.frame.lstrip("/"))
-        damage = grids.damage.notes
+        damage = grids.damage
     pose = None if odom_in_map is None else se2.invert(odom_in_map)
     return GridsView(fused, truth, pose, found[topic].count, damage)
