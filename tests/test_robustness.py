@@ -262,18 +262,27 @@ def test_no_output_writes_over_an_input_even_with_force(log: Path, tmp_path: Pat
     bag = tmp_path / "bag"
     bag.mkdir()
     (bag / "part.mcap").write_bytes(log.read_bytes())
-    before = {p: p.read_bytes() for p in (log, samples, model, bag / "part.mcap")}
+    ring = tmp_path / "ring.toml"
+    ring.write_text("[[transducer]]\nx = 0.1\ny = 0.0\nheading_deg = 0.0\n")
+    before = {p: p.read_bytes() for p in (log, samples, model, bag / "part.mcap", ring)}
     for args, output, what in (
         (("extract", log, "-o", log), log, "also an input"),
         (
             ("extract", bag, "-o", bag / "part.mcap"),
             bag / "part.mcap",
-            f"a file of the input {bag}",
+            f"inside the input folder {bag}",
         ),
         (("convert", log, "--model", model, "-o", log), log, "also an input"),
         (("convert", log, "--model", model, "-o", model), model, "also an input"),
         (("train", samples, "-o", samples), samples, "also an input"),
         (("simulate", "--config", model, "-o", model), model, "also an input"),
+        (("simulate", "--ring", ring, "-o", ring), ring, "also an input"),
+        (
+            ("extract", bag, "-o", bag / "new.npz"),
+            bag / "new.npz",
+            f"inside the input folder {bag}",
+        ),
+        (("extract", log, "--ring", ring, "-o", ring), ring, "also an input"),
     ):
         error = assert_clean_error(run_sonarcal(*args, "--force"))
         assert error == f"error: {output} is {what}: write the output to another file"

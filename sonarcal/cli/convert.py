@@ -8,7 +8,7 @@ from typing import Annotated, Any
 
 import typer
 
-from ..core.inputs import require_distinct
+from ..core.inputs import files_named, require_distinct
 from ..core.outputs import check_output
 from ..logs.topics import LOCAL_MAP_TOPIC, ODOM_TOPIC, RANGE_TOPIC, SENSOR_GRID_TOPIC
 from ..maps.convert import ConvertOptions, convert_logs
@@ -202,7 +202,7 @@ def convert_command(
         raise typer.BadParameter("-o, --npz and --save-model must be different files")
     require_distinct(logs)
     for path in outputs:
-        check_output(path, force=force, inputs=[*logs, *model_paths])
+        check_output(path, force=force, inputs=[*logs, *model_paths, *files_named(ring)])
     options = ConvertOptions(
         range_topic=tuple(range_topic) if range_topic else RANGE_TOPIC,
         ring=ring,

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from ..core.grid import Grid
-from ..core.inputs import require_distinct
+from ..core.inputs import files_named, require_distinct
 from ..core.outputs import check_output
 from ..core.samples import save_samples
 from ..core.trainstats import save_stats
@@ -112,7 +112,7 @@ def extract_command(
         raise typer.BadParameter("must be 'center' or 'body'", param_hint="--free-footprint")
     footprint: Footprint = "center" if free_footprint == "center" else "body"
     require_distinct(logs)
-    check_output(output, force=force, inputs=logs)
+    check_output(output, force=force, inputs=[*logs, *files_named(ring)])
     runner = _runner(jobs, scheduler)
     options = ExtractOptions(
         range_topic=tuple(range_topic) if range_topic else RANGE_TOPIC,

@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 
+from ..core.inputs import files_named
 from ..core.outputs import check_output
 from ..core.ring import load_ring
 from ..errors import InputError
@@ -82,8 +83,7 @@ def simulate_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Simulate a sonar robot doing sense-and-drive and write the ROS 2 MCAP log."""
-    read = [p for p in (config, world) if p is not None]
-    check_output(output, force=force, inputs=read)
+    check_output(output, force=force, inputs=files_named(config, world, ring))
     cfg = load_config(config) if config is not None else default_config()
     overrides = {
         "drive.odom_rate_hz": odom_rate,

@@ -17,13 +17,19 @@ def same_path(a: Path, b: Path) -> bool:
         return a.resolve() == b.resolve()
 
 
+def files_named(*values: str | Path | None) -> list[Path]:
+    """The values that name existing files (a ``--ring`` value may also be a built-in name)."""
+    return [Path(v) for v in values if v is not None and Path(v).is_file()]
+
+
 def written_over(output: Path, inputs: Sequence[Path]) -> Path | None:
-    """The input that writing ``output`` would destroy: ``output`` itself, or an input folder
-    (a rosbag2 folder, read file by file) that holds the existing file ``output``."""
+    """The input that writing ``output`` would destroy or change: ``output`` itself, or an input
+    folder (a rosbag2 folder, read file by file: a new file there joins the recording) that
+    would hold ``output``."""
     for path in inputs:
         if same_path(output, path):
             return path
-        if output.exists() and path.is_dir() and output.resolve().is_relative_to(path.resolve()):
+        if path.is_dir() and output.resolve().is_relative_to(path.resolve()):
             return path
     return None
 

@@ -23,7 +23,7 @@ def check_output(path: Path, *, force: bool, inputs: Sequence[Path] = ()) -> Non
     be made."""
     source = written_over(path, inputs)
     if source is not None:
-        what = "also an input" if same_path(path, source) else f"a file of the input {source}"
+        what = "also an input" if same_path(path, source) else f"inside the input folder {source}"
         raise OutputError(f"{path} is {what}: write the output to another file")
     if path.is_dir():
         raise OutputError(f"{path} is a folder; give a file name")

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core import se2
+from ..core.inputs import files_named
 from ..core.npzfile import write_npz
 from ..core.outputs import atomic_output, check_output
 from ..core.progress import ProgressFn, no_progress
@@ -498,9 +499,10 @@ def convert_logs(
     models = model if isinstance(model, ModelSet) else ModelSet.of([model], ["the model"])
     if options.adapt and len(models.models) > 1:
         raise InputError("--adapt adapts one model: give one --model, not one per transducer")
-    check_output(output, force=force, inputs=paths)
+    read = [*paths, *files_named(options.ring)]
+    check_output(output, force=force, inputs=read)
     if npz is not None:
-        check_output(npz, force=force, inputs=paths)
+        check_output(npz, force=force, inputs=read)
     passes = 2 if options.reading_prior == "readings" else 1
     ring = load_ring(options.ring) if options.ring else None
     bases: dict[str, list[FloatArray | None]] = {}
