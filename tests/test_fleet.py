@@ -80,14 +80,16 @@ def test_an_unreadable_log_is_reported_and_the_rest_extracted(
 def test_a_missing_log_is_reported_and_listed_without_a_hash(
     fleet: list[Path], tmp_path: Path
 ) -> None:
-    missing = tmp_path / "gone.mcap"
-    summary, stderr = _extract([fleet[1], missing], tmp_path / "s.npz", "--jobs", "1")
-    assert json.loads(summary)["failed"] == [
-        {"logs": str(missing), "error": f"{missing} does not exist"}
-    ]
+    missing, empty = tmp_path / "gone.mcap", tmp_path / "empty"
+    empty.mkdir()
+    summary, stderr = _extract([fleet[1], missing, empty], tmp_path / "s.npz", "--jobs", "1")
+    failed = json.loads(summary)["failed"]
+    assert failed[0] == {"logs": str(missing), "error": f"{missing} does not exist"}
+    assert failed[1]["logs"] == str(empty)
     assert f"warning: {missing} not extracted: {missing} does not exist" in stderr
     sources = _model(tmp_path / "s.npz")[1]["sources"]
     assert sources[1] == {"path": str(missing), "sha256": None}
+    assert sources[2] == {"path": str(empty), "sha256": None}  # a folder that lists no file
     assert sources[0]["path"] == str(fleet[1])
     assert sources[0]["sha256"] == hashlib.sha256(fleet[1].read_bytes()).hexdigest()
     bad = tmp_path / "bad.mcap"

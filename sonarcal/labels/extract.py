@@ -224,9 +224,9 @@ class _LogExtraction:
 
 def input_sources(path: Path) -> list[Source]:
     """Each file of the input (a rosbag2 folder's, sorted) with its sha256; None for a file that
-    cannot be read."""
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    return [{"path": str(p), "sha256": _sha256(p)} for p in files]
+    cannot be read, and the folder itself with None when it lists no file (empty, unreadable)."""
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else []
+    return [{"path": str(p), "sha256": _sha256(p)} for p in files or [path]]
 
 
 def _sha256(path: Path) -> str | None:
