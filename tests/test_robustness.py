@@ -294,6 +294,16 @@ def test_an_input_given_twice_is_refused(log: Path, tmp_path: Path) -> None:
     assert run_sonarcal("extract", log, "-o", samples).returncode == 0
     same = tmp_path / "link.mcap"
     same.symlink_to(log)
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "a.mcap").write_bytes(log.read_bytes())
+    folder_and_file = assert_clean_error(
+        run_sonarcal("extract", bag, bag / "a.mcap", "-o", tmp_path / "y.npz")
+    )
+    assert folder_and_file == (
+        f"error: {bag / 'a.mcap'} is a file of the input folder {bag} (inputs 1 and 2): give one "
+        "of them"
+    )
     for args, twice in (
         (("extract", log, same, "-o", tmp_path / "x.npz"), same),
         (("convert", log, log, "--model", tmp_path / "m.npz", "-o", tmp_path / "g.mcap"), log),

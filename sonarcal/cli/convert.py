@@ -8,7 +8,7 @@ from typing import Annotated, Any
 
 import typer
 
-from ..core.inputs import files_named, require_distinct
+from ..core.inputs import files_named, require_distinct, same_path
 from ..core.outputs import check_output
 from ..logs.topics import LOCAL_MAP_TOPIC, ODOM_TOPIC, RANGE_TOPIC, SENSOR_GRID_TOPIC
 from ..maps.convert import ConvertOptions, convert_logs
@@ -198,7 +198,7 @@ def convert_command(
         flag = next(iter(given), "save_model").replace("_", "-")
         raise typer.BadParameter("needs --adapt", param_hint=f"--{flag}")
     outputs = [p for p in (output, npz, save_model_path) if p is not None]
-    if len({p.resolve() for p in outputs}) < len(outputs):
+    if any(same_path(a, b) for i, a in enumerate(outputs) for b in outputs[:i]):
         raise typer.BadParameter("-o, --npz and --save-model must be different files")
     require_distinct(logs)
     for path in outputs:

@@ -35,12 +35,23 @@ def written_over(output: Path, inputs: Sequence[Path]) -> Path | None:
 
 
 def require_distinct(paths: Sequence[Path]) -> None:
-    """Raises InputError if one input is given twice (its data would count twice: appended logs
-    fuse or label every reading twice, pooled samples weigh twice)."""
+    """Raises InputError if one input is given twice, or a file with the folder that holds it
+    (its data would count twice: appended logs fuse or label every reading twice, pooled samples
+    weigh twice)."""
     for later, path in enumerate(paths):
         for first in range(later):
             if same_path(paths[first], path):
                 raise InputError(
                     f"{path} is given twice (inputs {first + 1} and {later + 1}): give each "
                     "input once"
+                )
+            inner, outer = sorted((paths[first], path), key=lambda p: p.is_dir())
+            if (
+                inner.is_file()
+                and outer.is_dir()
+                and inner.resolve().is_relative_to(outer.resolve())
+            ):
+                raise InputError(
+                    f"{inner} is a file of the input folder {outer} (inputs {first + 1} and "
+                    f"{later + 1}): give one of them"
                 )

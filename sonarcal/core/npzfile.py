@@ -28,7 +28,7 @@ KINDS = ("samples", "stats", "model", "maps")
 MAPS_FORMAT_VERSION = 1
 """``convert --npz``'s maps file (written by :mod:`sonarcal.maps.summary`, read by ``info``)."""
 
-UNREADABLE_NPZ = (OSError, zipfile.BadZipFile, EOFError, zlib.error)
+_UNREADABLE = (OSError, zipfile.BadZipFile, EOFError, zlib.error)
 """What reading a damaged ``.npz`` raises (``zlib.error``: a member whose deflate stream is bad)."""
 
 
@@ -112,7 +112,7 @@ def _read(
         if "pickle" in str(err).lower():
             raise InputError(f"{path} holds an object array; refusing to unpickle it") from err
         raise InputError(f"{path} is not a readable .npz file: {err}") from err
-    except UNREADABLE_NPZ as err:
+    except _UNREADABLE as err:
         raise InputError(f"{path} is not a readable .npz file ({err})") from err
     if "meta" not in arrays or arrays["meta"].dtype.kind != "U" or arrays["meta"].ndim != 0:
         raise InputError(f"{path} is not a {what} file (no 'meta' entry)")

@@ -342,7 +342,7 @@ def _every_source(outcomes: list[Outcome[RecordingTotals]], runner: Runner) -> l
     """Every input's sources in order: a read recording's from its task, a failed one's hashed
     where the logs are (the client of a cluster may not see them)."""
     failed = [path for outcome in outcomes if outcome.value is None for path in outcome.paths]
-    hashed = dict(zip(failed, runner.each(input_sources, failed), strict=True))
+    hashed = dict(zip(failed, runner.each(input_sources, failed), strict=True)) if failed else {}
     return [
         source
         for outcome in outcomes
@@ -387,7 +387,9 @@ def _sensor_limits(streams: StreamTotals, warnings: list[str]) -> SensorLimits:
     sensor = SensorLimits(min(v[0] for v in values), max(v[1] for v in values), values[0][2])
     if len({v[:2] for v in values}) > 1:
         each = ", ".join(
-            f"{k}: {v[0]:g}–{v[1]:g} m" for k, seen in streams.limits.items() for v in seen
+            dict.fromkeys(
+                f"{k}: {v[0]:g}–{v[1]:g} m" for k, seen in streams.limits.items() for v in seen
+            )
         )
         warnings.append(
             f"sensors report different limits ({each}); "
