@@ -418,6 +418,26 @@ def test_limits_keep_one_entry_per_distinct_value_an_unknown_beam_included() -> 
     assert math.isnan(limits["sonar"][0][2])
 
 
+def test_convert_says_when_an_input_starts_before_the_ones_before_it_end(
+    log: Path, tmp_path: Path
+) -> None:
+    samples, model = tmp_path / "s.npz", tmp_path / "m.npz"
+    assert run_sonarcal("extract", log, "-o", samples).returncode == 0
+    assert run_sonarcal("train", samples, "-o", model).returncode == 0
+    again = tmp_path / "again.mcap"  # another recording of the same times
+    again.write_bytes(log.read_bytes())
+    both = run_sonarcal("convert", log, again, "--model", model, "-o", tmp_path / "g.mcap")
+    assert both.returncode == 0, both.stderr
+    warned = [line for line in both.stderr.splitlines() if "before the last reading" in line]
+    assert len(warned) == 1
+    assert warned[0].startswith(f"warning: {again} starts ")
+    assert warned[0].endswith(
+        "(give a split recording's files in time order, and other recordings to other runs)"
+    )
+    one = run_sonarcal("convert", log, "--model", model, "-o", tmp_path / "one.mcap")
+    assert "before the last reading" not in one.stderr
+
+
 def test_samples_without_labels_cannot_train(tmp_path: Path) -> None:
     samples = tmp_path / "unlabelled.npz"
     write_npz(

@@ -517,6 +517,7 @@ def convert_logs(
         run = _start(models, options, writer, bases, ring)
 
         def convert(log: LogFile, report: ProgressFn) -> None:
+            _note_order(log, run)
             _LogConversion(log, run).convert(report)
 
         read_logs(
@@ -533,6 +534,19 @@ def convert_logs(
         write_npz(npz, map_arrays(run), maps_meta(run, summary), force=force)
     adapted = adapted_model(run, paths) if run.adaptation is not None else None
     return ConvertResult(summary, warnings, adapted)
+
+
+def _note_order(log: LogFile, run: ConvertRun) -> None:
+    """Note an input that starts before the readings already fused end: split files out of time
+    order, or another recording (convert fuses its inputs in the order given, as one)."""
+    span = log.time_range()
+    if span is None or run.last_time_ns is None or span[0] >= run.last_time_ns:
+        return
+    run.notes.append(
+        f"{log.path} starts {(run.last_time_ns - span[0]) / 1e9:,.1f} s before the last reading "
+        "of the inputs before it: convert fuses its inputs in the order given, as one recording "
+        "(give a split recording's files in time order, and other recordings to other runs)"
+    )
 
 
 def _pass(progress: ProgressFn, index: int, passes: int, status: str) -> ProgressFn:

@@ -123,3 +123,4 @@ class ConvertRun:
     per_sensor: dict[str, int] = field(default_factory=dict)  # sensor frame → readings fused
     last_time_ns: int | None = None
     frames: tuple[str, str] = (ODOM_FRAME, BASE_FRAME)
+    notes: list[str] = field(default_factory=list)  # warnings about the inputs (their order)

@@ -145,6 +145,7 @@ def run_summary(run: ConvertRun, output: Path) -> tuple[ConvertSummary, list[str
             "readings are clipped onto the model's"
         )
     warnings += run.model.sensor.warnings()
+    warnings += run.notes
     counts = totals.reading_counts()
     summary = ConvertSummary(
         output=str(output),
