@@ -262,9 +262,12 @@ def test_no_output_writes_over_an_input_even_with_force(log: Path, tmp_path: Pat
     bag = tmp_path / "bag"
     bag.mkdir()
     (bag / "part.mcap").write_bytes(log.read_bytes())
+    room, config = tmp_path / "room.toml", tmp_path / "sim.toml"
+    room.write_text("[room]\nouter = [[0, 0], [4, 0], [4, 4], [0, 4]]\n")
+    config.write_text('[world]\nfile = "room.toml"\n')
     ring = tmp_path / "ring.toml"
     ring.write_text("[[transducer]]\nx = 0.1\ny = 0.0\nheading_deg = 0.0\n")
-    before = {p: p.read_bytes() for p in (log, samples, model, bag / "part.mcap", ring)}
+    before = {p: p.read_bytes() for p in (log, samples, model, bag / "part.mcap", ring, room)}
     for args, output, what in (
         (("extract", log, "-o", log), log, "also an input"),
         (
@@ -277,6 +280,7 @@ def test_no_output_writes_over_an_input_even_with_force(log: Path, tmp_path: Pat
         (("train", samples, "-o", samples), samples, "also an input"),
         (("simulate", "--config", model, "-o", model), model, "also an input"),
         (("simulate", "--ring", ring, "-o", ring), ring, "also an input"),
+        (("simulate", "--config", config, "-o", room), room, "also an input"),
         (
             ("extract", bag, "-o", bag / "new.npz"),
             bag / "new.npz",

@@ -93,6 +93,7 @@ def simulate_command(
         "mapping.duration": mapping,
     }
     cfg = with_overrides(cfg, **{k: v for k, v in overrides.items() if v is not None})
+    check_output(output, force=force, inputs=files_named(cfg.world.file or None))  # --config's
     if log_format not in FORMATS:
         raise InputError(f"--format must be one of {', '.join(FORMATS)}, got {log_format!r}")
     if log_format == "ros1-pointcloud" and ring is None:
