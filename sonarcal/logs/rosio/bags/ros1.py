@@ -105,18 +105,20 @@ class Ros1BagSource:
             for c in reader.connections:
                 self._connections[c.id] = _Connection(c.topic, c.msgtype, c.msgdef.data)
                 self._counts[c.id] = c.msgcount
+            checked: set[int] = set()  # each connection against its first chunk only
             for info in sorted(reader.chunk_infos, key=lambda c: c.pos):
-                self._prefer_chunk_copies(info.pos, set(info.connection_counts))
+                self._prefer_chunk_copies(info.pos, set(info.connection_counts) - checked)
+                checked |= set(info.connection_counts)
             if reader.message_count:
                 self._times = (reader.start_time, reader.end_time - 1)
         finally:
             reader.close()
 
     def _prefer_chunk_copies(self, pos: int, conns: set[int]) -> None:
-        """For each of ``conns`` (in the chunk at ``pos``) whose index definition does not parse,
-        the chunk's own copy of its record if that one parses (the index's is damaged, noted);
-        a definition that parses nowhere stays (an incomplete one fails only if its topic is
-        decoded)."""
+        """For each of ``conns`` (first met in the chunk at ``pos``) whose index definition does
+        not parse, the chunk's own copy of its record if that one parses (the index's is damaged,
+        noted); a definition that parses nowhere stays (an incomplete one fails only if its topic
+        is decoded)."""
         doubtful = {c for c in conns if not _parses(self._connections[c])}
         if not doubtful:
             return

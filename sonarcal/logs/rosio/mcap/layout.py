@@ -341,58 +341,41 @@ class McapLayout:
         """The file ends (or turns to garbage) inside the record at ``pos``."""
         opcode = self._mm[pos] if pos < stop else -1
         size = self.size_bytes
+        chunks, messages = 0, None  # what was lost with the bytes from pos on (None: unknown)
         if opcode == OP_CHUNK:
-            self.damage.lose(
+            chunks = 1
+            sentence = (
                 f"file ends at byte {size:,} inside a chunk (which starts at byte {pos:,}): "
-                "the last 1 chunk(s) were lost",
-                key=pos,
-                chunks=1,
-                nbytes=stop - pos,
-                messages=None,
+                "the last 1 chunk(s) were lost"
             )
         elif opcode == OP_MESSAGE:
             channel = None
             if pos + 11 <= stop:
                 channel = self.channels.get(int.from_bytes(self._mm[pos + 9 : pos + 11], "little"))
-            self.damage.lose(
-                f"file ends at byte {size:,} inside a message record: 1 message was lost",
-                key=pos,
-                chunks=0,
-                nbytes=stop - pos,
-                messages={channel.topic if channel else "(unknown topic)": 1},
-            )
+            messages = {channel.topic if channel else "(unknown topic)": 1}
+            sentence = f"file ends at byte {size:,} inside a message record: 1 message was lost"
         elif opcode == OP_DATA_END:  # written after the last chunk: nothing after it is data
             self.damage.note(
                 f"file ends at byte {size:,} inside its data end record, after its last "
                 "complete chunk: read by scanning, nothing lost"
             )
+            return
         elif 0 < opcode < OP_DATA_END:  # before the data end: the recording went on
-            self.damage.lose(
+            sentence = (
                 f"file ends at byte {size:,} inside the {KIND[opcode]} record at byte {pos:,} "
-                "before the end of its data: whatever the recording held after it was lost",
-                key=pos,
-                chunks=0,
-                nbytes=stop - pos,
-                messages=None,
+                "before the end of its data: whatever the recording held after it was lost"
             )
         elif not any(self._mm[pos:stop]):
-            self.damage.lose(
+            sentence = (
                 f"the last {stop - pos:,} bytes (from byte {pos:,}) are zeros: the end of the "
-                "recording never reached the disk",
-                key=pos,
-                chunks=0,
-                nbytes=stop - pos,
-                messages=None,
+                "recording never reached the disk"
             )
         else:
-            self.damage.lose(
+            sentence = (
                 f"unreadable record at byte {pos:,} (opcode {opcode:#04x}): the remaining "
-                f"{stop - pos:,} bytes were not read",
-                key=pos,
-                chunks=0,
-                nbytes=stop - pos,
-                messages=None,
+                f"{stop - pos:,} bytes were not read"
             )
+        self.damage.lose(sentence, key=pos, chunks=chunks, nbytes=stop - pos, messages=messages)
 
     def _register(self, record: Schema | Channel) -> None:
         if isinstance(record, Schema):
