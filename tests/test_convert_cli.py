@@ -38,7 +38,7 @@ def test_convert_writes_grids_npz_and_an_adapted_model(
     out, npz, adapted = tmp_path / "grids.mcap", tmp_path / "maps.npz", tmp_path / "adapted.npz"
     result = run_sonarcal(
         "convert", log, "--model", model, "-o", out, "--npz", npz, "--adapt",
-        "--save-model", adapted, "--map-cells", "32", "--compare", "gaussian", "--json",
+        "--save-model", adapted, "--map-cells", "32", "--compare", "gaussian,histogram", "--compare", "gaussian", "--json",
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
@@ -52,8 +52,9 @@ def test_convert_writes_grids_npz_and_an_adapted_model(
     assert summary["saved_model"] == str(adapted)
     messages = read_messages(out)
     assert messages["/sonarcal/local_map"][0][1].info.width == 32
-    arrays, _ = read_npz(npz, kind="maps", max_version=1)
+    arrays, meta = read_npz(npz, kind="maps", max_version=1)
     assert arrays["local_logodds"].shape == (32, 32)
+    assert meta["options"]["compare"] == ["gaussian", "histogram"]  # as plot takes them
     assert load_model(adapted).meta["adaptation"][0]["readings"] == 20
     assert "warning" not in result.stderr
 
@@ -85,6 +86,19 @@ def test_an_adaptation_flag_without_adapt_is_a_usage_error(
     assert result.returncode == 2
     assert f"Invalid value for {flag}: needs --adapt" in result.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_unknown_compared_model_is_a_usage_error(
+    inputs: tuple[Path, Path], tmp_path: Path
+) -> None:
+    log, model = inputs
+    out = tmp_path / "g.mcap"
+    result = run_sonarcal(
+        "convert", log, "--model", model, "-o", out, "--compare", "gaussian,elfes"
+    )
+    assert result.returncode == 2
+    assert "Invalid value for --compare: unknown 'elfes': choose from gaussian," in result.stderr
+    assert not out.exists()
 
 
 def test_clean_errors_and_no_partial_output(inputs: tuple[Path, Path], tmp_path: Path) -> None:

@@ -96,6 +96,22 @@ def float_option(
     return typer.Option(*names, parser=parse, help=f"{help} [{bounds}]" if bounds else help)
 
 
+def names_given(
+    values: Sequence[str] | None, flag: str, choices: Sequence[str] | None = None
+) -> tuple[str, ...]:
+    """The names given to ``flag``, repeatable and comma-separated, in order, each once.
+
+    Raises:
+        typer.BadParameter: a name not among ``choices`` (when given).
+    """
+    names = [name.strip() for item in values or () for name in item.split(",") if name.strip()]
+    unknown = [name for name in names if choices is not None and name not in choices]
+    if unknown:
+        known = ", ".join(choices or ())
+        raise typer.BadParameter(f"unknown {unknown[0]!r}: choose from {known}", param_hint=flag)
+    return tuple(dict.fromkeys(names))
+
+
 METRICS = (("brier", "Brier"), ("log_loss", "log-loss"), ("ece", "ECE"))
 """The scores tables show: (key in the scores, heading)."""
 

@@ -24,6 +24,7 @@ from ._app import (
     dropped_rows,
     float_option,
     friendly,
+    names_given,
     print_json,
     print_table,
     progress_bar,
@@ -42,10 +43,8 @@ class SensorModelChoice(StrEnum):
     tuned_cone = "tuned-cone"
 
 
-CompareChoice = StrEnum(  # type: ignore[misc]  # every sensor model but the network
-    "CompareChoice",
-    {m.name: m.value for m in SensorModelChoice if m is not SensorModelChoice.network},
-)
+COMPARED = tuple(m.value for m in SensorModelChoice if m is not SensorModelChoice.network)
+"""What ``--compare`` takes: every sensor model but the network."""
 
 
 class FusionChoice(StrEnum):
@@ -143,10 +142,12 @@ def convert_command(
         ),
     ] = None,
     compare: Annotated[
-        list[CompareChoice] | None,
+        list[str] | None,
         typer.Option(
             "--compare",
-            help="Also fuse a baseline or a classical model (ground-truth scores only).",
+            metavar="NAME",
+            help="Also fuse a baseline or a classical model (ground-truth scores only): "
+            f"{', '.join(COMPARED)} (repeat or comma-separate).",
         ),
     ] = None,
     reading_prior: Annotated[
@@ -211,7 +212,7 @@ def convert_command(
         map_cells=map_cells,
         adapt=adapt,
         **given,  # the others keep ConvertOptions' defaults, AdaptSettings'
-        compare=tuple(dict.fromkeys(c.value for c in compare or ())),
+        compare=names_given(compare, "--compare", COMPARED),
         max_is_no_echo=max_is_no_echo,
         strict=strict,
         reading_prior="0.5" if reading_prior is PriorChoice.half else "readings",

@@ -15,7 +15,7 @@ import typer
 from ..core.outputs import check_output
 from ..report.drawing import PlotRequest, draw, parse_ranges
 from ..report.size import DEFAULT_DPI, FigureSize
-from ._app import app, float_option, friendly, print_json, stdout, warn
+from ._app import app, float_option, friendly, names_given, print_json, stdout, warn
 
 
 class KindChoice(StrEnum):
@@ -112,14 +112,11 @@ def plot_command(
     curve, a simulated world, or a fused map."""
     read = [p for p in (model, samples, log, grids) if p is not None]
     check_output(output, force=force, inputs=read)
-    names = tuple(
-        name.strip() for item in compare or () for name in item.split(",") if name.strip()
-    )
     request = PlotRequest(
         kind=None if kind is None else kind.value,
         model=model,
         ranges=None if ranges is None else parse_ranges(ranges),
-        compare=names,
+        compare=names_given(compare, "--compare"),
         no_echo=not hide_no_echo,
         samples=samples,
         log=log,
