@@ -38,7 +38,8 @@ def test_convert_writes_grids_npz_and_an_adapted_model(
     out, npz, adapted = tmp_path / "grids.mcap", tmp_path / "maps.npz", tmp_path / "adapted.npz"
     result = run_sonarcal(
         "convert", log, "--model", model, "-o", out, "--npz", npz, "--adapt",
-        "--save-model", adapted, "--map-cells", "32", "--compare", "gaussian,histogram", "--compare", "gaussian", "--json",
+        "--save-model", adapted, "--map-cells", "32", "--json",
+        "--compare", "gaussian,histogram", "--compare", "gaussian",
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)

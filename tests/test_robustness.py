@@ -317,6 +317,41 @@ def test_an_input_given_twice_is_refused(log: Path, tmp_path: Path) -> None:
         assert error == f"error: {twice} is given twice (inputs 1 and 2): give each input once"
 
 
+def test_a_log_copied_under_another_name_is_said_to_count_twice(log: Path, tmp_path: Path) -> None:
+    """Two names for one recording's bytes (a folder holding a copy, or both given) used to be
+    labelled twice without a word; train is told when two samples files come from one log."""
+    twin = tmp_path / "twin"
+    twin.mkdir()
+    for name in ("a.mcap", "b.mcap"):
+        (twin / name).write_bytes(log.read_bytes())
+    copied = (
+        f"{twin / 'b.mcap'} holds the same bytes as {twin / 'a.mcap'} (one log under two names)"
+    )
+    for inputs, out in (([twin], "folder.npz"), ([twin / "a.mcap", twin / "b.mcap"], "both.npz")):
+        result = run_sonarcal("extract", *inputs, "-o", tmp_path / out)
+        assert result.returncode == 0, result.stderr
+        assert f"warning: {copied}: its readings are labelled twice" in result.stderr
+    one, other, stats = tmp_path / "one.npz", tmp_path / "other.npz", tmp_path / "other-stats.npz"
+    for source, out, *flags in (
+        (log, one),
+        (twin / "a.mcap", other),
+        (twin / "b.mcap", stats, "--stats"),
+    ):
+        made = run_sonarcal("extract", source, "-o", out, *flags)
+        assert made.returncode == 0, made.stderr
+        assert "same bytes" not in made.stderr
+    for second in (other, stats):
+        trained = run_sonarcal("train", one, second, "-o", tmp_path / f"m-{second.stem}.npz")
+        assert trained.returncode == 0, trained.stderr
+        assert f"warning: {one} and {second} hold samples of one log (sha256 " in trained.stderr
+    another, theirs = tmp_path / "another.mcap", tmp_path / "another.npz"
+    assert run_sonarcal("simulate", "-o", another, "--episodes", 20, "--seed", 7).returncode == 0
+    assert run_sonarcal("extract", another, "-o", theirs).returncode == 0
+    apart = run_sonarcal("train", one, theirs, "-o", tmp_path / "m-apart.npz")
+    assert apart.returncode == 0, apart.stderr
+    assert "weigh twice" not in apart.stderr
+
+
 def test_a_figure_of_a_damaged_log_says_what_was_lost(log: Path, tmp_path: Path) -> None:
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(log.read_bytes()[: log.stat().st_size * 2 // 3])

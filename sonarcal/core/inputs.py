@@ -55,3 +55,17 @@ def require_distinct(paths: Sequence[Path]) -> None:
                     f"{inner} is a file of the input folder {outer} (inputs {first + 1} and "
                     f"{later + 1}): give one of them"
                 )
+
+
+def repeated(keyed: Sequence[tuple[str | None, str]]) -> list[tuple[str, str, str]]:
+    """``(key, first, later)`` for each item whose key (a sha256) an earlier, different item has
+    (a log copied under another name and read with its original); None keys never repeat."""
+    first: dict[str, str] = {}
+    found = []
+    for key, item in keyed:
+        if key is None:
+            continue
+        earlier = first.setdefault(key, item)
+        if earlier != item:
+            found.append((key, earlier, item))
+    return found

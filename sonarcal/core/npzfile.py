@@ -87,8 +87,17 @@ def npz_kind(path: Path) -> str | None:
     Raises:
         InputError: not a readable npz, or no valid ``meta``.
     """
-    kind = _read(Path(path), "sonarcal", meta_only=True)[1].get("kind")
+    kind = npz_meta(path).get("kind")
     return kind if isinstance(kind, str) else None
+
+
+def npz_meta(path: Path) -> dict[str, Any]:
+    """The parsed ``meta`` of a sonarcal ``.npz`` (only that entry decompressed).
+
+    Raises:
+        InputError: not a readable npz, or no valid ``meta``.
+    """
+    return _read(Path(path), "sonarcal", meta_only=True)[1]
 
 
 def _read(

@@ -45,7 +45,8 @@ from numpy.typing import NDArray
 from .._version import __version__
 from ..errors import InputError
 from .grid import Grid
-from .npzfile import KINDS, npz_kind, read_npz, write_npz
+from .inputs import repeated
+from .npzfile import KINDS, npz_kind, npz_meta, read_npz, write_npz
 from .samples import HIT, Samples, SensorLimits, Transducer, file_sha256, load_samples
 
 FORMAT_VERSION = 2
@@ -472,4 +473,21 @@ def load_training_stats(
             f"the inputs' sensors report different limits ({each}); the model is trained for "
             f"{merged.sensor.min_range:g}–{merged.sensor.max_range:g} m"
         )
+    warnings += [
+        f"{first} and {later} hold samples of one log (sha256 {digest[:12]}…): they weigh twice"
+        for digest, first, later in repeated(
+            [(digest, str(path)) for path in paths for digest in _log_digests(path)]
+        )
+    ]
     return merged, sources, warnings
+
+
+def _log_digests(path: Path) -> list[str]:
+    """The sha256 of each log a samples or statistics file was extracted from (``meta.sources``)."""
+    logs = npz_meta(path).get("sources")
+    found = (
+        [log.get("sha256") for log in logs if isinstance(log, dict)]
+        if isinstance(logs, list)
+        else []
+    )
+    return [digest for digest in found if isinstance(digest, str)]

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.grid import Grid
+from ..core.inputs import repeated
 from ..core.progress import ProgressFn, no_progress
 from ..core.records import Contacts, Odometry, Readings
 from ..core.ring import Ring, load_ring
@@ -461,6 +462,11 @@ def _summary(
     warnings = streams.warnings("every complete sample was kept")
     limits = _sensor_limits(streams, warnings)
     warnings += streams.frame_warnings()
+    warnings += [
+        f"{later} holds the same bytes as {first} (one log under two names): "
+        "its readings are labelled twice"
+        for _, first, later in repeated([(s["sha256"], str(s["path"])) for s in totals.sources])
+    ]
     counts = totals.counts
     readings = streams.reading_counts()
     summary = ExtractSummary(
