@@ -286,6 +286,35 @@ def test_the_local_map_equals_a_brute_force_reference_on_a_random_drive(
     assert np.count_nonzero(np.abs(final) == LOGODDS_LIMIT) > 0
 
 
+def test_a_batch_of_readings_fuses_bit_for_bit_as_one_reading_at_a_time() -> None:
+    """The local map works out a batch's moves together (the read-outs, the cells each move
+    leaves, when the buffer shifts); fused one at a time, each reading is a batch of its own. A
+    sensor grid wider than the window, mounted ahead and turning, makes cells it covered leave
+    the window within a batch, and strong evidence reaches the clamp."""
+    rng = np.random.default_rng(11)
+    k = 200
+    steps = np.column_stack(
+        [rng.normal(0.1, 0.05, k), rng.normal(0, 0.03, k), rng.normal(0.05, 0.3, k)]
+    )
+    steps[120] = [2.0, -1.0, 2.0]  # a jump
+    poses = np.zeros((k, 3))
+    for i in range(1, k):
+        poses[i] = se2.compose(poses[i - 1], steps[i])
+    sensor = Grid(10, 0.25)
+    sensor_poses = se2.compose(poses, np.tile([0.5, 0.0, 0.0], (k, 1)))
+    evidence = logodds(rng.random((k, 10, 10))) * 2.0
+    batched, single = LocalMap(Grid(8, 0.25)), LocalMap(Grid(8, 0.25))
+    together = batched.fuse(evidence, Footprints.of(sensor_poses, sensor, 0.25), poses)
+    apart = [
+        single.fuse(evidence[i : i + 1], Footprints.of(sensor_poses[i : i + 1], sensor, 0.25),
+                    poses[i : i + 1])[0]
+        for i in range(k)
+    ]  # fmt: skip
+    np.testing.assert_array_equal(together, np.stack(apart))
+    np.testing.assert_array_equal(batched.logodds, single.logodds)
+    assert np.count_nonzero(np.abs(batched.logodds) == np.float32(LOGODDS_LIMIT)) > 0
+
+
 def test_odometry_with_nan_is_left_out_of_tf_and_of_the_poses(tmp_path: Path) -> None:
     model, reading = known_grid_model(GRID)
     odometry = [(0.0, 0.0, 0.0, 0.0), (0.5, math.nan, 0.0, 0.0), (1.0, 1.0, 0.0, 0.0)]

@@ -254,7 +254,8 @@ class LocalMap:
         previous = np.vstack(
             [np.full((1, 2), -1) if self._origin is None else self._origin, origin[:-1]]
         )
-        recentre = (origin != previous).any(axis=1) | (self._origin is None)
+        recentre = (origin != previous).any(axis=1)
+        recentre[0] |= self._origin is None  # the first move places the buffer
         ring, bounds = self._crescents(centre, before, origin, ~clear_all & (step > 0))
         return _Moves(
             poses,
