@@ -162,6 +162,12 @@ def test_the_fusion_policy_masks_tempers_and_can_be_turned_off(tmp_path: Path) -
     summary, plain = final_map("--fusion", "plain")
     assert summary["fusion"] == {"policy": "plain"}
     assert (grid_value(plain, *a), grid_value(plain, *b)) == (90, 20)
+    adapted = tmp_path / "adapted.npz"
+    summary, _ = final_map("--adapt", "--save-model", str(adapted))
+    kept = load_model(adapted).fusion  # the adapted model maps as the one it came from
+    assert kept is not None
+    np.testing.assert_array_equal(kept.mask, policy.mask)
+    assert replace(kept, mask=mask) == replace(policy, mask=mask)
     save_model(tmp_path / "old.npz", replace(plain_model, fusion=None), force=False)
     result = run_sonarcal(
         "convert", log, "--model", tmp_path / "old.npz", "-o", tmp_path / "o.mcap"

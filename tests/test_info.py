@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +16,7 @@ from sonarcal.core.samples import Samples, load_samples, save_samples
 from sonarcal.core.trainstats import load_stats
 from sonarcal.errors import InputError
 from sonarcal.logs.simlog import write_simulation_log
-from sonarcal.models.modelfile import save_model
+from sonarcal.models.modelfile import load_model, save_model
 from sonarcal.models.synthetic import synthetic_samples
 from sonarcal.models.training import train_model
 from sonarcal.report.description import TransformEntry
@@ -168,8 +169,13 @@ def test_model_hyper_parameters_and_scores(
     assert model.training_data.training_samples == 320
     text = invoke("info", files["model"]).stdout
     assert "20 hidden units, fast optimiser" in text
-    assert "test scores" in text
+    assert "test scores (lower is better)" in text
     assert text.index("network") < text.index("prior")
+    trained = load_model(files["model"])
+    adapted = replace(trained, meta={**trained.meta, "adaptation": [{"readings": 20}]})
+    save_model(files["model"].with_name("adapted.npz"), adapted, force=True)
+    text = invoke("info", files["model"].with_name("adapted.npz")).stdout
+    assert "test scores at training, before the run-time adaptation" in text
 
 
 def test_what_is_not_a_sonarcal_file_is_refused(tmp_path: Path, invoke: Callable[..., Any]) -> None:

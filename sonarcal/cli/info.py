@@ -367,8 +367,9 @@ def _print_model(model: ModelDescription) -> None:
     which = next((k for k in ("test", "validation", "training") if model.scores.get(k)), "")
     scores = model.scores.get(which) or {}
     if scores:
+        before = " at training, before the run-time adaptation" if model.adaptation else ""
         _table(
-            f"{which} scores (lower is better)",
+            f"{which} scores{before} (lower is better)",
             ("model", "Brier", "log-loss", "ECE"),
             [(n, s["brier"], s["log_loss"], s["ece"]) for n, s in _network_first(scores)],
         )

@@ -8,7 +8,7 @@ grids file's metadata record, the ``--npz`` arrays and meta, and the adapted mod
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -237,4 +237,4 @@ def adapted_model(run: ConvertRun, paths: list[Path]) -> TrainedModel:
     record = {**run.adaptation.summary().to_json(), "sources": [str(p) for p in paths]}
     history = [*model.meta.get("adaptation", []), record]
     meta = {**model.meta, "adaptation": history}
-    return TrainedModel(model.grid, model.sensor, run.adaptation.network, model.baselines, meta)
+    return replace(model, network=run.adaptation.network, meta=meta)  # its fusion policy kept
