@@ -196,11 +196,14 @@ def test_the_grids_file_holds_the_maps_and_the_map_figure_aligns_them(demo: Demo
     assert demo.maps["network"].auc > 0.55
 
 
-def _measured(network: float, widths: list[float], ahead: list[float]) -> DemoResult:
-    """A demo result with the given network Brier (the Gaussian's is 0.2) and bundle."""
+def _measured(
+    network: float, widths: list[float], ahead: list[float], beam: float = 0.9
+) -> DemoResult:
+    """A demo result with the given network Brier (the Gaussian's is 0.2) and bundle (mean p
+    ``beam`` in the beam at the first range, 0.9 at the others, 0.1 beside it)."""
     models = {"network": _scores(network), "gaussian": _scores(0.2)}
     bundle = [
-        BundleRow(range_m=0.5 * (i + 1), width_m=w, cone_p=None, side_p=None, ahead_p=a)
+        BundleRow(0.5 * (i + 1), w, cone_p=beam if i == 0 else 0.9, side_p=0.1, ahead_p=a)
         for i, (w, a) in enumerate(zip(widths, ahead, strict=True))
     ]
     return DemoResult(Path("out"), {}, Evaluation(0, 0, models, ()), bundle, {})
@@ -228,6 +231,12 @@ def test_the_demo_claims_only_what_it_measured() -> None:
     assert lost[1].startswith("Unlike the paper's figure 4, the bundle does not widen with range")
     assert "at most 0.60 against the prior 0.5" in lost[1]
     assert not any("As in the paper" in s or "% lower than" in s for s in lost)
+    no_bundle = findings(_measured(0.1, [0.3, 0.5, 0.8], [0.2, 0.1, 0.1], beam=0.08))
+    assert no_bundle[1] == (  # widths of an arc where the beam is darker than beside it
+        "Unlike the paper's figure 4, no bundle stands above the background at 0.5 m (p 0.08 in "
+        "the beam, 0.10 beside it), and the cells in front of the sensor are at most 0.20 against "
+        "the prior 0.5."
+    )
 
 
 def test_the_map_claim_needs_the_best_auc_and_the_best_brier() -> None:

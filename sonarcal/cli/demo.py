@@ -11,7 +11,7 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from ..demo import DemoOptions, DemoResult, run_demo
+from ..demo import BundleRow, DemoOptions, DemoResult, run_demo
 from ..maps.mapscore import MapScores
 from ..models.evaluation import ModelScores
 from ._app import METRICS, app, float_option, friendly, print_json, progress_bar, stdout, warn
@@ -98,21 +98,36 @@ def findings(result: DemoResult) -> list[str]:
         a is not None and b is not None and a < b for a, b in itertools.pairwise(widths)
     )
     below = bool(ahead) and max(ahead) < 0.5
-    if widens and below:
+    flat = [  # no bundle: the beam does not stand above the arc's background
+        b for b in result.bundle if b.cone_p is None or b.side_p is None or b.cone_p <= b.side_p
+    ]
+    if widens and below and not flat:
         out.append(
             f"As in the paper's figure 4, the bundle widens with range ({shown}) and the cells in "
             f"front of the sensor stay below the prior (at most {max(ahead):.2f})."
         )
     else:
         front = f"at most {max(ahead):.2f}" if ahead else "not measured"
+        bundle = (
+            "no bundle stands above the background at "
+            + ", ".join(f"{b.range_m:g} m ({_beam(b)})" for b in flat)
+            if flat
+            else f"the bundle {'widens' if widens else 'does not widen'} with range ({shown})"
+        )
         out.append(
-            f"Unlike the paper's figure 4, the bundle {'widens' if widens else 'does not widen'} "
-            f"with range ({shown}) and the cells in front of the sensor are {front} against the "
-            "prior 0.5."
+            f"Unlike the paper's figure 4, {bundle}, and the cells in front of the sensor are "
+            f"{front} against the prior 0.5."
         )
     out.extend(held_out_findings(result.held_out))
     out.extend(map_findings(result.maps or {}))
     return out
+
+
+def _beam(row: BundleRow) -> str:
+    """The mean p in the beam against beyond 60° of it, at one range."""
+    if row.cone_p is None or row.side_p is None:
+        return "no cells measured"
+    return f"p {row.cone_p:.2f} in the beam, {row.side_p:.2f} beside it"
 
 
 def held_out_findings(scores: dict[str, ModelScores]) -> list[str]:
