@@ -26,6 +26,7 @@ from sonarcal.report.info import (
     ModelDescription,
     SamplesDescription,
     StatsDescription,
+    _range_topic_args,
     describe,
     detect_kind,
 )
@@ -81,6 +82,25 @@ def test_a_simulated_log_counts_what_simulate_wrote(files: dict[str, Any]) -> No
     assert info.simulated.fields["seed"] == 5
     assert not info.damage.found
     assert info.extract_command == f"sonarcal extract {files['log']} -o samples.npz"
+
+
+def test_the_extract_command_reads_every_transducer(tmp_path: Path) -> None:
+    """A ring's eight topics used to be suggested as the first alone (1/8 of the data)."""
+    for ring, fmt, expected in (
+        ("pioneer3dx-front", "mcap", "--range-topic '/sonar/*'"),
+        ("pioneer3dx", "ros1-pointcloud",
+         "--range-topic /RosAria/sonar --odom-topic /RosAria/pose --contact-topic /bumper"),
+    ):  # fmt: skip
+        log = tmp_path / f"{ring}.{'bag' if fmt.startswith('ros1') else 'mcap'}"
+        made = run_sonarcal("simulate", "-o", log, "--episodes", 3, "--ring", ring, "--format", fmt)
+        assert made.returncode == 0, made.stderr
+        assert _log(log).extract_command == f"sonarcal extract {log} -o samples.npz {expected}"
+    assert _range_topic_args(["/sonar/front", "/left/sonar"], ["/sonar/front", "/left/sonar"]) == [
+        "--range-topic", "/sonar/front", "--range-topic", "/left/sonar",
+    ]  # fmt: skip
+    assert _range_topic_args(["/s/a", "/s/b"], ["/s/a", "/s/b", "/s/info"]) == [
+        "--range-topic", "/s/a", "--range-topic", "/s/b",
+    ]  # fmt: skip
 
 
 def test_info_json_prints_the_descriptions_to_json(files: dict[str, Any]) -> None:

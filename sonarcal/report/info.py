@@ -10,6 +10,8 @@ names its kind) and returns its :mod:`~sonarcal.report.description` (``to_json()
 from __future__ import annotations
 
 import datetime as dt
+import fnmatch
+import posixpath
 import shlex
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -33,6 +35,7 @@ from ..logs.rosio import (
     decode_fields,
     open_log,
 )
+from ..logs.stream import natural_key
 from ..logs.tf import TF_TOLERANCE
 from ..logs.topics import (
     BASE_FRAME,
@@ -325,7 +328,15 @@ def describe_log(path: Path, *, ring: Ring | None = None) -> LogDescription:
             damage=_damage_entry(log.damage),
             late_messages=log.late_messages,
             notices=tuple(log.notices),
-            extract_command=None if grids else _extract_command(path, sensors, odometry, contacts),
+            extract_command=None
+            if grids
+            else _extract_command(
+                path,
+                [*(s.topic for s in sensors), *(t.topic for t in transducers)],
+                list(scan.topics),
+                odometry,
+                contacts,
+            ),
         )
 
 
@@ -430,18 +441,34 @@ def _simulated(metadata: Mapping[str, Mapping[str, str]]) -> WriterRecord | None
 
 def _extract_command(
     path: Path,
-    sensors: Sequence[SensorEntry],
+    sources: Sequence[str],
+    topics: Sequence[str],
     odometry: Sequence[OdometryEntry],
     contacts: Sequence[ContactEntry],
 ) -> str | None:
-    """The ``sonarcal extract`` command for a log with these streams, when they make one clear."""
-    if not sensors or not odometry or not contacts:
+    """The ``sonarcal extract`` command for a log with these range ``sources`` (every topic a
+    transducer reads), ``topics`` (all of them) and streams, when they make one clear: each
+    source read, the first odometry and contact topics that hold messages."""
+    sources = sorted(set(sources), key=natural_key)
+    odom = next((o.topic for o in odometry if o.count != 0), None)
+    contact = next((c.topic for c in contacts if c.count != 0), None)
+    if not sources or odom is None or contact is None:
         return None
     args = ["sonarcal", "extract", str(path), "-o", "samples.npz"]
-    if sensors[0].topic != RANGE_TOPIC:
-        args += ["--range-topic", sensors[0].topic]
-    if odometry[0].topic != ODOM_TOPIC:
-        args += ["--odom-topic", odometry[0].topic]
-    if contacts[0].topic != CONTACT_TOPIC:
-        args += ["--contact-topic", contacts[0].topic]
+    if sources != [RANGE_TOPIC]:
+        args += _range_topic_args(sources, topics)
+    if odom != ODOM_TOPIC:
+        args += ["--odom-topic", odom]
+    if contact != CONTACT_TOPIC:
+        args += ["--contact-topic", contact]
     return shlex.join(args)
+
+
+def _range_topic_args(sources: Sequence[str], topics: Sequence[str]) -> list[str]:
+    """``--range-topic`` for the ``sources``: one glob (``'/sonar/*'``) when one matches them
+    and no other topic, else each by name."""
+    parent = posixpath.dirname(sources[0])
+    glob = f"{parent}/*"
+    if len(sources) > 1 and sorted(fnmatch.filter(topics, glob)) == sorted(sources):
+        return ["--range-topic", glob]
+    return [arg for topic in sources for arg in ("--range-topic", topic)]
