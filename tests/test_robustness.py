@@ -25,6 +25,7 @@ from sonarcal.errors import SonarcalError
 from sonarcal.labels.extract import ExtractOptions, extract_samples
 from sonarcal.logs.stream import Limits, add_limits
 from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
+from tests.test_rosio_support import HUMBLE, robot_messages, write_mcap
 
 KINDS = {
     1: "header",
@@ -350,6 +351,40 @@ def test_a_log_copied_under_another_name_is_said_to_count_twice(log: Path, tmp_p
     apart = run_sonarcal("train", one, theirs, "-o", tmp_path / "m-apart.npz")
     assert apart.returncode == 0, apart.stderr
     assert "weigh twice" not in apart.stderr
+
+
+def test_readings_that_make_no_sample_are_refused_with_the_reason(tmp_path: Path) -> None:
+    """An odometry node started after the readings, or a driver giving min_range > max_range:
+    extract used to write an empty samples file and exit 0 (train then blamed the contact
+    topic), or say "no valid range readings" without why."""
+    messages = robot_messages(HUMBLE, readings=30)
+    last_reading = max(m.log_time for m in messages if m.topic == "/sonar/range")
+    late = [m for m in messages if m.topic != "/odom" or m.log_time > last_reading + 50_000_000]
+    error = assert_clean_error(
+        run_sonarcal(
+            "extract", write_mcap(tmp_path / "late.mcap", late, HUMBLE), "-o", tmp_path / "a.npz"
+        )
+    )
+    assert error == (
+        f"error: {tmp_path / 'late.mcap'}: none of its 30 range readings made a sample (30 had no "
+        "odometry on /odom within --max-gap 1 s of them): check the odometry topic"
+    )
+    for m in messages:
+        if m.topic == "/sonar/range":
+            m.obj.min_range, m.obj.max_range = m.obj.max_range, m.obj.min_range
+    error = assert_clean_error(
+        run_sonarcal(
+            "extract",
+            write_mcap(tmp_path / "swapped.mcap", messages, HUMBLE),
+            "-o",
+            tmp_path / "b.npz",
+        )
+    )
+    assert error.endswith(
+        "of 30 readings, 0 NaN and 30 outside their message's [min_range, max_range], 30 from "
+        "messages whose min_range is above their max_range"
+    )
+    assert list(tmp_path.glob("*.npz")) == []
 
 
 def test_a_figure_of_a_damaged_log_says_what_was_lost(log: Path, tmp_path: Path) -> None:

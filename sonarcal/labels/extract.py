@@ -421,20 +421,53 @@ def _transducers(sensor: NDArray[np.int64], table: list[Transducer]) -> dict[str
 
 
 def _checked(paths: list[Path], options: ExtractOptions, totals: RecordingTotals) -> None:
+    """Raises LogError when the inputs give nothing to learn from, saying why."""
     streams = totals.streams
+    inputs = ", ".join(map(str, paths))
     if not streams.limits:
-        inputs = ", ".join(map(str, paths))
         notes = streams.damage_notes
         damage = f" (damaged: {'; '.join(notes)})" if notes else ""
         topic = options.range_topic
         topics = topic if isinstance(topic, str) else ", ".join(topic)
-        raise LogError(f"no valid range readings on {topics} in {inputs}{damage}")
+        raise LogError(
+            f"no valid range readings on {topics} in {inputs}{damage}{_invalid(streams)}"
+        )
     if not totals.contact_events:
         raise LogError(
-            f"{', '.join(map(str, paths))} has {streams.readings:,} range readings but no contact "
+            f"{inputs} has {streams.readings:,} range readings but no contact "
             f"event on {options.contact_topic}; extract labels a reading by the collision that "
             "ends its path, so it needs a log of driving into things (sense-and-drive)"
         )
+    made = sum(p.time_ns.shape[0] for p in totals.parts) + sum(s.n_samples for s in totals.stats)
+    if not made:
+        no_odometry = totals.counts.get("no_odometry", 0)
+        raise LogError(
+            f"{inputs}: none of its {streams.readings:,} range readings made a sample ("
+            f"{no_odometry:,} had no odometry on {options.odom_topic} within --max-gap "
+            f"{options.max_gap_s:g} s of them): "
+            + (
+                "check the odometry topic"
+                if no_odometry
+                else "a sample is a reading, then a drive that ends in a contact event"
+            )
+        )
+
+
+def _invalid(streams: StreamTotals) -> str:
+    """Why the readings were not valid: ``": 4 NaN, 2 outside …"`` (empty without readings)."""
+    if not streams.readings:
+        return ""
+    counts = streams.reading_counts()
+    reversed_limits = (
+        f", {counts['reversed_limits']:,} from messages whose min_range is above their max_range"
+        if counts["reversed_limits"]
+        else ""
+    )
+    return (
+        f": of {streams.readings:,} readings, {counts['nan']:,} NaN and "
+        f"{counts['out_of_limits']:,} outside their message's [min_range, max_range]"
+        f"{reversed_limits}"
+    )
 
 
 def _samples(totals: RecordingTotals, grid: Grid, limits: SensorLimits) -> Samples:

@@ -127,6 +127,7 @@ class RangeFilter:
     max_as_no_echo: int = 0
     no_echo: int = 0
     too_close: int = 0
+    reversed_limits: int = 0  # readings whose message gives min_range > max_range
 
     def apply(self, ranges: RangeBatch) -> tuple[NDArray[np.bool_], FloatArray]:
         """``(valid, ranges)``: which readings to keep, and their ranges after the mapping."""
@@ -142,4 +143,5 @@ class RangeFilter:
         self.out_of_limits += int(np.count_nonzero(outside))
         self.no_echo += int(np.count_nonzero(r == np.inf))
         self.too_close += int(np.count_nonzero(r == -np.inf))
+        self.reversed_limits += int(np.count_nonzero(ranges.min_range > ranges.max_range))
         return ~(nan | outside), r

@@ -462,6 +462,7 @@ class StreamTotals:
             "max_as_no_echo": sum(x.max_as_no_echo for x in f),
             "nan": sum(x.nan for x in f),
             "out_of_limits": sum(x.out_of_limits for x in f),
+            "reversed_limits": sum(x.reversed_limits for x in f),
         }
 
     def damage(self) -> DamageSummary:
