@@ -7,6 +7,7 @@ was printed, what the warning says, and that no output (or temporary file) is le
 from __future__ import annotations
 
 import errno
+import itertools
 import json
 import math
 import pickle
@@ -385,6 +386,24 @@ def test_readings_that_make_no_sample_are_refused_with_the_reason(tmp_path: Path
         "messages whose min_range is above their max_range"
     )
     assert list(tmp_path.glob("*.npz")) == []
+
+
+def test_contact_points_no_transform_places_are_said_to_be_guessed(tmp_path: Path) -> None:
+    """A bumper's point in a frame the log does not place used to be replaced without a word."""
+    messages = robot_messages(HUMBLE, readings=30)
+    contacts = [m for m in messages if m.topic == "/bumper/contact"]
+    for m, frame in zip(contacts, itertools.cycle(["bumper_link", "", "base_link"]), strict=False):
+        m.obj.header.frame_id = frame
+    log = write_mcap(tmp_path / "bumper.mcap", messages, HUMBLE)
+    result = run_sonarcal("extract", log, "-o", tmp_path / "s.npz")
+    assert result.returncode == 0, result.stderr
+    guessed = ": their hits were put on the robot's edge in the direction it was driving"
+    assert f"warning: 1 contact point(s) without a frame_id{guessed}" in result.stderr
+    assert (
+        "warning: 2 contact point(s) in frame 'bumper_link', which no transform places on the "
+        f"robot{guessed}"
+    ) in result.stderr
+    assert "base_link" not in result.stderr
 
 
 def test_a_figure_of_a_damaged_log_says_what_was_lost(log: Path, tmp_path: Path) -> None:

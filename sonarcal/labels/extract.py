@@ -11,6 +11,7 @@ transducer in the samples file's table (:class:`~sonarcal.core.samples.Transduce
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
@@ -124,6 +125,7 @@ class RecordingTotals:
     streams: StreamTotals = field(default_factory=StreamTotals)
     transducers: list[Transducer] = field(default_factory=list)
     contact_events: int = 0
+    unplaced_contacts: dict[str, int] = field(default_factory=dict)  # frame -> points
     stats: list[TrainingStats] = field(default_factory=list)
     sources: list[Source] = field(default_factory=list)  # every input file, hashed where read
 
@@ -132,6 +134,7 @@ class RecordingTotals:
         self._add_counts(asdict(run.builder.counts))
         self.streams.add_stream(run.stream)
         self.contact_events += run.contact_events
+        _add(self.unplaced_contacts, run.contacts.unknown_frames)
         sensors = run.stream.sensors
         mounts = run.stream.mounts()
         table = [
@@ -144,12 +147,12 @@ class RecordingTotals:
         self._add_counts(other.counts)
         self.streams.merge(other.streams)
         self.contact_events += other.contact_events
+        _add(self.unplaced_contacts, other.unplaced_contacts)
         self._add_parts(other.transducers, other.parts)
         self.stats += other.stats
 
     def _add_counts(self, counts: dict[str, int]) -> None:
-        for key, value in counts.items():
-            self.counts[key] = self.counts.get(key, 0) + value
+        _add(self.counts, counts)
 
     def _add_parts(self, table: list[Transducer], parts: list[BuiltSamples]) -> None:
         """``parts`` whose sensor indices index ``table``, re-indexed into :attr:`transducers`
@@ -161,6 +164,12 @@ class RecordingTotals:
                 self.transducers.append(transducer)
             index[i] = known[0] if known else len(self.transducers) - 1
         self.parts += [BuiltSamples(p.time_ns, p.range_m, index[p.sensor], p.labels) for p in parts]
+
+
+def _add(totals: dict[str, int], counts: Mapping[str, int]) -> None:
+    """Add ``counts`` into ``totals``, key by key."""
+    for key, value in counts.items():
+        totals[key] = totals.get(key, 0) + value
 
 
 def _empty_contacts() -> Contacts:
@@ -495,6 +504,16 @@ def _summary(
     warnings = streams.warnings("every complete sample was kept")
     limits = _sensor_limits(streams, warnings)
     warnings += streams.frame_warnings()
+    warnings += [
+        f"{count:,} contact point(s) "
+        + (
+            f"in frame {frame!r}, which no transform places on the robot"
+            if frame
+            else "without a frame_id"
+        )
+        + ": their hits were put on the robot's edge in the direction it was driving"
+        for frame, count in sorted(totals.unplaced_contacts.items())
+    ]
     warnings += [
         f"{later} holds the same bytes as {first} (one log under two names): "
         "its readings are labelled twice"

@@ -109,7 +109,7 @@ class ContactInterpreter:
         self.resolve = resolve
         self.segments = dict(segments or {})
         self._pressed = False  # for rising-edge types
-        self.unknown_frames: set[str] = set()
+        self.unknown_frames: dict[str, int] = {}  # frame -> contact points no transform placed
 
     def events(self, time_ns: Sequence[int], messages: Sequence[Any]) -> Contacts:
         """Events of messages received at ``time_ns`` (in order)."""
@@ -137,10 +137,7 @@ class ContactInterpreter:
         nowhere = np.array([np.nan, np.nan])
         kind = self.msgtype
         if kind == POINT_TYPE:
-            point = _point_in_body(msg.header.frame_id, msg.point.x, msg.point.y, self.resolve)
-            if not np.isfinite(point).all():
-                self.unknown_frames.add(msg.header.frame_id)
-            return point, float("nan")
+            return self._placed(msg.header.frame_id, msg.point.x, msg.point.y), float("nan")
         if kind == "std_msgs/msg/Bool":
             return (nowhere, float("nan")) if self._rising(bool(msg.data)) else None
         if kind == "irobot_create_msgs/msg/HazardDetectionVector":
@@ -159,14 +156,20 @@ class ContactInterpreter:
                 return None
             positions = list(states[0].contact_positions)
             if positions:
-                point = _point_in_body(
-                    msg.header.frame_id, positions[0].x, positions[0].y, self.resolve
-                )
+                point = self._placed(msg.header.frame_id, positions[0].x, positions[0].y)
                 return point, float("nan")
             return nowhere, float("nan")
         if kind in BUMPER_STATE_TYPES:
             return self._segment_event(msg)
         raise LogError(f"unsupported contact type {kind}")  # check_contact_type guards this
+
+    def _placed(self, frame: str, x: float, y: float) -> NDArray[np.float64]:
+        """A contact point in the body frame (NaN, counted in :attr:`unknown_frames`, when no
+        transform places ``frame``)."""
+        point = _point_in_body(frame, x, y, self.resolve)
+        if not np.isfinite(point).all():
+            self.unknown_frames[frame] = self.unknown_frames.get(frame, 0) + 1
+        return point
 
     def _segment_event(self, msg: Any) -> tuple[NDArray[np.float64], float] | None:
         """A bumper ring's rising edge, at the mean bearing of the pressed segments it places."""
