@@ -406,6 +406,23 @@ def test_contact_points_no_transform_places_are_said_to_be_guessed(tmp_path: Pat
     assert "base_link" not in result.stderr
 
 
+def test_a_mount_off_the_odometry_body_frame_is_named_as_such(tmp_path: Path) -> None:
+    """base_link -> sonar is on /tf_static but the odometry's body is base_footprint: the
+    warning said no transform placed the sonar at all."""
+    messages = robot_messages(HUMBLE, readings=30)
+    for m in messages:
+        if m.topic == "/odom":
+            m.obj.child_frame_id = "base_footprint"
+    log = write_mcap(tmp_path / "footprint.mcap", messages, HUMBLE)
+    result = run_sonarcal("extract", log, "-o", tmp_path / "s.npz")
+    assert result.returncode == 0, result.stderr
+    assert (
+        "warning: sensor frame 'sonar' is placed under 'base_link', which no transform connects "
+        "to the odometry's body frame 'base_footprint' (a base_footprint -> base_link transform "
+        "is missing); assumed at the body origin facing forward"
+    ) in result.stderr
+
+
 def test_a_figure_of_a_damaged_log_says_what_was_lost(log: Path, tmp_path: Path) -> None:
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(log.read_bytes()[: log.stat().st_size * 2 // 3])

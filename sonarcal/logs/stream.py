@@ -389,6 +389,7 @@ class StreamTotals:
     filters: list[RangeFilter] = field(default_factory=list)
     limits: Limits = field(default_factory=dict)
     unmounted: set[str] = field(default_factory=set)
+    detached: dict[str, tuple[str, str]] = field(default_factory=dict)  # frame -> (root, body)
     untransformed: dict[str, FloatArray] = field(default_factory=dict)
     varying: set[str] = field(default_factory=set)
     moved: set[str] = field(default_factory=set)
@@ -412,6 +413,9 @@ class StreamTotals:
         for name, values in stream.sensors.limits.items():
             add_limits(self.limits, name, values)
         self.unmounted |= stream.sensors.unmounted()
+        for frame in stream.sensors.unmounted():
+            if stream.tree.root(frame) != frame:  # placed, in a tree the body is not in
+                self.detached.setdefault(frame, (stream.tree.root(frame), stream.body))
         stream.mounts()
         for frame, mount in stream.sensors.untransformed(stream.tree, stream.body).items():
             self.untransformed.setdefault(frame, mount)
@@ -431,6 +435,8 @@ class StreamTotals:
         for name, values in other.limits.items():
             add_limits(self.limits, name, values)
         self.unmounted |= other.unmounted
+        for frame, where in other.detached.items():
+            self.detached.setdefault(frame, where)
         self.varying |= other.varying
         self.moved |= other.moved
         self.unplaced |= other.unplaced
@@ -492,6 +498,11 @@ class StreamTotals:
             f"sensor frame '{frame}' is placed only by a /tf transform that changes over the log "
             "(a moving sensor is not supported); assumed at the body origin facing forward"
             if frame in self.varying
+            else f"sensor frame '{frame}' is placed under '{self.detached[frame][0]}', which no "
+            f"transform connects to the odometry's body frame '{self.detached[frame][1]}' (a "
+            f"{self.detached[frame][1]} -> {self.detached[frame][0]} transform is missing); "
+            "assumed at the body origin facing forward"
+            if frame in self.detached
             else f"no /tf_static transform (nor a constant /tf one) places sensor frame "
             f"'{frame}' on the robot; assumed at the body origin facing forward"
             for frame in sorted(self.unmounted)

@@ -74,6 +74,10 @@ class StaticTree:
             frame = parent
         return frame, pose
 
+    def root(self, frame: str) -> str:
+        """The frame at the top of ``frame``'s chain of transforms (``frame`` itself if none)."""
+        return self._in_root(frame.lstrip("/"))[0]
+
     def via_tf(self, frame: str) -> bool:
         """Whether ``frame``'s chain to its root crosses a ``/tf`` edge (not known constant yet)."""
         frame = frame.lstrip("/")
