@@ -423,6 +423,27 @@ def test_a_mount_off_the_odometry_body_frame_is_named_as_such(tmp_path: Path) ->
     ) in result.stderr
 
 
+def test_a_range_message_recorded_twice_is_read_once(tmp_path: Path) -> None:
+    """Merged bags repeat messages: each copy used to become a sample of its own (a path of no
+    length, no hit), halving the hit rate at its range without a word."""
+    messages = robot_messages(HUMBLE, readings=30)
+    twice = [c for m in messages for c in ([m, m] if m.topic == "/sonar/range" else [m])]
+    once = write_mcap(tmp_path / "once.mcap", messages, HUMBLE)
+    doubled = write_mcap(tmp_path / "twice.mcap", twice, HUMBLE)
+    results = [
+        run_sonarcal("extract", log, "-o", tmp_path / f"{log.stem}.npz", "--json")
+        for log in (once, doubled)
+    ]
+    assert all(r.returncode == 0 for r in results), results[1].stderr
+    summary = [json.loads(r.stdout) for r in results]
+    assert summary[1]["dropped"]["duplicate"] == 30
+    assert summary[0]["dropped"]["duplicate"] == 0
+    assert summary[1]["samples"] == summary[0]["samples"]
+    assert "warning: 30 range reading(s) repeating one already read" in results[1].stderr
+    a, b = (load_samples(tmp_path / f"{log.stem}.npz") for log in (once, doubled))
+    np.testing.assert_array_equal(a.labels, b.labels)
+
+
 def test_a_figure_of_a_damaged_log_says_what_was_lost(log: Path, tmp_path: Path) -> None:
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(log.read_bytes()[: log.stat().st_size * 2 // 3])

@@ -172,6 +172,7 @@ def dropped_rows(dropped: Dropped) -> list[tuple[str, int]]:
         ("dropped: outside limits", dropped.out_of_limits),
         ("dropped: no odometry", dropped.no_odometry),
         ("dropped: out of order", dropped.out_of_order),
+        ("dropped: duplicate", dropped.duplicate),
     ]
 
 

@@ -220,8 +220,10 @@ class LogStream:
         self.filter = RangeFilter(max_is_no_echo=max_is_no_echo)
         self.readings = 0  # transducer readings seen (ring slots without a reading excluded)
         self.dropped_late = 0
+        self.duplicates = 0  # readings repeating one already read (same topic, time, frame, range)
         self._odom_store = log.typestore_for(odom_topic)
         self._watermarks: dict[str, int] = {}
+        self._latest: dict[str, RangeBatch] = {}  # each topic's readings at its watermark
 
     def _sources(self, ring: Ring | None) -> dict[str, RangeSource]:
         out = {}
@@ -319,7 +321,25 @@ class LogStream:
         """The transducer readings of one range topic's batch that are not late."""
         ranges = self.sources[topic].decode(batch, lambda frame: self.tree.pose(frame, self.body))
         self.readings += ranges.time_ns.size
-        return ranges.select(self.take(topic, ranges.time_ns))
+        return self._new(topic, ranges.select(self.take(topic, ranges.time_ns)))
+
+    def _new(self, topic: str, ranges: RangeBatch) -> RangeBatch:
+        """``ranges`` (in time order) without the exact copies of a reading already read on
+        ``topic`` (same log time, frame and range: a message recorded twice), counted."""
+        before = self._latest.get(topic)
+        both = ranges if before is None else RangeBatch.concat([before, ranges])
+        order = np.lexsort((both.range_m, both.frame_id, both.time_ns))
+        t, f, r = both.time_ns[order], both.frame_id[order], both.range_m[order]
+        repeat = np.zeros(order.shape[0], dtype=bool)
+        repeat[1:] = (t[1:] == t[:-1]) & (f[1:] == f[:-1]) & (r[1:] == r[:-1])
+        copy = np.zeros(order.shape[0], dtype=bool)
+        copy[order] = repeat
+        copy = copy[0 if before is None else before.time_ns.shape[0] :]
+        self.duplicates += int(np.count_nonzero(copy))
+        kept = ranges.select(~copy) if copy.any() else ranges
+        if kept.time_ns.size:
+            self._latest[topic] = kept.select(kept.time_ns == kept.time_ns[-1])
+        return kept
 
 
 def match_range_topics(log: LogFile, patterns: str | Sequence[str]) -> list[str]:
@@ -359,6 +379,7 @@ class Dropped:
     out_of_limits: int
     no_odometry: int
     out_of_order: int
+    duplicate: int = 0
 
 
 @dataclass(frozen=True)
@@ -398,6 +419,7 @@ class StreamTotals:
     empty_messages: int = 0
     ring_defaulted: bool = False
     dropped_late: int = 0
+    duplicates: int = 0
     late_messages: int = 0
     chunks_lost: int = 0
     messages_lost: int = 0
@@ -409,6 +431,7 @@ class StreamTotals:
         self.readings += stream.readings
         self.filters.append(stream.filter)
         self.dropped_late += stream.dropped_late
+        self.duplicates += stream.duplicates
         self.late_messages += stream.log.late_messages
         for name, values in stream.sensors.limits.items():
             add_limits(self.limits, name, values)
@@ -445,6 +468,7 @@ class StreamTotals:
         self.empty_messages += other.empty_messages
         self.ring_defaulted |= other.ring_defaulted
         self.dropped_late += other.dropped_late
+        self.duplicates += other.duplicates
         self.late_messages += other.late_messages
         self.chunks_lost += other.chunks_lost
         self.messages_lost += other.messages_lost
@@ -479,7 +503,9 @@ class StreamTotals:
     def dropped(self, no_odometry: int) -> Dropped:
         """The drops of the readings read so far, with ``no_odometry`` counted by the caller."""
         counts = self.reading_counts()
-        return Dropped(counts["nan"], counts["out_of_limits"], no_odometry, self.dropped_late)
+        return Dropped(
+            counts["nan"], counts["out_of_limits"], no_odometry, self.dropped_late, self.duplicates
+        )
 
     def warnings(self, kept: str) -> list[str]:
         """Damage (``kept`` says what was still made), unmounted sensors, dropped messages."""
@@ -526,6 +552,11 @@ class StreamTotals:
             out.append(
                 f"{self.dropped_late} message(s) older than ones already read on their topic "
                 "were dropped"
+            )
+        if self.duplicates:
+            out.append(
+                f"{self.duplicates} range reading(s) repeating one already read (same topic, log "
+                "time, frame and range: recorded twice) were dropped"
             )
         return out
 
