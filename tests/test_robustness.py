@@ -444,6 +444,17 @@ def test_a_range_message_recorded_twice_is_read_once(tmp_path: Path) -> None:
     np.testing.assert_array_equal(a.labels, b.labels)
 
 
+def test_an_odometry_topic_of_another_type_is_named(log: Path, tmp_path: Path) -> None:
+    """A pose topic given as --odom-topic failed deep in the decoder, naming a field."""
+    result = run_sonarcal(
+        "extract", log, "-o", tmp_path / "s.npz", "--odom-topic", "/ground_truth/pose"
+    )
+    assert assert_clean_error(result) == (
+        f"error: {log}: odometry topic /ground_truth/pose is geometry_msgs/msg/PoseStamped; "
+        "--odom-topic needs nav_msgs/msg/Odometry"
+    )
+
+
 def test_a_figure_of_a_damaged_log_says_what_was_lost(log: Path, tmp_path: Path) -> None:
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(log.read_bytes()[: log.stat().st_size * 2 // 3])

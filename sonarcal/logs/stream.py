@@ -31,7 +31,7 @@ from .decode import RangeBatch, RangeFilter, add_static_transforms, decode_odome
 from .rosio import Damage, LogFile, RawBatch, TopicInfo, decode_fields, open_log, require_topics
 from .sources import RangeSource, check_source_type
 from .tf import StaticTree
-from .topics import BASE_FRAME, ODOM_FRAME, RANGE_TYPE, TF_STATIC_TOPIC, TF_TOPIC
+from .topics import BASE_FRAME, ODOM_FRAME, ODOM_TYPE, RANGE_TYPE, TF_STATIC_TOPIC, TF_TOPIC
 
 FloatArray = NDArray[np.float64]
 MIN_WINDOW_MESSAGES = 20_000  # messages of the wanted topics decoded together ...
@@ -204,6 +204,12 @@ class LogStream:
         self.topics: dict[str, TopicInfo] = require_topics(
             log, {**ranges, "odometry": odom_topic, **(required or {})}
         )
+        odom_type = self.topics["odometry"].msgtype
+        if odom_type != ODOM_TYPE and not readings_only:
+            raise LogError(
+                f"{log.path}: odometry topic {odom_topic} is {odom_type}; --odom-topic needs "
+                f"{ODOM_TYPE}"
+            )
         self.sources = self._sources(ring)
         have = log.topics()
         self.wanted = [*self.range_topics, odom_topic, *(required or {}).values()]
