@@ -9,6 +9,7 @@ import pytest
 
 from sonarcal import Grid, InputError
 from sonarcal.core.samples import Samples, SensorLimits
+from sonarcal.maps.evidence import BaseRate, Evidence
 from sonarcal.models.baselines import (
     BaseRateModel,
     GaussianModel,
@@ -176,6 +177,20 @@ def test_base_rate_is_each_cells_label_frequency_by_hand() -> None:
     np.testing.assert_array_equal(back.predict(np.array([1.0]))[0], expected)
     with pytest.raises(InputError, match="base-rate"):
         BaseRateModel.from_parameters(np.full((3, 3), 0.5), Grid(2, 0.5))
+
+
+def test_the_base_rate_model_gives_convert_no_evidence_at_all() -> None:
+    """Its output is the same for every reading, so its mean over the readings is that output
+    exactly: a sum's rounding left ±1e-14 in the map, scored as a (worse than chance) ranking."""
+    model = BaseRateModel.from_parameters(np.array([[0.1, 0.3], [0.07, 0.9]]), Grid(2, 0.5))
+    base = BaseRate(model)
+    ranges = np.random.default_rng(3).uniform(0.2, 4.0, 1000)
+    for part in np.array_split(ranges, 7):
+        base.add(part)
+    mean = base.mean()
+    assert mean is not None
+    np.testing.assert_array_equal(mean, model.probabilities_)
+    np.testing.assert_array_equal(Evidence(model, mean)(ranges), 0.0)
 
 
 def test_prior_and_unfitted_models() -> None:

@@ -34,24 +34,35 @@ READING_PRIORS: tuple[ReadingPrior, ...] = ("readings", "0.5")
 
 
 class BaseRate:
-    """The running mean (cells, cells) of a predictor's output over the readings added."""
+    """The running mean (cells, cells) of a predictor's output over the readings added; exactly
+    the output where it never changed (a sum's rounding would leave a model that says the same
+    for every reading, as the base-rate model does, evidence of ±1e-16 per reading)."""
 
     def __init__(self, predictor: Predictor) -> None:
         self.predictor = predictor
         self.count = 0
         self._sum: FloatArray | None = None
+        self._low: FloatArray | None = None
+        self._high: FloatArray | None = None
 
     def add(self, ranges: FloatArray) -> None:
         """Add readings (n,) metres."""
         if ranges.shape[0] == 0:
             return
-        total = self.predictor.predict(ranges).sum(axis=0)
-        self._sum = total if self._sum is None else self._sum + total
+        grids = self.predictor.predict(ranges)
+        total, low, high = grids.sum(axis=0), grids.min(axis=0), grids.max(axis=0)
+        if self._sum is None or self._low is None or self._high is None:
+            self._sum, self._low, self._high = total, low, high
+        else:
+            self._sum = self._sum + total
+            self._low, self._high = np.minimum(self._low, low), np.maximum(self._high, high)
         self.count += ranges.shape[0]
 
     def mean(self) -> FloatArray | None:
         """The mean output, or None before any reading."""
-        return None if self._sum is None else self._sum / self.count
+        if self._sum is None or self._low is None or self._high is None:
+            return None
+        return np.where(self._low == self._high, self._low, self._sum / self.count)
 
 
 class Evidence:
