@@ -172,6 +172,23 @@ def test_map_figure_aligns_the_truth_and_colours_occupied_free_unknown(tmp_path:
     assert fused_ax.get_xlim() == truth_ax.get_xlim()
 
 
+@pytest.mark.parametrize(
+    ("ring", "fmt", "transducers"),
+    [("pioneer3dx-front", "mcap", 8), ("pioneer3dx", "ros1-pointcloud", 16)],
+)
+def test_a_ring_log_world_counts_every_transducer_and_its_bumps(
+    tmp_path: Path, ring: str, fmt: str, transducers: int
+) -> None:
+    """A ring's readings (eight /sonar/<i> topics, or a RosAria point cloud) and a RosAria bag's
+    /bumper contacts were not counted: "0 readings", no collisions drawn."""
+    log = tmp_path / ("ring.bag" if fmt.startswith("ros1") else "ring.mcap")
+    made = run_sonarcal("simulate", "-o", log, "--episodes", 6, "--ring", ring, "--format", fmt)
+    assert made.returncode == 0, made.stderr
+    view = read_world(log)
+    assert view.readings == transducers * 6  # a ring's first sweep starts before the map comes
+    assert len(view.collisions) > 0
+
+
 def test_world_figure_shows_the_room_the_paths_and_every_collision(
     files: dict[str, Path], tmp_path: Path
 ) -> None:

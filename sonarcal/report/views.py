@@ -18,13 +18,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core import se2
+from ..core.ring import pioneer3dx
 from ..errors import LogError
 from ..logs.decode import decode_planar_poses
 from ..logs.rosio import Damage, LogFile, RawBatch, decode_fields, open_log, require_topics
+from ..logs.sources import SUPPORTED as RANGE_SOURCES
+from ..logs.sources import RangeSource
 from ..logs.topics import (
     CONTACT_TOPIC,
     MAP_TOPIC,
-    RANGE_TOPIC,
+    POINT_CONTACT_TOPIC,
+    POINT_TYPE,
+    RANGE_TYPE,
     TF_STATIC_TOPIC,
     TRUE_MAP_TOPIC,
     TRUE_POSE_TOPIC,
@@ -251,11 +256,25 @@ def read_world(path: Path, *, index: int = 0) -> WorldView:
     with open_log(path) as log:
         require_topics(log, {"ground-truth map": TRUE_MAP_TOPIC, "true pose": TRUE_POSE_TOPIC})
         topics = log.topics()
-        has_contacts = CONTACT_TOPIC in topics
-        has_ranges = RANGE_TOPIC in topics
-        wanted = [TRUE_MAP_TOPIC, TRUE_POSE_TOPIC]
-        wanted += [CONTACT_TOPIC] if has_contacts else []
-        wanted += [RANGE_TOPIC] if has_ranges else []
+        contact = next(  # the simulator's contact points: ROS 2 logs' topic, or RosAria bags'
+            (
+                t
+                for t in (CONTACT_TOPIC, POINT_CONTACT_TOPIC)
+                if t in topics and topics[t].msgtype == POINT_TYPE
+            ),
+            None,
+        )
+        sources = {  # every range topic, a ring's read with the Pioneer geometry (only counted)
+            t: RangeSource(
+                t,
+                i.msgtype,
+                log.typestore_for(t),
+                None if i.msgtype == RANGE_TYPE else pioneer3dx(),
+            )
+            for t, i in topics.items()
+            if i.msgtype in RANGE_SOURCES
+        }
+        wanted = [TRUE_MAP_TOPIC, TRUE_POSE_TOPIC, *([contact] if contact else []), *sources]
         map_times: list[int] = []
         chosen: OccupancyMap | None = None
         times, poses, contacts_t, contacts_xy, ranges_t = [], [], [], [], []
@@ -271,13 +290,14 @@ def read_world(path: Path, *, index: int = 0) -> WorldView:
                 times.append(batch.log_time.astype(np.int64))
                 store = log.typestore_for(TRUE_POSE_TOPIC)
                 poses.append(decode_planar_poses(batch, store, "pose")[0])
-            if has_contacts and CONTACT_TOPIC in window:
-                batch = window[CONTACT_TOPIC]
-                f = decode_fields(batch, log.typestore_for(CONTACT_TOPIC), ["point.x", "point.y"])
+            if contact is not None and contact in window:
+                batch = window[contact]
+                f = decode_fields(batch, log.typestore_for(contact), ["point.x", "point.y"])
                 contacts_t.append(batch.log_time.astype(np.int64))
                 contacts_xy.append(np.column_stack([f["point.x"], f["point.y"]]))
-            if has_ranges and RANGE_TOPIC in window:
-                ranges_t.append(window[RANGE_TOPIC].log_time.astype(np.int64))
+            for topic in sources.keys() & window.keys():
+                taken = sources[topic].decode(window[topic], lambda _frame: None)
+                ranges_t.append(taken.time_ns.astype(np.int64))
             if len(map_times) > index + 1:
                 break  # the next world has begun: everything of this one has been read
         config = _simulator_config(log)
@@ -288,7 +308,7 @@ def read_world(path: Path, *, index: int = 0) -> WorldView:
             f"{path} holds {worlds} world(s) on {TRUE_MAP_TOPIC}; "
             f"world {index} does not exist (worlds count from 0)"
         )
-    start = map_times[index]
+    start = map_times[index] if index else np.iinfo(np.int64).min  # all before it: the first
     end = map_times[index + 1] if index + 1 < len(map_times) else np.iinfo(np.int64).max
     t = np.concatenate(times) if times else np.zeros(0, np.int64)
     pose = np.concatenate(poses) if poses else np.zeros((0, 3))
