@@ -138,7 +138,7 @@ def test_the_cli_prints_the_table_the_files_and_what_to_open(
         "grids.mcap",
         "Foxglove",
         "lower than the Gaussian",
-        "bundle widens",
+        "the paper's figure 4, ",  # either branch: this small demo's bundle may not stand out
         "maps of the mapping drive against the ground truth",
         "range-sensor-layer",
         "tuned-cone",
