@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from sonarcal.core.progress import no_progress
-from sonarcal.core.samples import load_samples
+from sonarcal.core.samples import file_sha256, load_samples
 from sonarcal.labels.workers import DaskRunner, LocalRunner, Recording, probe, recordings
 from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
 from tests.test_extract import write_robot_bag
@@ -146,6 +146,8 @@ def test_statistics_train_the_samples_model_and_merge_exactly(
     for name, values in samples_arrays.items():
         np.testing.assert_array_equal(stats_arrays[name], values, err_msg=name)
     assert stats_meta["tuned_cone"] == samples_meta["tuned_cone"]
+    assert stats_meta["samples_sha256"] == file_sha256(tmp_path / "st.npz")  # what it came from
+    assert samples_meta["samples_sha256"] == file_sha256(tmp_path / "s.npz")
     assert stats_meta["network"] == samples_meta["network"]
     test_scores = stats_meta["scores"]["test"]["network"]  # type: ignore[index]
     expected = samples_meta["scores"]["test"]["network"]  # type: ignore[index]
@@ -161,7 +163,9 @@ def test_statistics_train_the_samples_model_and_merge_exactly(
     ):
         trained = run_sonarcal("train", *inputs, "-o", tmp_path / model)
         assert trained.returncode == 0, trained.stderr
-    merged, _ = _model(tmp_path / "merged.npz")
+    merged, merged_meta = _model(tmp_path / "merged.npz")
+    digests = "".join(f"{file_sha256(tmp_path / f)}\n" for f in ("st.npz", "st2.npz"))
+    assert merged_meta["samples_sha256"] == hashlib.sha256(digests.encode()).hexdigest()
     for other in ("both_model.npz", "mixed.npz"):
         for name, values in _model(tmp_path / other)[0].items():
             np.testing.assert_array_equal(merged[name], values, err_msg=f"{other}: {name}")

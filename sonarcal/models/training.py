@@ -9,6 +9,7 @@ and stops early on the validation part) and scores them on all three
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Protocol, TypeVar
@@ -91,6 +92,17 @@ def train_model(
     return _scored(network, fit, parts, evaluate_model, meta=meta)
 
 
+def _inputs_sha256(inputs: list[dict[str, str]]) -> str | None:
+    """The training data's digest: the one input file's sha256, or for several that of their
+    digests joined in order (one line each); None without inputs."""
+    if len(inputs) == 1:
+        return inputs[0].get("sha256")
+    if not inputs:
+        return None
+    joined = "".join(f"{i.get('sha256')}\n" for i in inputs)
+    return hashlib.sha256(joined.encode()).hexdigest()
+
+
 def train_model_stats(
     stats: TrainingStats,
     *,
@@ -136,7 +148,7 @@ def train_model_stats(
     )
     meta = _data_meta(
         seed=seed,
-        source={"inputs": inputs},
+        source={"inputs": inputs, "samples_sha256": _inputs_sha256(inputs or [])},
         n_samples=stats.n_samples,
         transducers=stats.transducers,
         n_labels=sum(t.n_labels for t in tables.values()),
