@@ -145,6 +145,11 @@ def test_train_per_sensor_writes_one_model_per_transducer_that_convert_routes(
         assert [t["frame"] for t in served] == [frame]
     shown = run_sonarcal("info", files[3])
     assert "1 transducer: sonar_3" in shown.stdout
+    scored = run_sonarcal("evaluate", files[3], samples, "--json")  # on its own samples only
+    assert json.loads(scored.stdout)["n_samples"] == EPISODES
+    assert f"serves sonar_3: scored on the {EPISODES} of the {EPISODES * FRONT} samples" in (
+        scored.stderr
+    )
     assert not model.exists()
     again = run_sonarcal("train", samples, "-o", model, "--per-sensor")
     assert "exists" in assert_clean_error(again)  # nothing overwritten
