@@ -206,5 +206,14 @@ def test_another_sensor_model_makes_the_grids(inputs: tuple[Path, Path], tmp_pat
         "convert", log, "--model", model, "-o", tmp_path / "a.mcap", "--sensor-model", "cone",
         "--adapt",
     )  # fmt: skip
-    assert "--adapt" in assert_clean_error(adapting)
+    assert adapting.returncode == 2  # flags that contradict each other: a usage error
+    assert "Invalid value for --adapt: adapts one network" in adapting.stderr
+    for flags in (("--fusion", "plain"), ("--sensor-model", "cone")):  # nothing to temper
+        tempered = run_sonarcal(
+            "convert", log, "--model", model, "-o", tmp_path / "a.mcap", "--temper", "0.5", *flags
+        )
+        assert tempered.returncode == 2
+        assert "Invalid value for --temper: tempers the model file's fusion policy" in (
+            tempered.stderr
+        )
     assert not any(tmp_path.glob("[ca].mcap"))

@@ -189,6 +189,20 @@ def test_a_ring_log_world_counts_every_transducer_and_its_bumps(
     assert len(view.collisions) > 0
 
 
+def test_flags_a_figure_does_not_read_are_said_to_be_ignored(
+    files: dict[str, Path], tmp_path: Path
+) -> None:
+    result = run_sonarcal(
+        "plot", files["model"], "--kind", "curve", "--compare", "gaussian", "--ranges", "1",
+        "-o", tmp_path / "c.png",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert "warning: the curve figure does not use --ranges, --compare: ignored" in result.stderr
+    quiet = run_sonarcal("plot", files["model"], "--compare", "gaussian", "-o", tmp_path / "m.png")
+    assert quiet.returncode == 0, quiet.stderr
+    assert "ignored" not in quiet.stderr
+
+
 def test_world_figure_shows_the_room_the_paths_and_every_collision(
     files: dict[str, Path], tmp_path: Path
 ) -> None:

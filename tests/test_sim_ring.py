@@ -153,6 +153,12 @@ def test_train_per_sensor_writes_one_model_per_transducer_that_convert_routes(
     assert not model.exists()
     again = run_sonarcal("train", samples, "-o", model, "--per-sensor")
     assert "exists" in assert_clean_error(again)  # nothing overwritten
+    model.write_bytes(b"a file of the user's")  # never written by --per-sensor: not in the way
+    for path in files:
+        path.unlink()
+    elsewhere = run_sonarcal("train", samples, "-o", model, "--per-sensor")
+    assert elsewhere.returncode == 0, elsewhere.stderr
+    assert model.read_bytes() == b"a file of the user's"
     models = [arg for path in files for arg in ("--model", path)]
     out = tmp_path / "g.mcap"
     result = run_sonarcal("convert", log, *models, "-o", out, "--range-topic", "/sonar/*", "--json")

@@ -170,6 +170,10 @@ def test_clean_errors(files: dict[str, Path], tmp_path: Path) -> None:
     )
     usage = run_sonarcal("train", files["train"], "-o", tmp_path / "x.npz", "--optimizer", "adam")
     assert usage.returncode == 2
+    step = run_sonarcal("train", files["train"], "-o", tmp_path / "x.npz", "--learning-rate", "0.9")
+    assert step.returncode == 2  # fast would ignore it (and record it as used)
+    assert "Invalid value for --learning-rate: is the delta rule's step" in step.stderr
+    assert not (tmp_path / "x.npz").exists()
 
 
 def test_per_sensor_on_one_sensors_samples_says_it_does_not_apply(

@@ -11,6 +11,7 @@ import typer
 from ..core.inputs import files_named, require_distinct, same_path
 from ..core.outputs import check_output
 from ..logs.topics import LOCAL_MAP_TOPIC, ODOM_TOPIC, RANGE_TOPIC, SENSOR_GRID_TOPIC
+from ..maps.classical import CLASSICAL
 from ..maps.convert import ConvertOptions, convert_logs
 from ..maps.mapfusion import AdaptSettings
 from ..maps.serving import ModelSet
@@ -198,6 +199,17 @@ def convert_command(
     if not adapt and (given or save_model_path is not None):
         flag = next(iter(given), "save_model").replace("_", "-")
         raise typer.BadParameter("needs --adapt", param_hint=f"--{flag}")
+    if adapt and (sensor_model is not SensorModelChoice.network or len(model_paths) > 1):
+        raise typer.BadParameter(
+            "adapts one network: it needs --sensor-model network and one --model",
+            param_hint="--adapt",
+        )
+    if temper is not None and (fusion is FusionChoice.plain or sensor_model.value in CLASSICAL):
+        raise typer.BadParameter(
+            "tempers the model file's fusion policy: not with --fusion plain or a classical "
+            "--sensor-model (fused as plain log-odds)",
+            param_hint="--temper",
+        )
     outputs = [p for p in (output, npz, save_model_path) if p is not None]
     if any(same_path(a, b) for i, a in enumerate(outputs) for b in outputs[:i]):
         raise typer.BadParameter("-o, --npz and --save-model must be different files")

@@ -13,7 +13,7 @@ from typing import Annotated
 import typer
 
 from ..core.outputs import check_output
-from ..report.drawing import PlotRequest, draw, parse_ranges
+from ..report.drawing import PlotRequest, draw, parse_ranges, unused_flags
 from ..report.size import DEFAULT_DPI, FigureSize
 from ._app import app, float_option, friendly, names_given, print_json, stdout, warn
 
@@ -126,7 +126,9 @@ def plot_command(
         size=FigureSize(width, height, dpi),
     )
     summary = draw(request, output, force=force)
-    warn(summary.warnings)
+    ignored = unused_flags(request)
+    said = [f"the {summary.kind} figure does not use {', '.join(ignored)}: ignored"]
+    warn((said if ignored else []) + summary.warnings)
     if json_output:
         print_json(summary.to_json())
         return

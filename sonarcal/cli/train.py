@@ -110,9 +110,15 @@ def train_command(
     ] = False,
 ) -> None:
     """Train the paper's RBF network (and the gaussian, histogram, base-rate, prior baselines)."""
-    require_distinct(inputs)
-    check_output(output, force=force, inputs=inputs)
     chosen: Optimizer = "delta" if optimizer is OptimizerChoice.delta else "fast"
+    if learning_rate is not None and chosen == "fast":
+        raise typer.BadParameter(
+            "is the delta rule's step: give --optimizer delta (fast solves the weights exactly)",
+            param_hint="--learning-rate",
+        )
+    require_distinct(inputs)
+    if not per_sensor:  # --per-sensor writes OUTPUT's name with each transducer's frame
+        check_output(output, force=force, inputs=inputs)
     fit = partial(
         train_model,
         hidden=hidden,

@@ -75,6 +75,36 @@ class PlotRequest:
         return "model"
 
 
+_USES: dict[str, tuple[str, ...]] = {  # the flags each kind of figure reads
+    "model": ("model", "ranges", "compare", "no_echo", "robot_radius"),
+    "reliability": ("model", "samples"),
+    "curve": ("model",),
+    "world": ("log", "world", "robot_radius"),
+    "map": ("grids",),
+}
+_FLAGS = {  # a request field: its flag, and the value it has when the flag is not given
+    "model": ("MODEL.npz", None),
+    "ranges": ("--ranges", None),
+    "compare": ("--compare", ()),
+    "no_echo": ("--hide-no-echo", True),
+    "samples": ("--samples", None),
+    "log": ("--log", None),
+    "grids": ("--grids", None),
+    "world": ("--world", 0),
+    "robot_radius": ("--robot-radius", 0.25),
+}
+
+
+def unused_flags(request: PlotRequest) -> list[str]:
+    """The flags given that the figure drawn does not read (said, not silently ignored)."""
+    uses = _USES[request.resolved_kind()]
+    return [
+        flag
+        for name, (flag, unset) in _FLAGS.items()
+        if name not in uses and getattr(request, name) != unset
+    ]
+
+
 def parse_ranges(text: str) -> tuple[float, ...]:
     """``"0.5,1,inf"`` → (0.5, 1.0, inf); anything else is an :class:`InputError`."""
     out = []
