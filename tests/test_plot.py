@@ -25,7 +25,7 @@ from sonarcal.logs.simlog import write_simulation_log
 from sonarcal.models.modelfile import save_model
 from sonarcal.models.synthetic import ConeArcModel, synthetic_samples
 from sonarcal.models.training import train_model
-from sonarcal.report.drawing import PlotRequest, draw, panel_ranges, parse_ranges
+from sonarcal.report.drawing import PlotRequest, build_figure, draw, panel_ranges, parse_ranges
 from sonarcal.report.figures import (
     MAP_CMAP,
     PROBABILITY_CMAP,
@@ -300,6 +300,19 @@ def test_plot_cli_refuses_what_it_cannot_draw(
     out.write_bytes(b"keep")
     assert "--force" in _error(invoke("plot", files["model"], "-o", out))
     assert out.read_bytes() == b"keep"
+
+
+def test_every_model_of_the_reliability_figure_has_a_colour_of_its_own(
+    files: dict[str, Path],
+) -> None:
+    """base_rate was drawn in the Gaussian's blue (matplotlib's first colour)."""
+    fig, _, _ = build_figure(PlotRequest(model=files["model"], samples=files["samples"]))
+    curves = [
+        line for line in fig.axes[0].get_lines() if line.get_label() != "perfectly calibrated"
+    ]
+    assert {line.get_label() for line in curves} >= {"network", "gaussian", "base_rate"}
+    colours = [line.get_color() for line in curves]
+    assert len(set(colours)) == len(colours)
 
 
 def test_plot_json_is_the_summary_draw_returns(

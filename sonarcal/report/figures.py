@@ -52,8 +52,19 @@ MODEL_COLOURS = {
     "network": "#d62728",
     "gaussian": "#1f77b4",
     "histogram": "#2ca02c",
+    "base_rate": "#9467bd",
     "prior": "#7f7f7f",
 }
+_SPARE_COLOURS = ("#ff7f0e", "#8c564b", "#e377c2", "#bcbd22", "#17becf")  # tab10's others
+
+
+def model_colour(name: str, names: list[str]) -> str:
+    """The colour a model is drawn in: its own, or one of the spare ones, by its place among
+    ``names`` without one (no two models of a figure alike)."""
+    if name in MODEL_COLOURS:
+        return MODEL_COLOURS[name]
+    others = [n for n in names if n not in MODEL_COLOURS]
+    return _SPARE_COLOURS[others.index(name) % len(_SPARE_COLOURS)]
 FORMATS = ("png", "svg", "pdf")
 _CHUNK = 4096
 
@@ -326,7 +337,7 @@ def _draw_reliability(ax: Axes, counts: Axes, cal: Calibration) -> None:
     names = list(cal.count)
     width = 1.0 / ECE_BINS / (len(names) + 1)
     for k, name in enumerate(names):
-        colour = MODEL_COLOURS.get(name)
+        colour = model_colour(name, names)
         ok = cal.count[name] > 0
         ax.plot(
             cal.mean_p[name][ok],
@@ -363,7 +374,7 @@ def _draw_brier(bars: Axes, cal: Calibration) -> None:
             x - 0.4 + (k + 0.5) * bar_width,
             values,
             width=bar_width,
-            color=MODEL_COLOURS.get(name),
+            color=model_colour(name, names),
             label=name,
         )
     bars.set_xticks(
