@@ -334,6 +334,10 @@ class LogStream:
         ``topic`` (same log time, frame and range: a message recorded twice), counted."""
         before = self._latest.get(topic)
         both = ranges if before is None else RangeBatch.concat([before, ranges])
+        if not (both.time_ns[1:] == both.time_ns[:-1]).any():  # no two at one time: no copy
+            if ranges.time_ns.size:
+                self._latest[topic] = ranges.select(ranges.time_ns == ranges.time_ns[-1])
+            return ranges
         order = np.lexsort((both.range_m, both.frame_id, both.time_ns))
         t, f, r = both.time_ns[order], both.frame_id[order], both.range_m[order]
         repeat = np.zeros(order.shape[0], dtype=bool)
