@@ -65,6 +65,19 @@ class RangeSource:
             return self._rows(batch, self._array_ranges(batch))
         return self._rows(batch, self._cloud_ranges(batch, frame_pose))
 
+    def counts(self, batch: RawBatch) -> NDArray[np.int64]:
+        """(k,) the readings in each message of the batch, without a ring's geometry: a Range
+        message is one, a SonarArray its ranges, a cloud its points other than (0, 0, 0)."""
+        if self.msgtype == RANGE_TYPE:
+            return np.ones(len(batch), dtype=np.int64)
+        if self.msgtype == SONAR_ARRAY_TYPE:
+            ranges = decode_fields(batch, self.typestore, ("ranges",))["ranges"]
+            return np.asarray([len(r) for r in ranges], dtype=np.int64)
+        f = decode_fields(batch, self.typestore, _cloud_fields(self.msgtype))
+        messages = [{k: v[i] for k, v in f.items()} for i in range(len(batch))]
+        points = [_cloud_points(self.msgtype, m).any(axis=1) for m in messages]
+        return np.asarray([int(np.count_nonzero(p)) for p in points], dtype=np.int64)
+
     def _ring(self) -> Ring:
         assert self.ring is not None  # open_source gives every ring type a ring
         return self.ring

@@ -65,6 +65,8 @@ def model_colour(name: str, names: list[str]) -> str:
         return MODEL_COLOURS[name]
     others = [n for n in names if n not in MODEL_COLOURS]
     return _SPARE_COLOURS[others.index(name) % len(_SPARE_COLOURS)]
+
+
 FORMATS = ("png", "svg", "pdf")
 _CHUNK = 4096
 

@@ -18,7 +18,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core import se2
-from ..core.ring import pioneer3dx
 from ..errors import LogError
 from ..logs.decode import decode_planar_poses
 from ..logs.rosio import Damage, LogFile, RawBatch, decode_fields, open_log, require_topics
@@ -29,7 +28,6 @@ from ..logs.topics import (
     MAP_TOPIC,
     POINT_CONTACT_TOPIC,
     POINT_TYPE,
-    RANGE_TYPE,
     TF_STATIC_TOPIC,
     TRUE_MAP_TOPIC,
     TRUE_POSE_TOPIC,
@@ -264,13 +262,8 @@ def read_world(path: Path, *, index: int = 0) -> WorldView:
             ),
             None,
         )
-        sources = {  # every range topic, a ring's read with the Pioneer geometry (only counted)
-            t: RangeSource(
-                t,
-                i.msgtype,
-                log.typestore_for(t),
-                None if i.msgtype == RANGE_TYPE else pioneer3dx(),
-            )
+        sources = {  # every range topic, its readings counted (a ring's without its geometry)
+            t: RangeSource(t, i.msgtype, log.typestore_for(t))
             for t, i in topics.items()
             if i.msgtype in RANGE_SOURCES
         }
@@ -296,8 +289,9 @@ def read_world(path: Path, *, index: int = 0) -> WorldView:
                 contacts_t.append(batch.log_time.astype(np.int64))
                 contacts_xy.append(np.column_stack([f["point.x"], f["point.y"]]))
             for topic in sources.keys() & window.keys():
-                taken = sources[topic].decode(window[topic], lambda _frame: None)
-                ranges_t.append(taken.time_ns.astype(np.int64))
+                batch = window[topic]
+                counts = sources[topic].counts(batch)
+                ranges_t.append(np.repeat(batch.log_time.astype(np.int64), counts))
             if len(map_times) > index + 1:
                 break  # the next world has begun: everything of this one has been read
         config = _simulator_config(log)
