@@ -32,7 +32,9 @@ def _by_topic(info: dict[str, object], topic: str) -> list[dict[str, object]]:
     return [t for t in info["transducers"] if t["topic"] == topic]  # type: ignore[attr-defined]
 
 
-def test_info_json_lists_the_rosaria_rings_transducers(logs: dict[str, Path]) -> None:
+def test_info_json_lists_the_rosaria_rings_transducers(
+    logs: dict[str, Path], tmp_path: Path
+) -> None:
     result = run_sonarcal("info", logs["bag"], "--json")
     assert result.returncode == 0, result.stderr
     info = json.loads(result.stdout)
@@ -52,6 +54,18 @@ def test_info_json_lists_the_rosaria_rings_transducers(logs: dict[str, Path]) ->
         for t in entries[FRONT:]:  # the rear 8 of a cloud: (0, 0, 0) every time
             assert (t["readings"], t["rate_hz"], t["empty_readings"]) == (0, None, STEPS)
     assert info["empty_ring_messages"] == {"/sonar": STEPS}  # p2os between cycles
+    # one ring on three topics: the command reads it once (each topic again would count twice)
+    assert "--range-topic /RosAria/sonar --odom-topic" in info["extract_command"]
+    both = run_sonarcal(
+        "extract", logs["bag"], "-o", tmp_path / "twice.npz", "--range-topic", "/RosAria/sonar",
+        "--range-topic", "/RosAria/sonar_pointcloud2", "--odom-topic", "/RosAria/pose",
+        "--contact-topic", "/RosAria/bumper_state",
+    )  # fmt: skip
+    assert both.returncode == 0, both.stderr
+    assert (
+        "/RosAria/sonar, /RosAria/sonar_pointcloud2 give the same transducer frames (sonar_0, "
+        "sonar_1, sonar_2 and 5 more)"
+    ) in both.stderr
 
 
 def test_transforms_place_the_ros2_rings_transducers(logs: dict[str, Path]) -> None:

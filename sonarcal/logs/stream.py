@@ -229,7 +229,8 @@ class LogStream:
         self.duplicates = 0  # readings repeating one already read (same topic, time, frame, range)
         self._odom_store = log.typestore_for(odom_topic)
         self._watermarks: dict[str, int] = {}
-        self._latest: dict[str, RangeBatch] = {}  # each topic's readings at its watermark
+        self._latest: RangeBatch | None = None  # the readings at the newest log time read
+        self.frame_topics: dict[str, set[str]] = {}  # transducer frame -> the topics giving it
 
     def _sources(self, ring: Ring | None) -> dict[str, RangeSource]:
         out = {}
@@ -309,7 +310,7 @@ class LogStream:
         parts = [self._decoded(t, raw[t]) for t in self.range_topics if t in raw]
         if not parts:
             return _no_readings()
-        ranges = RangeBatch.concat(parts)
+        ranges = self._new(RangeBatch.concat(parts))
         valid, values = self.filter.apply(ranges)
         sensor = self.sensors.index(ranges.frame_id[valid])
         seen = zip(
@@ -327,28 +328,36 @@ class LogStream:
         """The transducer readings of one range topic's batch that are not late."""
         ranges = self.sources[topic].decode(batch, lambda frame: self.tree.pose(frame, self.body))
         self.readings += ranges.time_ns.size
-        return self._new(topic, ranges.select(self.take(topic, ranges.time_ns)))
+        for frame in np.unique(ranges.frame_id).tolist():
+            self.frame_topics.setdefault(frame, set()).add(topic)
+        return ranges.select(self.take(topic, ranges.time_ns))
 
-    def _new(self, topic: str, ranges: RangeBatch) -> RangeBatch:
-        """``ranges`` (in time order) without the exact copies of a reading already read on
-        ``topic`` (same log time, frame and range: a message recorded twice), counted."""
-        before = self._latest.get(topic)
-        both = ranges if before is None else RangeBatch.concat([before, ranges])
-        if not (both.time_ns[1:] == both.time_ns[:-1]).any():  # no two at one time: no copy
-            if ranges.time_ns.size:
-                self._latest[topic] = ranges.select(ranges.time_ns == ranges.time_ns[-1])
-            return ranges
-        order = np.lexsort((both.range_m, both.frame_id, both.time_ns))
-        t, f, r = both.time_ns[order], both.frame_id[order], both.range_m[order]
-        repeat = np.zeros(order.shape[0], dtype=bool)
-        repeat[1:] = (t[1:] == t[:-1]) & (f[1:] == f[:-1]) & (r[1:] == r[:-1])
-        copy = np.zeros(order.shape[0], dtype=bool)
-        copy[order] = repeat
-        copy = copy[0 if before is None else before.time_ns.shape[0] :]
+    def _new(self, ranges: RangeBatch) -> RangeBatch:
+        """``ranges`` (a window's, every topic's, in time order) without the exact copies of a
+        reading already read (same log time, frame and range: a message recorded twice, or one
+        ring published on two topics at once), counted."""
+        before = self._latest
+        times = (
+            ranges.time_ns if before is None else np.concatenate([before.time_ns, ranges.time_ns])
+        )
+        if not (np.diff(np.sort(times)) == 0).any():  # no two at one time: no copy
+            copy = np.zeros(ranges.time_ns.shape[0], dtype=bool)
+        else:
+            both = ranges if before is None else RangeBatch.concat([before, ranges])
+            joined = np.argsort(times, kind="stable")  # both = joined entries in this order
+            order = np.lexsort((both.range_m, both.frame_id, both.time_ns))  # ties: earlier first
+            t, f, r = both.time_ns[order], both.frame_id[order], both.range_m[order]
+            repeat = np.zeros(order.shape[0], dtype=bool)
+            repeat[1:] = (t[1:] == t[:-1]) & (f[1:] == f[:-1]) & (r[1:] == r[:-1])
+            at = joined[order[repeat]]  # the copies' places among before's, then ranges'
+            offset = 0 if before is None else before.time_ns.shape[0]
+            copy = np.zeros(ranges.time_ns.shape[0], dtype=bool)
+            copy[at[at >= offset] - offset] = True
         self.duplicates += int(np.count_nonzero(copy))
         kept = ranges.select(~copy) if copy.any() else ranges
-        if kept.time_ns.size:
-            self._latest[topic] = kept.select(kept.time_ns == kept.time_ns[-1])
+        pool = kept if before is None else RangeBatch.concat([before, kept])
+        if pool.time_ns.size:
+            self._latest = pool.select(pool.time_ns == pool.time_ns.max())
         return kept
 
 
@@ -421,6 +430,7 @@ class StreamTotals:
     limits: Limits = field(default_factory=dict)
     unmounted: set[str] = field(default_factory=set)
     detached: dict[str, tuple[str, str]] = field(default_factory=dict)  # frame -> (root, body)
+    frame_topics: dict[str, set[str]] = field(default_factory=dict)  # frame -> its topics
     untransformed: dict[str, FloatArray] = field(default_factory=dict)
     varying: set[str] = field(default_factory=set)
     moved: set[str] = field(default_factory=set)
@@ -442,6 +452,7 @@ class StreamTotals:
         self.filters.append(stream.filter)
         self.dropped_late += stream.dropped_late
         self.duplicates += stream.duplicates
+        _add_topics(self.frame_topics, stream.frame_topics)
         self.late_messages += stream.log.late_messages
         for name, values in stream.sensors.limits.items():
             add_limits(self.limits, name, values)
@@ -479,6 +490,7 @@ class StreamTotals:
         self.ring_defaulted |= other.ring_defaulted
         self.dropped_late += other.dropped_late
         self.duplicates += other.duplicates
+        _add_topics(self.frame_topics, other.frame_topics)
         self.late_messages += other.late_messages
         self.chunks_lost += other.chunks_lost
         self.messages_lost += other.messages_lost
@@ -563,12 +575,31 @@ class StreamTotals:
                 f"{self.dropped_late} message(s) older than ones already read on their topic "
                 "were dropped"
             )
+        shared = {f: sorted(t, key=natural_key) for f, t in self.frame_topics.items() if len(t) > 1}
+        for topics in dict.fromkeys(tuple(t) for _, t in sorted(shared.items())):
+            frames = [f for f, t in sorted(shared.items()) if tuple(t) == topics]
+            out.append(
+                f"{', '.join(topics)} give the same transducer frames ({_few(frames)}): one ring "
+                "published on several topics counts each reading once per topic; give one "
+                "--range-topic"
+            )
         if self.duplicates:
             out.append(
-                f"{self.duplicates} range reading(s) repeating one already read (same topic, log "
-                "time, frame and range: recorded twice) were dropped"
+                f"{self.duplicates} range reading(s) repeating one already read (same log time, "
+                "frame and range: a message recorded twice, or a ring on two topics) were dropped"
             )
         return out
+
+
+def _few(names: list[str], shown: int = 3) -> str:
+    """``a, b, c and 5 more``."""
+    more = len(names) - shown
+    return ", ".join(names[:shown]) + (f" and {more} more" if more > 0 else "")
+
+
+def _add_topics(totals: dict[str, set[str]], more: Mapping[str, set[str]]) -> None:
+    for frame, topics in more.items():
+        totals.setdefault(frame, set()).update(topics)
 
 
 def input_size(path: Path) -> float:

@@ -44,8 +44,11 @@ from ..logs.topics import (
     GRIDS_PREFIX,
     ODOM_TOPIC,
     ODOM_TYPE,
+    POINTCLOUD2_TYPE,
+    POINTCLOUD_TYPE,
     RANGE_TOPIC,
     RANGE_TYPE,
+    SONAR_ARRAY_TYPE,
     TF_STATIC_TOPIC,
     TF_TOPIC,
 )
@@ -332,7 +335,7 @@ def describe_log(path: Path, *, ring: Ring | None = None) -> LogDescription:
             if grids
             else _extract_command(
                 path,
-                [*(s.topic for s in sensors), *(t.topic for t in transducers)],
+                _read_once(transducers, scan.topics),
                 list(scan.topics),
                 odometry,
                 contacts,
@@ -446,10 +449,10 @@ def _extract_command(
     odometry: Sequence[OdometryEntry],
     contacts: Sequence[ContactEntry],
 ) -> str | None:
-    """The ``sonarcal extract`` command for a log with these range ``sources`` (every topic a
-    transducer reads), ``topics`` (all of them) and streams, when they make one clear: each
-    source read, the first odometry and contact topics that hold messages."""
-    sources = sorted(set(sources), key=natural_key)
+    """The ``sonarcal extract`` command for a log with these range ``sources`` (see
+    :func:`_read_once`), ``topics`` (all of them) and streams, when they make one clear: the
+    first odometry and contact topics that hold messages."""
+    sources = sorted(sources, key=natural_key)
     odom = next((o.topic for o in odometry if o.count != 0), None)
     contact = next((c.topic for c in contacts if c.count != 0), None)
     if not sources or odom is None or contact is None:
@@ -462,6 +465,34 @@ def _extract_command(
     if contact != CONTACT_TOPIC:
         args += ["--contact-topic", contact]
     return shlex.join(args)
+
+
+_RING_PREFERENCE = (POINTCLOUD_TYPE, POINTCLOUD2_TYPE, SONAR_ARRAY_TYPE)
+
+
+def _read_once(
+    transducers: Sequence[TransducerEntry], topics: Mapping[str, TopicInfo]
+) -> list[str]:
+    """The range topics that read every transducer once: of topics giving the same frames (a
+    RosAria ring on ``/RosAria/sonar``, ``/RosAria/sonar_pointcloud2`` and ``/sonar``), the one
+    with the most readings (then PointCloud, PointCloud2, SonarArray)."""
+    frames: dict[str, set[str]] = {}
+    readings: dict[str, int] = {}
+    for t in transducers:
+        frames.setdefault(t.topic, set()).add(t.frame_id)
+        readings[t.topic] = readings.get(t.topic, 0) + t.readings
+
+    def rank(topic: str) -> tuple[int, int]:
+        kind = topics[topic].msgtype
+        return -readings[topic], _RING_PREFERENCE.index(kind) if kind in _RING_PREFERENCE else -1
+
+    chosen: list[str] = []
+    covered: set[str] = set()
+    for topic in sorted(frames, key=rank):
+        if not frames[topic] & covered:
+            chosen.append(topic)
+            covered |= frames[topic]
+    return chosen
 
 
 def _range_topic_args(sources: Sequence[str], topics: Sequence[str]) -> list[str]:
