@@ -150,6 +150,14 @@ def test_train_per_sensor_writes_one_model_per_transducer_that_convert_routes(
     assert f"serves sonar_3: scored on the {EPISODES} of the {EPISODES * FRONT} samples" in (
         scored.stderr
     )
+    drawn = run_sonarcal("plot", files[3], "--samples", samples, "-o", tmp_path / "r.png", "--json")
+    assert drawn.returncode == 0, drawn.stderr  # the reliability figure scores the same samples
+    assert "serves sonar_3: scored on the" in json.loads(drawn.stdout)["notes"][0]
+    pooled = tmp_path / "pooled.npz"
+    assert run_sonarcal("train", samples, "-o", pooled, "--hidden", "8").returncode == 0
+    everyone = run_sonarcal("evaluate", pooled, samples, "--json")  # a pooled model serves all
+    assert json.loads(everyone.stdout)["n_samples"] == EPISODES * FRONT
+    assert "serves" not in everyone.stderr
     assert not model.exists()
     again = run_sonarcal("train", samples, "-o", model, "--per-sensor")
     assert "exists" in assert_clean_error(again)  # nothing overwritten

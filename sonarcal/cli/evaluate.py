@@ -6,13 +6,11 @@ import math
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
 from rich.table import Table
 
-from ..core.samples import Samples, load_samples
-from ..errors import InputError
-from ..maps.serving import served_frames
+from ..core.samples import load_samples
+from ..maps.serving import served_samples
 from ..models.evaluation import Evaluation, evaluate_model
 from ..models.modelfile import load_model
 from ._app import METRICS, app, friendly, print_json, stdout, warn
@@ -48,39 +46,13 @@ def evaluate_command(
                 "model's limits are clipped onto them"
             ]
         )
-    samples = _served(samples, served_frames(model), model_path)
+    samples, notes = served_samples(samples, model, str(model_path))
+    warn(notes)
     report = evaluate_model(model, samples)
     if json_output:
         print_json(report.to_json())
         return
     _print_report(report, samples_path)
-
-
-def _served(samples: Samples, frames: list[str], model_path: Path) -> Samples:
-    """The samples of the transducers the model serves (all when either does not say).
-
-    Raises:
-        InputError: none of the samples is of a transducer the model serves.
-    """
-    if not frames or samples.transducer is None:
-        return samples
-    own = [i for i, t in enumerate(samples.transducers) if t.frame in frames]
-    if len(own) == len(samples.transducers):
-        return samples
-    named = ", ".join(t.frame for t in samples.transducers)
-    if not own:
-        raise InputError(
-            f"{model_path} serves {', '.join(frames)}; the samples are of {named}: give the "
-            "model of those transducers"
-        )
-    kept = samples.select(np.isin(samples.transducer, own))
-    warn(
-        [
-            f"{model_path} serves {', '.join(frames)}: scored on the {len(kept):,} of the "
-            f"{len(samples):,} samples that are theirs (the file holds {named})"
-        ]
-    )
-    return kept
 
 
 def _number(value: float | None) -> str:

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..core.samples import load_samples
 from ..errors import InputError
+from ..maps.serving import served_samples
 from ..models.modelfile import TrainedModel, load_model
 from .plotsummary import (
     CurveShown,
@@ -177,15 +178,17 @@ def _reliability_figure(request: PlotRequest) -> tuple[Figure, ReliabilityShown]
         raise InputError("a reliability figure needs --samples SAMPLES.npz to score on")
     from .figures import calibration, reliability_figure  # noqa: PLC0415 (matplotlib only when drawing)
 
-    cal = calibration(model, load_samples(request.samples))
+    name = request.model.name if request.model else "model"
+    samples, notes = served_samples(load_samples(request.samples), model, name)
+    cal = calibration(model, samples)
     fig = reliability_figure(
         cal,
-        title=f"{request.model.name if request.model else 'model'} on "
+        title=f"{name} on "
         f"{request.samples.name}: {cal.n_samples:,} samples, {cal.n_labels:,} labelled cells",
         size=request.size,
     )
     brier = {name: _finite(values) for name, values in cal.brier.items()}
-    return fig, ReliabilityShown(samples=str(request.samples), brier=brier)
+    return fig, ReliabilityShown(samples=str(request.samples), brier=brier, notes=tuple(notes))
 
 
 def _curve_figure(request: PlotRequest) -> tuple[Figure, CurveShown]:

@@ -27,10 +27,11 @@ class ModelShown:
 @dataclass(frozen=True)
 class ReliabilityShown:
     """The reliability diagram: the samples scored on and each model's Brier score per range bin
-    (None: no labels in the bin)."""
+    (None: no labels in the bin); ``notes``: which of them were scored, when not all."""
 
     samples: str
     brier: dict[str, list[float | None]]
+    notes: tuple[str, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -97,6 +98,8 @@ class PlotSummary:
     @property
     def warnings(self) -> list[str]:
         """The input's damage notes, after a line saying the figure lacks what it lost (if any)."""
+        if isinstance(self.shown, ReliabilityShown):
+            return list(self.shown.notes)
         if not isinstance(self.shown, WorldShown | MapShown):
             return []
         head = "damaged input: the figure shows what was still read"
