@@ -421,6 +421,13 @@ def test_a_mount_off_the_odometry_body_frame_is_named_as_such(tmp_path: Path) ->
         "to the odometry's body frame 'base_footprint' (a base_footprint -> base_link transform "
         "is missing); assumed at the body origin facing forward"
     ) in result.stderr
+    for m in messages:  # a ROS 1 style name that nothing places is not "placed under" itself
+        if m.topic == "/sonar/range":
+            m.obj.header.frame_id = "/sonar_unplaced"
+    slashed = write_mcap(tmp_path / "slash.mcap", messages, HUMBLE)
+    result = run_sonarcal("extract", slashed, "-o", tmp_path / "t.npz")
+    assert "places sensor frame '/sonar_unplaced' on the robot" in result.stderr
+    assert "placed under" not in result.stderr
 
 
 def test_a_range_message_recorded_twice_is_read_once(tmp_path: Path) -> None:

@@ -458,7 +458,7 @@ class StreamTotals:
             add_limits(self.limits, name, values)
         self.unmounted |= stream.sensors.unmounted()
         for frame in stream.sensors.unmounted():
-            if stream.tree.root(frame) != frame:  # placed, in a tree the body is not in
+            if stream.tree.root(frame) != frame.lstrip("/"):  # placed, off the body's tree
                 self.detached.setdefault(frame, (stream.tree.root(frame), stream.body))
         stream.mounts()
         for frame, mount in stream.sensors.untransformed(stream.tree, stream.body).items():
