@@ -352,6 +352,13 @@ def test_a_log_copied_under_another_name_is_said_to_count_twice(log: Path, tmp_p
     apart = run_sonarcal("train", one, theirs, "-o", tmp_path / "m-apart.npz")
     assert apart.returncode == 0, apart.stderr
     assert "weigh twice" not in apart.stderr
+    for name, source in (("bag_a", log), ("bag_b", another)):  # side files alike: no matter
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "log.mcap").write_bytes(source.read_bytes())
+        (tmp_path / name / ".gitkeep").write_bytes(b"")
+    bags = run_sonarcal("extract", tmp_path / "bag_a", tmp_path / "bag_b", "-o", tmp_path / "b.npz")
+    assert bags.returncode == 0, bags.stderr
+    assert "same bytes" not in bags.stderr
 
 
 def test_readings_that_make_no_sample_are_refused_with_the_reason(tmp_path: Path) -> None:

@@ -179,6 +179,26 @@ def test_train_per_sensor_writes_one_model_per_transducer_that_convert_routes(
     assert not (tmp_path / "p.mcap").exists()
 
 
+def test_halves_of_a_ring_do_not_weigh_twice_and_overlapping_parts_do(
+    log: Path, tmp_path: Path
+) -> None:
+    parts = {"front": "/sonar/[0-3]", "back": "/sonar/[4-7]", "middle": "/sonar/[3-4]"}
+    for name, topics in parts.items():
+        made = run_sonarcal("extract", log, "-o", tmp_path / f"{name}.npz", "--range-topic", topics)
+        assert made.returncode == 0, made.stderr
+    halves = run_sonarcal(
+        "train", tmp_path / "front.npz", tmp_path / "back.npz", "-o", tmp_path / "h.npz"
+    )
+    assert halves.returncode == 0, halves.stderr
+    assert "weigh twice" not in halves.stderr
+    overlap = run_sonarcal(
+        "train", tmp_path / "front.npz", tmp_path / "middle.npz", "-o", tmp_path / "o.npz"
+    )
+    assert f"{tmp_path / 'front.npz'} and {tmp_path / 'middle.npz'} hold samples of one log" in (
+        overlap.stderr
+    )
+
+
 def test_a_mapping_drive_fires_the_ring_in_turn_at_25_hz_on_the_one_sonars_path() -> None:
     cfg = with_overrides(default_config(), **{"mapping.duration": 6.0})
     world = load_world(data_file("demo_world.toml"))

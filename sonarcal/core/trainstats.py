@@ -473,21 +473,29 @@ def load_training_stats(
             f"the inputs' sensors report different limits ({each}); the model is trained for "
             f"{merged.sensor.min_range:g}–{merged.sensor.max_range:g} m"
         )
+    twice = repeated(  # the same transducer of the same log in two inputs
+        [(f"{digest} {frame}", str(path)) for path in paths for digest, frame in _logged(path)]
+    )
     warnings += [
-        f"{first} and {later} hold samples of one log (sha256 {digest[:12]}…): they weigh twice"
-        for digest, first, later in repeated(
-            [(digest, str(path)) for path in paths for digest in _log_digests(path)]
-        )
+        f"{first} and {later} hold samples of one log (sha256 {key[:12]}…): they weigh twice"
+        for key, first, later in {
+            (first, later): (k, first, later) for k, first, later in twice
+        }.values()
     ]
     return merged, sources, warnings
 
 
-def _log_digests(path: Path) -> list[str]:
-    """The sha256 of each log a samples or statistics file was extracted from (``meta.sources``)."""
-    logs = npz_meta(path).get("sources")
-    found = (
-        [log.get("sha256") for log in logs if isinstance(log, dict)]
-        if isinstance(logs, list)
+def _logged(path: Path) -> list[tuple[str, str]]:
+    """(log sha256, transducer frame) of what a samples or statistics file holds, from its meta:
+    each log it was extracted from, by each transducer it names ("" for one unnamed sensor)."""
+    meta = npz_meta(path)
+    logs, table = meta.get("sources"), meta.get("transducers")
+    digests = (
+        [s.get("sha256") for s in logs if isinstance(s, dict)] if isinstance(logs, list) else []
+    )
+    frames = (
+        [str(t.get("frame")) for t in table if isinstance(t, dict)]
+        if isinstance(table, list)
         else []
     )
-    return [digest for digest in found if isinstance(digest, str)]
+    return [(d, frame) for d in digests if isinstance(d, str) for frame in frames or [""]]

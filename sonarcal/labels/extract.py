@@ -166,6 +166,11 @@ class RecordingTotals:
         self.parts += [BuiltSamples(p.time_ns, p.range_m, index[p.sensor], p.labels) for p in parts]
 
 
+def _is_data(path: str | None) -> bool:
+    """Whether an input file holds log data (not a rosbag2 folder's metadata or a side file)."""
+    return path is not None and Path(path).suffix in (".mcap", ".db3", ".bag")
+
+
 def _add(totals: dict[str, int], counts: Mapping[str, int]) -> None:
     """Add ``counts`` into ``totals``, key by key."""
     for key, value in counts.items():
@@ -517,7 +522,9 @@ def _summary(
     warnings += [
         f"{later} holds the same bytes as {first} (one log under two names): "
         "its readings are labelled twice"
-        for _, first, later in repeated([(s["sha256"], str(s["path"])) for s in totals.sources])
+        for _, first, later in repeated(
+            [(s["sha256"], str(s["path"])) for s in totals.sources if _is_data(s["path"])]
+        )
     ]
     counts = totals.counts
     readings = streams.reading_counts()
