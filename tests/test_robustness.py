@@ -10,7 +10,9 @@ import errno
 import itertools
 import json
 import math
+import os
 import pickle
+import stat
 import struct
 import zipfile
 from pathlib import Path
@@ -467,6 +469,26 @@ def test_an_odometry_topic_of_another_type_is_named(log: Path, tmp_path: Path) -
         f"error: {log}: odometry topic /ground_truth/pose is geometry_msgs/msg/PoseStamped; "
         "--odom-topic needs nav_msgs/msg/Odometry"
     )
+
+
+def test_force_never_replaces_a_pipe_and_writes_through_a_link(log: Path, tmp_path: Path) -> None:
+    """--force used to rename a regular file over a FIFO, a device (-o /dev/null as root) or a
+    link."""
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    error = assert_clean_error(run_sonarcal("extract", log, "-o", fifo, "--force"))
+    assert error == (
+        f"error: {fifo} is not a regular file (a device, pipe or socket): it is never replaced, "
+        "even with --force; write the output to a file"
+    )
+    assert stat.S_ISFIFO(fifo.stat().st_mode)
+    target, link = tmp_path / "samples.npz", tmp_path / "latest.npz"
+    target.write_bytes(b"old")
+    link.symlink_to(target.name)
+    result = run_sonarcal("extract", log, "-o", link, "--force")
+    assert result.returncode == 0, result.stderr
+    assert link.is_symlink()
+    assert len(load_samples(target)) > 0  # the file the link names holds the new samples
 
 
 def test_a_figure_of_a_damaged_log_says_what_was_lost(log: Path, tmp_path: Path) -> None:

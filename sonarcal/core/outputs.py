@@ -27,6 +27,11 @@ def check_output(path: Path, *, force: bool, inputs: Sequence[Path] = ()) -> Non
         raise OutputError(f"{path} is {what}: write the output to another file")
     if path.is_dir():
         raise OutputError(f"{path} is a folder; give a file name")
+    if path.exists() and not path.is_file():
+        raise OutputError(
+            f"{path} is not a regular file (a device, pipe or socket): it is never replaced, "
+            "even with --force; write the output to a file"
+        )
     if path.exists() and not force:
         raise OutputError(f"{path} exists; pass --force to overwrite it")
     folder = path.parent if str(path.parent) else Path(".")
@@ -58,6 +63,8 @@ def atomic_output(path: Path, *, force: bool) -> Iterator[Path]:
     (disk full, permissions) become :class:`OutputError`.
     """
     path = Path(path)
+    if path.is_symlink():  # write the file it names (the link stays), not a file over the link
+        path = Path(os.path.realpath(path))
     check_output(path, force=force)
     try:
         fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
