@@ -12,8 +12,12 @@ import json
 import math
 import os
 import pickle
+import signal
 import stat
 import struct
+import subprocess
+import sys
+import time
 import zipfile
 from pathlib import Path
 
@@ -489,6 +493,26 @@ def test_force_never_replaces_a_pipe_and_writes_through_a_link(log: Path, tmp_pa
     assert result.returncode == 0, result.stderr
     assert link.is_symlink()
     assert len(load_samples(target)) > 0  # the file the link names holds the new samples
+
+
+def test_sigterm_leaves_no_temporary_file(tmp_path: Path) -> None:
+    """kill, timeout or a batch system's time limit left a hidden .part file of up to 90 MB."""
+    out = tmp_path / "long.mcap"
+    child = subprocess.Popen(
+        [sys.executable, "-m", "sonarcal", "simulate", "-o", str(out), "--episodes", "100000"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while not list(tmp_path.glob(".long.mcap.*.part")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert list(tmp_path.glob(".long.mcap.*.part")), "the simulation never started writing"
+    child.send_signal(signal.SIGTERM)
+    _, err = child.communicate(timeout=60)
+    assert child.returncode == 143
+    assert "error: terminated (SIGTERM); no output was written" in err
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_a_figure_of_a_damaged_log_says_what_was_lost(log: Path, tmp_path: Path) -> None:

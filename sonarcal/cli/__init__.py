@@ -50,6 +50,7 @@ def main() -> None:
     words = [arg for arg in sys.argv[1:] if not arg.startswith("-")]  # root options take no value
     named = words[:1] if words and words[0] in COMMANDS else COMMANDS
     register(named)
+    _app.terminate_cleanly()
     _app.app()
 
 

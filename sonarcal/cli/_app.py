@@ -13,6 +13,8 @@ import contextlib
 import functools
 import json
 import math
+import os
+import signal
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import TYPE_CHECKING, Annotated, Any, ParamSpec, TypeVar
 
@@ -145,6 +147,26 @@ def _root(
     _debug["on"] = debug
 
 
+class Terminated(BaseException):
+    """SIGTERM arrived (``kill``, ``timeout``, a batch system's time limit): unwound like Ctrl-C,
+    so that no temporary output stays behind."""
+
+
+def terminate_cleanly() -> None:
+    """Make SIGTERM raise :class:`Terminated` in this process (a worker forked from it dies of
+    the signal as before: its pool or cluster reports it)."""
+    pid = os.getpid()
+
+    def handler(signum: int, _frame: Any) -> None:
+        if os.getpid() != pid:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        raise Terminated
+
+    signal.signal(signal.SIGTERM, handler)
+
+
 def friendly(command: Callable[P, R]) -> Callable[P, R]:
     """Run a command body, turning a SonarcalError into ``error: …`` and exit code 1."""
 
@@ -161,6 +183,9 @@ def friendly(command: Callable[P, R]) -> Callable[P, R]:
         except KeyboardInterrupt:
             stderr.print("error: interrupted; no output was written", markup=False)
             raise typer.Exit(130) from None
+        except Terminated:
+            stderr.print("error: terminated (SIGTERM); no output was written", markup=False)
+            raise typer.Exit(143) from None
 
     return wrapper
 
