@@ -52,6 +52,7 @@ def test_each_transducer_publishes_on_its_topic_in_its_frame_in_firing_order(log
         times.append([t for t, _ in readings])
     gaps = np.diff(np.array(times), axis=0) / 1e9  # (7, episodes): transducer i+1 after i
     np.testing.assert_allclose(gaps, FIRING_PERIOD_S, atol=2e-9)
+    assert len(messages["/tf_static"]) == 1  # latched (depth 1): one message holds every mount
     mounts = {
         tf.child_frame_id: tf.transform for _, m in messages["/tf_static"] for tf in m.transforms
     }

@@ -90,12 +90,14 @@ class RingRangeEncoder:
         ]
 
     def write_mounts(self, writer: LogWriter) -> None:
-        """Each transducer's mount ``base_link`` → ``sonar_<i>`` on ``/tf_static``, at the start."""
+        """Every transducer's mount ``base_link`` → ``sonar_<i>`` in one ``/tf_static`` message at
+        the start (as tf2's static broadcaster sends them: a latched topic keeps one message)."""
         channel = writer.channel(TF_STATIC_TOPIC, TF_TYPE, latched=True)
         time_ns = _ns(np.zeros(1))
-        for i, pose in zip(self.ring.ids.tolist(), self.ring.poses, strict=True):
-            encoder = transform_encoder(writer.typestore, BASE_FRAME, transducer_frame(i))
-            writer.write(channel, time_ns, encoder.encode(1, transform_values(time_ns, pose[None])))
+        frames = [transducer_frame(i) for i in self.ring.ids.tolist()]
+        encoder = transform_encoder(writer.typestore, BASE_FRAME, *frames)
+        poses = np.asarray(self.ring.poses, dtype=np.float64)[None]
+        writer.write(channel, time_ns, encoder.encode(1, transform_values(time_ns, poses)))
 
     def encode(
         self, header: dict[str, NDArray[np.int64]], ranges: FloatArray, fire: NDArray[np.int64]

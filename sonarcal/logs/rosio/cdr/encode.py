@@ -78,31 +78,35 @@ def ros_stamp(time_ns: NDArray[np.int64]) -> dict[str, NDArray[np.int64]]:
     return {"sec": time_ns // 10**9, "nanosec": time_ns % 10**9}
 
 
-def transform_encoder(typestore: Any, parent: str, child: str) -> BatchEncoder:
-    """An encoder of TFMessages holding one transform each, ``child``'s pose in ``parent``."""
+def transform_encoder(typestore: Any, parent: str, *children: str) -> BatchEncoder:
+    """An encoder of TFMessages each holding one transform per child: ``children``'s poses in
+    ``parent`` (one child: ``/tf``'s body pose; all of a robot's mounts: one ``/tf_static``)."""
+    strings = {}
+    for j, child in enumerate(children):
+        strings[f"transforms.{j}.header.frame_id"] = parent
+        strings[f"transforms.{j}.child_frame_id"] = child
     return BatchEncoder(
-        typestore,
-        TF_TYPE,
-        strings={
-            "transforms.0.header.frame_id": parent,
-            "transforms.0.child_frame_id": child,
-        },
-        sequences={"transforms": 1},
+        typestore, TF_TYPE, strings=strings, sequences={"transforms": len(children)}
     )
 
 
 def transform_values(time_ns: NDArray[np.int64], poses: NDArray[np.float64]) -> dict[str, Any]:
-    """What :func:`transform_encoder`'s messages carry: planar poses (k, 3) at times (k,) ns."""
-    qz, qw = yaw_quaternion(poses[:, 2])
+    """What :func:`transform_encoder`'s messages carry: planar poses (k, 3), or (k, n, 3) for n
+    children, at times (k,) ns."""
+    poses = poses.reshape(poses.shape[0], -1, 3)
     stamp = ros_stamp(time_ns)
-    return {
-        "transforms.0.header.stamp.sec": stamp["sec"],
-        "transforms.0.header.stamp.nanosec": stamp["nanosec"],
-        "transforms.0.transform.translation.x": poses[:, 0],
-        "transforms.0.transform.translation.y": poses[:, 1],
-        "transforms.0.transform.rotation.z": qz,
-        "transforms.0.transform.rotation.w": qw,
-    }
+    out: dict[str, Any] = {}
+    for j in range(poses.shape[1]):
+        qz, qw = yaw_quaternion(poses[:, j, 2])
+        out |= {
+            f"transforms.{j}.header.stamp.sec": stamp["sec"],
+            f"transforms.{j}.header.stamp.nanosec": stamp["nanosec"],
+            f"transforms.{j}.transform.translation.x": poses[:, j, 0],
+            f"transforms.{j}.transform.translation.y": poses[:, j, 1],
+            f"transforms.{j}.transform.rotation.z": qz,
+            f"transforms.{j}.transform.rotation.w": qw,
+        }
+    return out
 
 
 def grid_encoder(typestore: Any, frame: str, cells: int) -> BatchEncoder:
