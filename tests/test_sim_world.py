@@ -174,3 +174,12 @@ def test_rasterise_example_world_layout() -> None:
     assert data[r, c] == 100
     assert data[r + 2, c - 2] == 0
     assert set(np.unique(data).tolist()) == {-1, 0, 100}
+
+
+def test_a_room_drawn_in_millimetres_is_refused_before_its_map_is_made(tmp_path: Path) -> None:
+    """An 8 km room at 0.05 m asked numpy for 143 GiB (a MemoryError traceback)."""
+    path = tmp_path / "mm.toml"
+    path.write_text("[room]\nvertices = [[0, 0], [8000, 0], [8000, 6000], [0, 6000]]\n")
+    with pytest.raises(ConfigError, match=r"8000 × 6000 m: .* 160,003 × 120,003 cells at 0\.05 m"):
+        rasterise(load_world(path), 0.05)
+    assert rasterise(load_world(path), 2.0)[0].shape == (3003, 4003)  # coarse enough: made

@@ -254,6 +254,29 @@ def sample_free_pose(
     return np.asarray(sample_free_poses(world, radius, 1, rng=rng, clearance=clearance)[0])
 
 
+MAX_MAP_CELLS = 16_000_000  # a 200 m square room at 0.05 m: 16 MB a map message
+
+
+def map_shape(world: World, resolution: float) -> tuple[tuple[int, int], FloatArray]:
+    """``((rows, cols), origin_xy)`` of the world's ground-truth map (see :func:`rasterise`).
+
+    Raises:
+        ConfigError: the map would exceed :data:`MAX_MAP_CELLS` (a room drawn in millimetres,
+            or a resolution too fine for its size).
+    """
+    lo, hi = world.bounds[:2], world.bounds[2:]
+    origin = (np.floor(lo / resolution) - 1.5) * resolution
+    cols, rows = (np.floor((hi - origin) / resolution) + 2).astype(np.int64)
+    if int(rows) * int(cols) > MAX_MAP_CELLS:
+        width, height = hi - lo
+        raise ConfigError(
+            f"the room is {width:g} × {height:g} m: its ground-truth map would be {int(cols):,} × "
+            f"{int(rows):,} cells at {resolution:g} m, more than {MAX_MAP_CELLS:,} (vertices in "
+            "millimetres? else a coarser world.map_resolution)"
+        )
+    return (int(rows), int(cols)), origin
+
+
 def rasterise(world: World, resolution: float) -> tuple[NDArray[np.int8], FloatArray]:
     """The world as a ``nav_msgs/OccupancyGrid``: 100 occupied, 0 free, -1 outside the room.
 
@@ -269,10 +292,7 @@ def rasterise(world: World, resolution: float) -> tuple[NDArray[np.int8], FloatA
     """
     if not (math.isfinite(resolution) and resolution > 0):
         raise InputError(f"map resolution must be a positive number, got {resolution!r}")
-    lo, hi = world.bounds[:2], world.bounds[2:]
-    origin = (np.floor(lo / resolution) - 1.5) * resolution
-    cols, rows = (np.floor((hi - origin) / resolution) + 2).astype(np.int64)
-    shape = (int(rows), int(cols))
+    shape, origin = map_shape(world, resolution)
     interior = geometry.polygon_interior_cells(
         world.segments,
         polygon=world.polygon,
