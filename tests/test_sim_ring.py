@@ -295,9 +295,21 @@ def test_a_rosaria_bag_of_the_same_run_extracts_to_the_same_samples(
 def test_a_bag_format_needs_a_ring_and_a_known_name(tmp_path: Path) -> None:
     out = tmp_path / "x.bag"
     alone = run_sonarcal("simulate", "-o", out, "--episodes", 3, "--format", "ros1-pointcloud")
-    assert "give --ring" in assert_clean_error(alone)
+    assert alone.returncode == 2  # usage errors, naming the flag
+    assert "Invalid value for --format: ros1-pointcloud writes a sonar ring's bag: give --ring" in (
+        alone.stderr
+    )
     odd = run_sonarcal("simulate", "-o", out, "--episodes", 3, "--format", "rosbag3")
-    assert "--format must be one of mcap, ros1-pointcloud" in assert_clean_error(odd)
+    assert odd.returncode == 2
+    assert "Invalid value for --format: 'rosbag3' is not one of mcap, ros1-pointcloud" in odd.stderr
+    for flag, value, told in (
+        ("--odom-rate", "0", "must be in [0.01, 1000], got 0.0"),
+        ("--world-every", "0", "must be >= 1, got 0"),
+        ("--segments", "0", "must be in [1, 1000], got 0"),
+    ):
+        bad = run_sonarcal("simulate", "-o", out, "--episodes", 3, flag, value)
+        assert bad.returncode == 2
+        assert f"Invalid value for {flag}: {told}" in bad.stderr
     assert not out.exists()
 
 

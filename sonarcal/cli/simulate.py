@@ -12,7 +12,7 @@ import typer
 from ..core.inputs import files_named
 from ..core.outputs import check_output
 from ..core.ring import load_ring
-from ..errors import InputError
+from ..errors import ConfigError
 from ..logs.rosaria import write_rosaria_simulation
 from ..logs.simlog import write_simulation_log
 from ..sim.config import default_config, with_overrides
@@ -85,19 +85,29 @@ def simulate_command(
     """Simulate a sonar robot doing sense-and-drive and write the ROS 2 MCAP log."""
     check_output(output, force=force, inputs=files_named(config, world, ring))
     cfg = load_config(config) if config is not None else default_config()
-    overrides = {
-        "drive.odom_rate_hz": odom_rate,
-        "drive.segments": segments,
-        "world.world_every": world_every,
-        "world.file": None if world is None else str(world),
-        "mapping.duration": mapping,
+    flags = {  # config key -> (its flag, the flag's value)
+        "drive.odom_rate_hz": ("--odom-rate", odom_rate),
+        "drive.segments": ("--segments", segments),
+        "world.world_every": ("--world-every", world_every),
+        "world.file": ("--world", None if world is None else str(world)),
+        "mapping.duration": ("--mapping", mapping),
     }
-    cfg = with_overrides(cfg, **{k: v for k, v in overrides.items() if v is not None})
+    for key, (flag, value) in flags.items():
+        if value is None:
+            continue
+        try:
+            cfg = with_overrides(cfg, **{key: value})
+        except ConfigError as err:  # a flag's value out of range: a usage error naming the flag
+            raise typer.BadParameter(str(err).removeprefix(key).strip(), param_hint=flag) from None
     check_output(output, force=force, inputs=files_named(cfg.world.file or None))  # --config's
     if log_format not in FORMATS:
-        raise InputError(f"--format must be one of {', '.join(FORMATS)}, got {log_format!r}")
+        raise typer.BadParameter(
+            f"{log_format!r} is not one of {', '.join(FORMATS)}", param_hint="--format"
+        )
     if log_format == "ros1-pointcloud" and ring is None:
-        raise InputError("--format ros1-pointcloud writes a sonar ring's bag: give --ring")
+        raise typer.BadParameter(
+            "ros1-pointcloud writes a sonar ring's bag: give --ring", param_hint="--format"
+        )
     suffix, kind = FORMATS[log_format]
     if output.suffix in (".mcap", ".bag") and output.suffix != suffix:
         warn(
