@@ -106,6 +106,8 @@ def test_partial_file_overrides_only_its_keys(tmp_path: Path) -> None:
         ("[drive]\nsegments = 2.5", r"drive\.segments must be an integer"),
         ("[drive]\nsegments = true", r"drive\.segments must be an integer"),
         ("[drive]\nsegments = 0", r"drive\.segments must be in \[1, 1000\]"),
+        ("[robot]\nspeed = 1e9", r"robot\.speed must be in \(0, 10\]"),  # never moved: 1 µs drives
+        ("[robot]\nturn_rate = 1e6", r"robot\.turn_rate must be in \(0, 20\]"),
         (
             '[drive]\nafter_collision = "bounce"',
             r"drive\.after_collision must be one of 'relocate'",

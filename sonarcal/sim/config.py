@@ -163,8 +163,10 @@ class RobotConfig(_Section):
     radius: float = _p(
         0.25, "radius of the robot's disc, m (touch sensors on its perimeter)", lo=0.01
     )
-    speed: float = _p(0.5, "straight driving speed, m/s", lo=0.0, lo_open=True)
-    turn_rate: float = _p(2.0, "rotation rate when turning in place, rad/s", lo=0.0, lo_open=True)
+    speed: float = _p(0.5, "straight driving speed, m/s", lo=0.0, lo_open=True, hi=10.0)
+    turn_rate: float = _p(
+        2.0, "rotation rate when turning in place, rad/s", lo=0.0, lo_open=True, hi=20.0
+    )
 
 
 @dataclass(frozen=True)
