@@ -216,6 +216,12 @@ def test_a_dask_cluster_gives_the_serial_output(fleet: list[Path], tmp_path: Pat
         remote = _extract(here, tmp_path / "remote.npz", "--scheduler", address, cwd=elsewhere)
         assert remote == _extract(here, tmp_path / "local.npz", "--jobs", "1")
         assert_same_bytes(tmp_path / "remote.npz", tmp_path / "local.npz")
+        nowhere = run_sonarcal(  # a relative path the workers do not see: where it was looked for
+            "extract", "no-such.mcap", "-o", tmp_path / "n.npz", "--scheduler", address
+        )
+        assert "relative paths are read in the Dask workers' own folder" in assert_clean_error(
+            nowhere
+        )
     gone = run_sonarcal(
         "extract", fleet[1], "-o", tmp_path / "x.npz", "--scheduler", "tcp://127.0.0.1:9"
     )

@@ -311,8 +311,18 @@ def _distributed() -> Any:
     return distributed
 
 
+_RELATIVE = (
+    " (relative paths are read in the Dask workers' own folder: give paths the workers see, "
+    "e.g. absolute ones on a shared file system)"
+)
+
+
 def _dask_outcome(future: Any, paths: Sequence[Path], distributed: Any) -> Outcome[Any]:
     try:
-        return future.result()  # type: ignore[no-any-return]
+        outcome: Outcome[Any] = future.result()
     except distributed.KilledWorker:
         return Outcome(tuple(paths), error="its Dask worker died (killed or out of memory)")
+    missing = [p for p in paths if f"{p} does not exist" in (outcome.error or "")]
+    if any(not Path(p).is_absolute() for p in missing):
+        return replace(outcome, error=f"{outcome.error}{_RELATIVE}")
+    return outcome
