@@ -217,3 +217,8 @@ def test_another_sensor_model_makes_the_grids(inputs: tuple[Path, Path], tmp_pat
             tempered.stderr
         )
     assert not any(tmp_path.glob("[ca].mcap"))
+    compared = run_sonarcal(  # a classical map beside a learned one it tempers: allowed
+        "convert", log, "--model", model, "-o", tmp_path / "t.mcap", "--temper", "0.5",
+        "--sensor-model", "cone", "--compare", "gaussian",
+    )  # fmt: skip
+    assert compared.returncode == 0, compared.stderr

@@ -195,7 +195,7 @@ def test_model_hyper_parameters_and_scores(
     adapted = replace(trained, meta={**trained.meta, "adaptation": [{"readings": 20}]})
     save_model(files["model"].with_name("adapted.npz"), adapted, force=True)
     text = invoke("info", files["model"].with_name("adapted.npz")).stdout
-    assert "test scores at training, before the run-time adaptation" in text
+    assert "test scores (before the run-time adaptation)" in text
 
 
 def test_what_is_not_a_sonarcal_file_is_refused(tmp_path: Path, invoke: Callable[..., Any]) -> None:

@@ -290,8 +290,11 @@ def test_plot_cli_refuses_what_it_cannot_draw(
     out = tmp_path / "f.png"
     assert "needs a MODEL.npz" in _error(invoke("plot", "-o", out))
     assert "--samples" in _error(invoke("plot", files["model"], "--kind", "reliability", "-o", out))
-    message = _error(invoke("plot", files["model"], "--compare", "elfes", "-o", out))
-    assert "gaussian, histogram, base_rate, prior" in message
+    unknown = invoke("plot", files["model"], "--compare", "elfes", "-o", out)
+    assert unknown.exit_code == 2  # a usage error, as convert --compare's
+    assert "Invalid value for --compare: unknown 'elfes': choose from gaussian, histogram, " in (
+        unknown.stderr
+    )
     message = _error(invoke("plot", "--log", files["log"], "--world", "9", "-o", out))
     assert "world 9 does not exist" in message
     assert "--grids" in _error(invoke("plot", "--kind", "map", "--log", files["log"], "-o", out))

@@ -92,6 +92,7 @@ def test_the_table_and_another_ring(logs: dict[str, Path], tmp_path: Path) -> No
     row = next(line for line in table.splitlines() if "sonar_2 " in line)
     assert "0.148, 0.078" in row
     assert "│          30 │" in row
+    assert result.stdout.rstrip().endswith("--ring pioneer3dx-front")  # extract reads it so
     error = assert_clean_error(run_sonarcal("info", logs["bag"], "--ring", tmp_path / "no.toml"))
     assert "no.toml cannot be read" in error
 

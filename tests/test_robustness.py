@@ -395,7 +395,7 @@ def test_readings_that_make_no_sample_are_refused_with_the_reason(tmp_path: Path
         )
     )
     assert error.endswith(
-        "of 30 readings, 0 NaN and 30 outside their message's [min_range, max_range], 30 from "
+        "of 30 readings, 0 NaN and 30 outside their sensor's [min_range, max_range], 30 from "
         "messages whose min_range is above their max_range"
     )
     assert list(tmp_path.glob("*.npz")) == []

@@ -204,10 +204,12 @@ def convert_command(
             "adapts one network: it needs --sensor-model network and one --model",
             param_hint="--adapt",
         )
-    if temper is not None and (fusion is FusionChoice.plain or sensor_model.value in CLASSICAL):
+    compared = names_given(compare, "--compare", COMPARED)
+    learned = [m for m in (sensor_model.value, *compared) if m not in CLASSICAL]
+    if temper is not None and (fusion is FusionChoice.plain or not learned):
         raise typer.BadParameter(
-            "tempers the model file's fusion policy: not with --fusion plain or a classical "
-            "--sensor-model (fused as plain log-odds)",
+            "tempers the model file's fusion policy: not with --fusion plain, nor with only "
+            "classical models (fused as plain log-odds)",
             param_hint="--temper",
         )
     outputs = [p for p in (output, npz, save_model_path) if p is not None]
@@ -224,7 +226,7 @@ def convert_command(
         map_cells=map_cells,
         adapt=adapt,
         **given,  # the others keep ConvertOptions' defaults, AdaptSettings'
-        compare=names_given(compare, "--compare", COMPARED),
+        compare=compared,
         max_is_no_echo=max_is_no_echo,
         strict=strict,
         reading_prior="0.5" if reading_prior is PriorChoice.half else "readings",

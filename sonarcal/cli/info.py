@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import shlex
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -46,6 +48,9 @@ def info_command(
     statistics' blocks and counts; a model's hyper-parameters and scores; a grids or maps file's
     maps."""
     description = describe(path, ring=load_ring(ring) if ring else None)
+    if ring and isinstance(description, LogDescription) and description.extract_command:
+        command = f"{description.extract_command} --ring {shlex.quote(ring)}"  # the ring it read
+        description = replace(description, extract_command=command)
     if json_output:
         print_json(description.to_json())
     elif isinstance(description, SamplesDescription):
@@ -367,7 +372,7 @@ def _print_model(model: ModelDescription) -> None:
     which = next((k for k in ("test", "validation", "training") if model.scores.get(k)), "")
     scores = model.scores.get(which) or {}
     if scores:
-        before = " at training, before the run-time adaptation" if model.adaptation else ""
+        before = " (before the run-time adaptation)" if model.adaptation else ""
         _table(
             f"{which} scores{before} (lower is better)",
             ("model", "Brier", "log-loss", "ECE"),

@@ -13,6 +13,7 @@ from typing import Annotated
 import typer
 
 from ..core.outputs import check_output
+from ..models.modelfile import BASELINES
 from ..report.drawing import PlotRequest, draw, parse_ranges, unused_flags
 from ..report.size import DEFAULT_DPI, FigureSize
 from ._app import app, float_option, friendly, names_given, print_json, stdout, warn
@@ -68,8 +69,8 @@ def plot_command(
     compare: Annotated[
         list[str] | None,
         typer.Option(
-            help="Baselines drawn in rows beneath the network: gaussian, histogram, prior "
-            "(repeat or comma-separate)."
+            help="Baselines drawn in rows beneath the network: gaussian, histogram, base_rate, "
+            "prior (repeat or comma-separate)."
         ),
     ] = None,
     hide_no_echo: Annotated[
@@ -116,7 +117,7 @@ def plot_command(
         kind=None if kind is None else kind.value,
         model=model,
         ranges=None if ranges is None else parse_ranges(ranges),
-        compare=names_given(compare, "--compare"),
+        compare=names_given(compare, "--compare", BASELINES),
         no_echo=not hide_no_echo,
         samples=samples,
         log=log,

@@ -326,8 +326,6 @@ def extract_stats(
     one recording's samples per worker. Raises as :func:`extract_samples`."""
     totals, failures = _run(paths, options, runner, progress, stats=True)
     summary, warnings, limits = _summary(totals, sum(s.n_samples for s in totals.stats))
-    if not totals.stats:
-        raise LogError(f"{', '.join(map(str, paths))} gave no samples to summarise")
     merged = merge_stats(totals.stats)
     stats = replace(merged, sensor=limits)
     return StatsResult(stats, *_failures(summary, warnings, failures), totals.sources)
@@ -479,7 +477,7 @@ def _invalid(streams: StreamTotals) -> str:
     )
     return (
         f": of {streams.readings:,} readings, {counts['nan']:,} NaN and "
-        f"{counts['out_of_limits']:,} outside their message's [min_range, max_range]"
+        f"{counts['out_of_limits']:,} outside their sensor's [min_range, max_range]"
         f"{reversed_limits}"
     )
 

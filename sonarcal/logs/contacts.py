@@ -166,10 +166,9 @@ class ContactInterpreter:
     def _placed(self, frame: str, x: float, y: float) -> NDArray[np.float64]:
         """A contact point in the body frame (NaN, counted in :attr:`unknown_frames`, when no
         transform places ``frame``)."""
-        point = _point_in_body(frame, x, y, self.resolve)
-        if not np.isfinite(point).all():
+        if self.resolve(frame) is None:
             self.unknown_frames[frame] = self.unknown_frames.get(frame, 0) + 1
-        return point
+        return _point_in_body(frame, x, y, self.resolve)
 
     def _segment_event(self, msg: Any) -> tuple[NDArray[np.float64], float] | None:
         """A bumper ring's rising edge, at the mean bearing of the pressed segments it places."""

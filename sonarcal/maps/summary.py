@@ -135,7 +135,9 @@ def run_summary(run: ConvertRun, output: Path) -> tuple[ConvertSummary, list[str
     if run.options.fusion == "model" and run.model.fusion is None:
         warnings.append(
             "the model file records no fusion policy (made before sonarcal learned one): "
-            "its evidence was fused in every cell at full weight; retrain it for better maps"
+            "its evidence was fused in every cell at full weight"
+            + ("" if run.options.temper is None else ", --temper unused")
+            + "; retrain it for better maps"
         )
     limits = {v[:2] for per_frame in totals.limits.values() for v in per_frame}
     model_limits = (run.model.sensor.min_range, run.model.sensor.max_range)
