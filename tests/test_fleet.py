@@ -17,7 +17,17 @@ import pytest
 
 from sonarcal.core.progress import no_progress
 from sonarcal.core.samples import file_sha256, load_samples
-from sonarcal.labels.workers import DaskRunner, LocalRunner, Recording, probe, recordings
+from sonarcal.errors import InputError
+from sonarcal.labels.workers import (
+    DaskRunner,
+    LocalRunner,
+    Probe,
+    Recording,
+    build,
+    probe,
+    recordings,
+    require_build,
+)
 from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
 from tests.test_extract import write_robot_bag
 
@@ -292,3 +302,12 @@ def test_a_killed_dask_worker_fails_its_recording_only(tmp_path: Path) -> None:
         outcomes = DaskRunner(cluster.scheduler_address).run(_dies_on_doomed, groups, no_progress)
     assert [o.value for o in outcomes] == ["a.mcap", None, "b.mcap"]
     assert outcomes[1].error == "its Dask worker died (killed or out of memory)"
+
+
+def test_inputs_probed_by_another_build_are_refused(tmp_path: Path) -> None:
+    """A Dask worker of another sonarcal build (the same version number, other code) returned
+    results the client misread: a traceback (AttributeError) instead of a message."""
+    assert probe(tmp_path / "none.mcap").build == build() != ""
+    require_build([Probe(True, 1.0, build()), Probe(None, 0.0, build())])
+    with pytest.raises(InputError, match=r"another build of sonarcal \(an older one\) than this"):
+        require_build([Probe(True, 1.0, build()), Probe(True, 1.0)])

@@ -42,7 +42,7 @@ from ..logs.tf import StaticTree
 from ..logs.topics import CONTACT_TOPIC, ODOM_TOPIC, RANGE_TOPIC
 from .labelling import Footprint
 from .segmentation import BuiltSamples, SampleBuilder
-from .workers import LocalRunner, Outcome, Runner, probe, recordings
+from .workers import LocalRunner, Outcome, Runner, probe, recordings, require_build
 
 
 @dataclass(frozen=True)
@@ -343,7 +343,9 @@ def _run(
         load_ring(options.ring)  # a bad ring is the run's error, not every recording's
     task = partial(extract_recording, options, stats=stats)
     runner = runner or LocalRunner()
-    groups = recordings(paths, runner.each(probe, paths))
+    probes = runner.each(probe, paths)
+    require_build(probes)
+    groups = recordings(paths, probes)
     outcomes = runner.run(task, groups, progress)
     totals, failures = merge_outcomes(outcomes, strict=options.strict)
     totals.sources = _every_source(outcomes, runner)

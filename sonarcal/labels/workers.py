@@ -25,6 +25,8 @@ propagates.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import multiprocessing
 import os
 import sys
@@ -59,10 +61,12 @@ class Outcome(Generic[T]):
 
 @dataclass(frozen=True)
 class Probe:
-    """What grouping needs of one input, read where the logs are (:func:`probe`)."""
+    """What grouping needs of one input, read where the logs are (:func:`probe`), and the
+    :func:`build` of sonarcal that read it."""
 
     starts: bool | None  # it has a /tf_static topic; None: it cannot be opened
     size: float  # bytes (of every file of a rosbag2 folder)
+    build: str = ""  # "" from a worker whose sonarcal predates the field
 
 
 def probe(path: Path) -> Probe:
@@ -71,7 +75,29 @@ def probe(path: Path) -> Probe:
         starts: bool | None = TF_STATIC_TOPIC in topic_names(path)
     except SonarcalError:
         starts = None
-    return Probe(starts, input_size(path))
+    return Probe(starts, input_size(path), build())
+
+
+@functools.cache
+def build() -> str:
+    """The digest of this sonarcal's source files (16 hex digits): the same version number can
+    hide different code, and a worker of another build returns results this one misreads."""
+    package = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    for path in sorted(package.rglob("*.py")):
+        digest.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def require_build(probes: Sequence[Probe]) -> None:
+    """Raises InputError unless every input was probed by this build of sonarcal."""
+    other = sorted({p.build for p in probes} - {build()})
+    if other:
+        found = ", ".join(b or "an older one" for b in other)
+        raise InputError(
+            f"the workers run another build of sonarcal ({found}) than this one ({build()}): "
+            "install the same sonarcal on the client and every worker"
+        )
 
 
 @dataclass(frozen=True)
