@@ -327,6 +327,10 @@ def test_a_ring_file_with_bumpers_gives_the_bag_a_bumper_state_that_extract_read
     bag = tmp_path / "bumpers.bag"
     made = _simulate_bag(bag, str(ring))
     assert made.returncode == 0, made.stderr
+    assert (  # a ring file's limits are not what the simulated transducers take: said
+        "warning: the ring file gives min_range 0.1 m (the simulated sonar's 0.15 m): the "
+        "transducers simulate the config's [sonar] limits and cone, not the ring file's"
+    ) in made.stderr
 
     def extracted(contact: str) -> Any:
         options = ExtractOptions(

@@ -3,6 +3,7 @@ for a ring, a RosAria-style ROS 1 bag)."""
 
 from __future__ import annotations
 
+import math
 from functools import partial
 from pathlib import Path
 from typing import Annotated
@@ -11,16 +12,41 @@ import typer
 
 from ..core.inputs import files_named
 from ..core.outputs import check_output
-from ..core.ring import load_ring
+from ..core.ring import Ring, load_ring
 from ..errors import ConfigError
 from ..logs.rosaria import write_rosaria_simulation
 from ..logs.simlog import write_simulation_log
-from ..sim.config import default_config, with_overrides
+from ..sim.config import SonarConfig, default_config, with_overrides
 from ..sim.files import load_config
 from ._app import app, float_option, friendly, print_json, print_table, progress_bar, warn
 
 FORMATS = {"mcap": (".mcap", "an MCAP log"), "ros1-pointcloud": (".bag", "a ROS 1 bag")}
 """--format -> the file name ending and what the file is."""
+
+
+def _unused_ring_limits(ring: Ring, sonar: SonarConfig) -> list[str]:
+    """A ring file's limits and cone that differ from the simulated sonar's (``[sonar]`` sets
+    every transducer's), said rather than silently not used."""
+    differ = [
+        f"{name} {theirs:g}{unit} (the simulated sonar's {ours:g}{unit})"
+        for name, theirs, ours, unit in (
+            ("min_range", ring.min_range, sonar.min_range, " m"),
+            ("max_range", ring.max_range, sonar.max_range, " m"),
+            (
+                "field of view",
+                math.degrees(ring.field_of_view),
+                math.degrees(sonar.field_of_view),
+                "°",
+            ),
+        )
+        if not math.isclose(theirs, ours, rel_tol=1e-6)
+    ]
+    if not differ:
+        return []
+    return [
+        f"the ring file gives {', '.join(differ)}: the transducers simulate the config's "
+        "[sonar] limits and cone, not the ring file's"
+    ]
 
 
 @app.command("simulate")
@@ -118,6 +144,8 @@ def simulate_command(
             ]
         )
     geometry = load_ring(ring) if ring else None
+    if geometry is not None and Path(ring or "").is_file():
+        warn(_unused_ring_limits(geometry, cfg.sonar))
     write = (
         partial(write_rosaria_simulation, ring=geometry)
         if geometry is not None and log_format == "ros1-pointcloud"
