@@ -10,9 +10,9 @@ import typer
 from rich.table import Table
 
 from ..core.samples import load_samples
-from ..maps.serving import served_samples
 from ..models.evaluation import Evaluation, evaluate_model
 from ..models.modelfile import load_model
+from ..models.served import served_samples
 from ._app import METRICS, app, friendly, print_json, stdout, warn
 
 

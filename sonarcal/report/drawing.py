@@ -18,8 +18,8 @@ import numpy as np
 
 from ..core.samples import load_samples
 from ..errors import InputError
-from ..maps.serving import served_samples
 from ..models.modelfile import TrainedModel, load_model
+from ..models.served import served_samples
 from .plotsummary import (
     CurveShown,
     Kind,
