@@ -81,8 +81,8 @@ def _mean_bearing(angles: NDArray[np.float64]) -> float:
     return float(np.arctan2(np.sin(angles).mean(), np.cos(angles).mean()))
 
 
-def _point_in_body(frame: str, x: float, y: float, resolve: FrameResolver) -> NDArray[np.float64]:
-    pose = resolve(frame)
+def _point_in_body(pose: NDArray[np.float64] | None, x: float, y: float) -> NDArray[np.float64]:
+    """A point of a frame at ``pose`` (3,) in the body frame (NaN when the pose is unknown)."""
     if pose is None:
         return np.array([np.nan, np.nan])
     c, s = np.cos(pose[2]), np.sin(pose[2])
@@ -166,9 +166,10 @@ class ContactInterpreter:
     def _placed(self, frame: str, x: float, y: float) -> NDArray[np.float64]:
         """A contact point in the body frame (NaN, counted in :attr:`unknown_frames`, when no
         transform places ``frame``)."""
-        if self.resolve(frame) is None:
+        pose = self.resolve(frame)
+        if pose is None:
             self.unknown_frames[frame] = self.unknown_frames.get(frame, 0) + 1
-        return _point_in_body(frame, x, y, self.resolve)
+        return _point_in_body(pose, x, y)
 
     def _segment_event(self, msg: Any) -> tuple[NDArray[np.float64], float] | None:
         """A bumper ring's rising edge, at the mean bearing of the pressed segments it places."""
