@@ -130,6 +130,20 @@ def test_an_existing_output_is_refused_and_kept(tmp_path: Path) -> None:
     assert target.read_bytes()[:8] == b"\x89MCAP0\r\n"
 
 
+def test_a_sonar_mounted_outside_the_robot_is_said(tmp_path: Path) -> None:
+    """sonar.mount = [5, 0, 0] on a 0.25 m robot was accepted without a word."""
+    config = tmp_path / "far.toml"
+    config.write_text("[sonar]\nmount = [5.0, 0.0, 0.0]\n")
+    far = run_sonarcal("simulate", "-o", tmp_path / "far.mcap", "--episodes", 2, "--config", config)
+    assert far.returncode == 0, far.stderr
+    assert (
+        "warning: sonar.mount puts the sonar 5 m from the robot's centre, outside its 0.25 m"
+        in (far.stderr)
+    )
+    near = run_sonarcal("simulate", "-o", tmp_path / "near.mcap", "--episodes", 2)
+    assert "sonar.mount" not in near.stderr
+
+
 def test_a_bad_config_names_the_key(tmp_path: Path) -> None:
     config = tmp_path / "sim.toml"
     config.write_text("[sonar]\nmax_rnage = 4.0\n")

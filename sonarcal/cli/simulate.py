@@ -146,6 +146,15 @@ def simulate_command(
     geometry = load_ring(ring) if ring else None
     if geometry is not None and Path(ring or "").is_file():
         warn(_unused_ring_limits(geometry, cfg.sonar))
+    off = math.hypot(*cfg.sonar.mount[:2])
+    if geometry is None and off > cfg.robot.radius:
+        warn(
+            [
+                f"sonar.mount puts the sonar {off:g} m from the robot's centre, outside its "
+                f"{cfg.robot.radius:g} m radius: it reads from outside the robot (and inside "
+                "walls the robot touches)"
+            ]
+        )
     write = (
         partial(write_rosaria_simulation, ring=geometry)
         if geometry is not None and log_format == "ros1-pointcloud"
