@@ -30,7 +30,7 @@ from sonarcal.core.npzfile import read_npz, write_npz
 from sonarcal.core.samples import DEFAULT_FIELD_OF_VIEW, SensorLimits, load_samples
 from sonarcal.errors import SonarcalError
 from sonarcal.labels.extract import ExtractOptions, extract_samples
-from sonarcal.logs.stream import Limits, add_limits
+from sonarcal.logs.totals import Limits, add_limits
 from tests.conftest import assert_clean_error, assert_same_bytes, run_sonarcal
 from tests.test_rosio_support import HUMBLE, robot_messages, write_mcap
 

@@ -29,7 +29,7 @@ from ..core.progress import ProgressFn, no_progress
 from ..errors import SonarcalError
 
 if TYPE_CHECKING:  # a type only: importing the log readers would slow every command's start
-    from ..logs.stream import Dropped
+    from ..logs.totals import Dropped
 
 app = typer.Typer(
     name="sonarcal",

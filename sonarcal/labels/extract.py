@@ -11,7 +11,6 @@ transducer in the samples file's table (:class:`~sonarcal.core.samples.Transduce
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
@@ -30,16 +29,10 @@ from ..core.trainstats import TrainingStats, merge_stats
 from ..errors import LogError
 from ..logs.contacts import ContactInterpreter, check_contact_type
 from ..logs.rosio import LogFile
-from ..logs.stream import (
-    DamageSummary,
-    Dropped,
-    LogStream,
-    StreamTotals,
-    Window,
-    read_logs,
-)
+from ..logs.stream import LogStream, Window, read_logs
 from ..logs.tf import StaticTree
 from ..logs.topics import CONTACT_TOPIC, ODOM_TOPIC, RANGE_TOPIC
+from ..logs.totals import DamageSummary, Dropped, StreamTotals, add_counts
 from .labelling import Footprint
 from .segmentation import BuiltSamples, SampleBuilder
 from .workers import LocalRunner, Outcome, Runner, probe, recordings, require_build
@@ -132,9 +125,9 @@ class RecordingTotals:
     def add_run(self, run: _LogExtraction, parts: list[BuiltSamples]) -> None:
         """Count one input; its samples' sensor indices become indices into :attr:`transducers`."""
         self._add_counts(asdict(run.builder.counts))
-        self.streams.add_stream(run.stream)
+        self.streams.merge(run.stream.totals())
         self.contact_events += run.contact_events
-        _add(self.unplaced_contacts, run.contacts.unknown_frames)
+        add_counts(self.unplaced_contacts, run.contacts.unknown_frames)
         sensors = run.stream.sensors
         mounts = run.stream.mounts()
         table = [
@@ -147,12 +140,12 @@ class RecordingTotals:
         self._add_counts(other.counts)
         self.streams.merge(other.streams)
         self.contact_events += other.contact_events
-        _add(self.unplaced_contacts, other.unplaced_contacts)
+        add_counts(self.unplaced_contacts, other.unplaced_contacts)
         self._add_parts(other.transducers, other.parts)
         self.stats += other.stats
 
     def _add_counts(self, counts: dict[str, int]) -> None:
-        _add(self.counts, counts)
+        add_counts(self.counts, counts)
 
     def _add_parts(self, table: list[Transducer], parts: list[BuiltSamples]) -> None:
         """``parts`` whose sensor indices index ``table``, re-indexed into :attr:`transducers`
@@ -169,12 +162,6 @@ class RecordingTotals:
 def _is_data(path: str | None) -> bool:
     """Whether an input file holds log data (not a rosbag2 folder's metadata or a side file)."""
     return path is not None and Path(path).suffix in (".mcap", ".db3", ".bag")
-
-
-def _add(totals: dict[str, int], counts: Mapping[str, int]) -> None:
-    """Add ``counts`` into ``totals``, key by key."""
-    for key, value in counts.items():
-        totals[key] = totals.get(key, 0) + value
 
 
 def _empty_contacts() -> Contacts:

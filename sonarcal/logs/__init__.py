@@ -7,8 +7,9 @@ from .decode import RangeFilter, decode_odometry, decode_planar_poses, decode_ra
 from .poses import PoseTrack
 from .rosio import LogFile, RawBatch, decode_fields, open_log, require_topics
 from .simlog import SimulationSummary, write_simulation_log
-from .stream import LogStream, StreamTotals, Window, read_logs
+from .stream import LogStream, Window, read_logs
 from .tf import StaticTree
+from .totals import StreamTotals
 
 __all__ = [
     "ContactInterpreter",

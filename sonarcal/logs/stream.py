@@ -14,11 +14,9 @@ read on their topic (an out-of-order chunk) are dropped and counted.
 from __future__ import annotations
 
 import fnmatch
-import math
 from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,43 +25,25 @@ from ..core.progress import ProgressFn
 from ..core.records import Odometry, Readings
 from ..core.ring import Ring, pioneer3dx, transducer_of
 from ..errors import LogError
+from .copies import ReadingCopies
 from .decode import RangeBatch, RangeFilter, add_static_transforms, decode_odometry
-from .rosio import Damage, LogFile, RawBatch, TopicInfo, decode_fields, open_log, require_topics
+from .rosio import LogFile, RawBatch, TopicInfo, decode_fields, open_log, require_topics
 from .sources import RangeSource, check_source_type
 from .tf import StaticTree
-from .topics import BASE_FRAME, ODOM_FRAME, ODOM_TYPE, RANGE_TYPE, TF_STATIC_TOPIC, TF_TOPIC
+from .topics import (
+    BASE_FRAME,
+    ODOM_FRAME,
+    ODOM_TYPE,
+    RANGE_TYPE,
+    TF_STATIC_TOPIC,
+    TF_TOPIC,
+    natural_key,
+)
+from .totals import Limits, StreamTotals, add_counts, add_limits, known_fov
 
 FloatArray = NDArray[np.float64]
 MIN_WINDOW_MESSAGES = 20_000  # messages of the wanted topics decoded together ...
 MAX_WINDOW_READINGS = 500  # ... unless that many readings come first (bounds per-reading outputs)
-
-
-Limits = dict[str, list[tuple[float, float, float]]]
-"""Sensor frame -> the distinct (min_range m, max_range m, field_of_view rad) its readings gave,
-in the order first seen (a frame normally has one; a sensor replaced or reconfigured between
-logs has more)."""
-
-
-UNKNOWN = float("nan")
-"""The one NaN a field of view is recorded as when unknown: tuples holding it compare
-equal (NaN == NaN is false, but a tuple compares identical items equal), so dict.fromkeys and
-``in`` keep one entry per distinct limits, not one per reading."""
-
-
-def _known(fov: float) -> float:
-    """A field of view as recorded: itself, or :data:`UNKNOWN` when it is not finite and > 0
-    (drivers that do not know the beam publish 0)."""
-    return fov if math.isfinite(fov) and fov > 0 else UNKNOWN
-
-
-def add_limits(limits: Limits, frame: str, values: list[tuple[float, float, float]]) -> None:
-    """Record ``frame``'s limits ``values`` in ``limits`` (those not recorded yet, in order; an
-    unknown field of view as :data:`UNKNOWN`, also after a trip through pickle)."""
-    known = limits.setdefault(frame, [])
-    for lo, hi, fov in values:
-        value = (lo, hi, _known(fov))
-        if value not in known:
-            known.append(value)
 
 
 @dataclass
@@ -226,10 +206,9 @@ class LogStream:
         self.filter = RangeFilter(max_is_no_echo=max_is_no_echo)
         self.readings = 0  # transducer readings seen (ring slots without a reading excluded)
         self.dropped_late = 0
-        self.duplicates = 0  # readings repeating one already read (same topic, time, frame, range)
+        self.copies = ReadingCopies()  # exact copies of readings already read, dropped
         self._odom_store = log.typestore_for(odom_topic)
         self._watermarks: dict[str, int] = {}
-        self._latest: RangeBatch | None = None  # the readings at the newest log time read
         self.frame_topics: dict[str, set[str]] = {}  # transducer frame -> the topics giving it
 
     def _sources(self, ring: Ring | None) -> dict[str, RangeSource]:
@@ -310,14 +289,14 @@ class LogStream:
         parts = [self._decoded(t, raw[t]) for t in self.range_topics if t in raw]
         if not parts:
             return _no_readings()
-        ranges = self._new(RangeBatch.concat(parts))
+        ranges = self.copies.drop(RangeBatch.concat(parts))
         valid, values = self.filter.apply(ranges)
         sensor = self.sensors.index(ranges.frame_id[valid])
         seen = zip(
             ranges.frame_id[valid].tolist(),
             ranges.min_range[valid].tolist(),
             ranges.max_range[valid].tolist(),
-            [_known(fov) for fov in ranges.field_of_view[valid].tolist()],
+            [known_fov(fov) for fov in ranges.field_of_view[valid].tolist()],
             strict=True,
         )
         for name, lo, hi, fov in dict.fromkeys(seen):
@@ -332,33 +311,36 @@ class LogStream:
             self.frame_topics.setdefault(frame, set()).add(topic)
         return ranges.select(self.take(topic, ranges.time_ns))
 
-    def _new(self, ranges: RangeBatch) -> RangeBatch:
-        """``ranges`` (a window's, every topic's, in time order) without the exact copies of a
-        reading already read (same log time, frame and range: a message recorded twice, or one
-        ring published on two topics at once), counted."""
-        before = self._latest
-        times = (
-            ranges.time_ns if before is None else np.concatenate([before.time_ns, ranges.time_ns])
+    def totals(self) -> StreamTotals:
+        """What this stream delivered and lost, once it has been read to the end (damage aside:
+        :func:`read_logs` adds it)."""
+        unmounted = self.sensors.unmounted()
+        self.mounts()
+        out = StreamTotals(
+            readings=self.readings,
+            filters=[self.filter],
+            unmounted=unmounted,
+            detached={  # placed, in a tree the body is not in
+                frame: (self.tree.root(frame), self.body)
+                for frame in sorted(unmounted)
+                if self.tree.root(frame) != frame.lstrip("/")
+            },
+            frame_topics={f: set(t) for f, t in self.frame_topics.items()},
+            untransformed=self.sensors.untransformed(self.tree, self.body),
+            varying=set(self.tree.varying),
+            moved=self.sensors.moved(self.tree, self.body),
+            ring_defaulted=self.ring_defaulted,
+            dropped_late=self.dropped_late,
+            duplicates=self.copies.count,
+            late_messages=self.log.late_messages,
         )
-        if not (np.diff(np.sort(times)) == 0).any():  # no two at one time: no copy
-            copy = np.zeros(ranges.time_ns.shape[0], dtype=bool)
-        else:
-            both = ranges if before is None else RangeBatch.concat([before, ranges])
-            joined = np.argsort(times, kind="stable")  # both = joined entries in this order
-            order = np.lexsort((both.range_m, both.frame_id, both.time_ns))  # ties: earlier first
-            t, f, r = both.time_ns[order], both.frame_id[order], both.range_m[order]
-            repeat = np.zeros(order.shape[0], dtype=bool)
-            repeat[1:] = (t[1:] == t[:-1]) & (f[1:] == f[:-1]) & (r[1:] == r[:-1])
-            at = joined[order[repeat]]  # the copies' places among before's, then ranges'
-            offset = 0 if before is None else before.time_ns.shape[0]
-            copy = np.zeros(ranges.time_ns.shape[0], dtype=bool)
-            copy[at[at >= offset] - offset] = True
-        self.duplicates += int(np.count_nonzero(copy))
-        kept = ranges.select(~copy) if copy.any() else ranges
-        pool = kept if before is None else RangeBatch.concat([before, kept])
-        if pool.time_ns.size:
-            self._latest = pool.select(pool.time_ns == pool.time_ns.max())
-        return kept
+        for name, values in self.sensors.limits.items():
+            add_limits(out.limits, name, values)
+        for source in self.sources.values():
+            out.unplaced |= source.unplaced
+            out.empty_messages += source.empty_messages
+            add_counts(out.empty, source.empty)
+        return out
 
 
 def match_range_topics(log: LogFile, patterns: str | Sequence[str]) -> list[str]:
@@ -381,225 +363,6 @@ def match_range_topics(log: LogFile, patterns: str | Sequence[str]) -> list[str]
             )
         out += [t for t in found if t not in out]
     return out
-
-
-def natural_key(name: str) -> tuple[str, int]:
-    """Sort key putting ``/sonar/2`` before ``/sonar/10`` (and ``sonar_2`` before ``sonar_10``)."""
-    head = name.rstrip("0123456789")
-    return head, int(name[len(head) :] or -1)
-
-
-@dataclass(frozen=True)
-class Dropped:
-    """Readings (NaN, outside the limits) and samples or readings (no odometry, out of order)
-    dropped, by reason."""
-
-    nan: int
-    out_of_limits: int
-    no_odometry: int
-    out_of_order: int
-    duplicate: int = 0
-
-
-@dataclass(frozen=True)
-class DamageSummary:
-    """What damage cost the inputs (``messages_lost`` None: unknown)."""
-
-    chunks_lost: int
-    messages_lost: int | None
-    notes: tuple[str, ...]
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "chunks_lost": self.chunks_lost,
-            "messages_lost": self.messages_lost,
-            "notes": list(self.notes),
-        }
-
-
-@dataclass
-class StreamTotals:
-    """What the input streams delivered and lost, summed over the inputs.
-
-    ``untransformed``: sensor frames no transform of their log placed, each with the mount (3,)
-    used (a ring transducer's pose, else the body origin), for a consumer to publish.
-    """
-
-    readings: int = 0
-    filters: list[RangeFilter] = field(default_factory=list)
-    limits: Limits = field(default_factory=dict)
-    unmounted: set[str] = field(default_factory=set)
-    detached: dict[str, tuple[str, str]] = field(default_factory=dict)  # frame -> (root, body)
-    frame_topics: dict[str, set[str]] = field(default_factory=dict)  # frame -> its topics
-    untransformed: dict[str, FloatArray] = field(default_factory=dict)
-    varying: set[str] = field(default_factory=set)
-    moved: set[str] = field(default_factory=set)
-    unplaced: set[str] = field(default_factory=set)
-    empty: dict[str, int] = field(default_factory=dict)
-    empty_messages: int = 0
-    ring_defaulted: bool = False
-    dropped_late: int = 0
-    duplicates: int = 0
-    late_messages: int = 0
-    chunks_lost: int = 0
-    messages_lost: int = 0
-    messages_lost_unknown: bool = False
-    damage_notes: list[str] = field(default_factory=list)
-
-    def add_stream(self, stream: LogStream) -> None:
-        """Count one input's stream once it has been read to the end."""
-        self.readings += stream.readings
-        self.filters.append(stream.filter)
-        self.dropped_late += stream.dropped_late
-        self.duplicates += stream.duplicates
-        _add_topics(self.frame_topics, stream.frame_topics)
-        self.late_messages += stream.log.late_messages
-        for name, values in stream.sensors.limits.items():
-            add_limits(self.limits, name, values)
-        self.unmounted |= stream.sensors.unmounted()
-        for frame in stream.sensors.unmounted():
-            if stream.tree.root(frame) != frame.lstrip("/"):  # placed, off the body's tree
-                self.detached.setdefault(frame, (stream.tree.root(frame), stream.body))
-        stream.mounts()
-        for frame, mount in stream.sensors.untransformed(stream.tree, stream.body).items():
-            self.untransformed.setdefault(frame, mount)
-        self.moved |= stream.sensors.moved(stream.tree, stream.body)
-        self.varying |= stream.tree.varying
-        self.ring_defaulted |= stream.ring_defaulted
-        for source in stream.sources.values():
-            self.unplaced |= source.unplaced
-            self.empty_messages += source.empty_messages
-            for frame, count in source.empty.items():
-                self.empty[frame] = self.empty.get(frame, 0) + count
-
-    def merge(self, other: StreamTotals) -> None:
-        """Add the totals of inputs read elsewhere (a worker) as if read here next."""
-        self.readings += other.readings
-        self.filters += other.filters
-        for name, values in other.limits.items():
-            add_limits(self.limits, name, values)
-        self.unmounted |= other.unmounted
-        for frame, where in other.detached.items():
-            self.detached.setdefault(frame, where)
-        self.varying |= other.varying
-        self.moved |= other.moved
-        self.unplaced |= other.unplaced
-        for frame, count in other.empty.items():
-            self.empty[frame] = self.empty.get(frame, 0) + count
-        self.empty_messages += other.empty_messages
-        self.ring_defaulted |= other.ring_defaulted
-        self.dropped_late += other.dropped_late
-        self.duplicates += other.duplicates
-        _add_topics(self.frame_topics, other.frame_topics)
-        self.late_messages += other.late_messages
-        self.chunks_lost += other.chunks_lost
-        self.messages_lost += other.messages_lost
-        self.messages_lost_unknown |= other.messages_lost_unknown
-        self.damage_notes += other.damage_notes
-
-    def add_damage(self, damage: Damage) -> None:
-        self.damage_notes.extend(damage.notes)
-        self.chunks_lost += damage.chunks_lost
-        if damage.messages_lost is None:
-            self.messages_lost_unknown = True
-        else:
-            self.messages_lost += damage.messages_lost
-
-    def reading_counts(self) -> dict[str, int]:
-        """``no_echo``, ``too_close``, ``max_as_no_echo`` and the REP 117 drops."""
-        f = self.filters
-        return {
-            "no_echo": sum(x.no_echo for x in f),
-            "too_close": sum(x.too_close for x in f),
-            "max_as_no_echo": sum(x.max_as_no_echo for x in f),
-            "nan": sum(x.nan for x in f),
-            "out_of_limits": sum(x.out_of_limits for x in f),
-            "reversed_limits": sum(x.reversed_limits for x in f),
-        }
-
-    def damage(self) -> DamageSummary:
-        """What damage cost the inputs read so far."""
-        lost = None if self.messages_lost_unknown else self.messages_lost
-        return DamageSummary(self.chunks_lost, lost, tuple(self.damage_notes))
-
-    def dropped(self, no_odometry: int) -> Dropped:
-        """The drops of the readings read so far, with ``no_odometry`` counted by the caller."""
-        counts = self.reading_counts()
-        return Dropped(
-            counts["nan"], counts["out_of_limits"], no_odometry, self.dropped_late, self.duplicates
-        )
-
-    def warnings(self, kept: str) -> list[str]:
-        """Damage (``kept`` says what was still made), unmounted sensors, dropped messages."""
-        out: list[str] = []
-        if self.chunks_lost or self.messages_lost or self.messages_lost_unknown:
-            lost = (
-                "an unknown number of" if self.messages_lost_unknown else f"{self.messages_lost:,}"
-            )
-            out.append(
-                f"damaged input: {self.chunks_lost} chunk(s) and {lost} message(s) lost; {kept}"
-            )
-        return out + self.damage_notes  # notes alone when nothing was lost (a missing index)
-
-    def frame_warnings(self) -> list[str]:
-        out = [
-            f"sensor frame '{frame}' is placed only by a /tf transform that changes over the log "
-            "(a moving sensor is not supported); assumed at the body origin facing forward"
-            if frame in self.varying
-            else f"sensor frame '{frame}' is placed under '{self.detached[frame][0]}', which no "
-            f"transform connects to the odometry's body frame '{self.detached[frame][1]}' (a "
-            f"{self.detached[frame][1]} -> {self.detached[frame][0]} transform is missing); "
-            "assumed at the body origin facing forward"
-            if frame in self.detached
-            else f"no /tf_static transform (nor a constant /tf one) places sensor frame "
-            f"'{frame}' on the robot; assumed at the body origin facing forward"
-            for frame in sorted(self.unmounted)
-        ]
-        out += [
-            f"no transform places point frame '{frame}' of a ring topic on the robot; its points "
-            "were taken in the body frame"
-            for frame in sorted(self.unplaced)
-        ]
-        if self.ring_defaulted:
-            out.append(
-                "no --ring given: ring topics read with the pioneer3dx geometry (the robot "
-                "RosAria and p2os drive)"
-            )
-        out += [
-            f"sensor frame '{frame}' was placed by a /tf transform that later changed; "
-            "its first value was used throughout"
-            for frame in sorted(self.moved)
-        ]
-        if self.dropped_late:
-            out.append(
-                f"{self.dropped_late} message(s) older than ones already read on their topic "
-                "were dropped"
-            )
-        shared = {f: sorted(t, key=natural_key) for f, t in self.frame_topics.items() if len(t) > 1}
-        for topics in dict.fromkeys(tuple(t) for _, t in sorted(shared.items())):
-            frames = [f for f, t in sorted(shared.items()) if tuple(t) == topics]
-            out.append(
-                f"{', '.join(topics)} give the same transducer frames ({_few(frames)}): one ring "
-                "published on several topics counts each reading once per topic; give one "
-                "--range-topic"
-            )
-        if self.duplicates:
-            out.append(
-                f"{self.duplicates} range reading(s) repeating one already read (same log time, "
-                "frame and range: a message recorded twice, or a ring on two topics) were dropped"
-            )
-        return out
-
-
-def _few(names: list[str], shown: int = 3) -> str:
-    """``a, b, c and 5 more``."""
-    more = len(names) - shown
-    return ", ".join(names[:shown]) + (f" and {more} more" if more > 0 else "")
-
-
-def _add_topics(totals: dict[str, set[str]], more: Mapping[str, set[str]]) -> None:
-    for frame, topics in more.items():
-        totals.setdefault(frame, set()).update(topics)
 
 
 def input_size(path: Path) -> float:

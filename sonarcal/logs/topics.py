@@ -53,3 +53,9 @@ TF_TYPE = "tf2_msgs/msg/TFMessage"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
 POINT_TYPE = "geometry_msgs/msg/PointStamped"
 BUMPER_STATE_TYPES = ("rosaria_phi/msg/BumperState", "rosaria/msg/BumperState")  # RosAria
+
+
+def natural_key(name: str) -> tuple[str, int]:
+    """Sort key putting ``/sonar/2`` before ``/sonar/10`` (and ``sonar_2`` before ``sonar_10``)."""
+    head = name.rstrip("0123456789")
+    return head, int(name[len(head) :] or -1)

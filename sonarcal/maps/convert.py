@@ -33,7 +33,7 @@ from ..errors import InputError, LogError
 from ..logs.poses import PoseTrack
 from ..logs.rosio import LogFile
 from ..logs.rosio.mcap.writer import LogWriter
-from ..logs.stream import LogStream, StreamTotals, read_logs
+from ..logs.stream import LogStream, read_logs
 from ..logs.tf import StaticTree
 from ..logs.topics import (
     LOCAL_MAP_TOPIC,
@@ -45,6 +45,7 @@ from ..logs.topics import (
     TRUE_MAP_TOPIC,
     TRUE_POSE_TOPIC,
 )
+from ..logs.totals import StreamTotals
 from ..models.modelfile import Predictor, TrainedModel
 from ..models.network import RBFNetwork
 from ..models.support import FusionPolicy
@@ -182,7 +183,7 @@ class _LogConversion:
             grids.flush()
         self._convert_ready(final=True)
         grids.flush()
-        self.run.totals.add_stream(self.stream)
+        self.run.totals.merge(self.stream.totals())
 
     def _frames(self) -> tuple[str, str]:
         self.run.frames = (self.stream.odom_frame, self.stream.body)

@@ -11,9 +11,9 @@ from typing import Any, Literal
 
 from ..core.ring import Ring
 from ..errors import InputError
-from ..logs.stream import StreamTotals
 from ..logs.tf import StaticTree
 from ..logs.topics import BASE_FRAME, ODOM_FRAME, ODOM_TOPIC, RANGE_TOPIC
+from ..logs.totals import StreamTotals
 from ..models.modelfile import TrainedModel
 from .classical import CLASSICAL
 from .evidence import READING_PRIORS, ReadingPrior, RoutedEvidence

@@ -17,8 +17,8 @@ import numpy as np
 from .._version import __version__
 from ..core.npzfile import MAPS_FORMAT_VERSION
 from ..core.samples import file_sha256
-from ..logs.stream import DamageSummary, Dropped, natural_key
-from ..logs.topics import MAP_TOPIC
+from ..logs.topics import MAP_TOPIC, natural_key
+from ..logs.totals import DamageSummary, Dropped
 from ..models.modelfile import TrainedModel
 from .mapfusion import AdaptationSummary
 from .mapscore import MapScores, score_map

@@ -16,7 +16,7 @@ from typing import Any, ClassVar, Literal
 
 from ..core.grid import Grid
 from ..core.samples import SensorLimits
-from ..logs.stream import DamageSummary
+from ..logs.totals import DamageSummary
 
 
 def _json_dict(pairs: list[tuple[str, Any]]) -> dict[str, Any]:

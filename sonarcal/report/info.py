@@ -35,7 +35,6 @@ from ..logs.rosio import (
     decode_fields,
     open_log,
 )
-from ..logs.stream import natural_key
 from ..logs.tf import TF_TOLERANCE
 from ..logs.topics import (
     BASE_FRAME,
@@ -51,6 +50,7 @@ from ..logs.topics import (
     SONAR_ARRAY_TYPE,
     TF_STATIC_TOPIC,
     TF_TOPIC,
+    natural_key,
 )
 from .description import (
     ContactEntry,

@@ -18,9 +18,9 @@ from ..core.ring import Ring, pioneer3dx
 from ..logs.decode import RangeBatch, add_static_transforms
 from ..logs.rosio import LogFile, RawBatch
 from ..logs.sources import SUPPORTED, RangeSource
-from ..logs.stream import SensorFrames, natural_key
+from ..logs.stream import SensorFrames
 from ..logs.tf import StaticTree
-from ..logs.topics import RANGE_TYPE
+from ..logs.topics import RANGE_TYPE, natural_key
 from .description import TransducerEntry, TransducerPose
 
 
