@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -83,26 +83,27 @@ _USES: dict[str, tuple[str, ...]] = {  # the flags each kind of figure reads
     "world": ("log", "world", "robot_radius"),
     "map": ("grids",),
 }
-_FLAGS = {  # a request field: its flag, and the value it has when the flag is not given
-    "model": ("MODEL.npz", None),
-    "ranges": ("--ranges", None),
-    "compare": ("--compare", ()),
-    "no_echo": ("--hide-no-echo", True),
-    "samples": ("--samples", None),
-    "log": ("--log", None),
-    "grids": ("--grids", None),
-    "world": ("--world", 0),
-    "robot_radius": ("--robot-radius", 0.25),
+_FLAGS = {  # a request field and its flag
+    "model": "MODEL.npz",
+    "ranges": "--ranges",
+    "compare": "--compare",
+    "no_echo": "--hide-no-echo",
+    "samples": "--samples",
+    "log": "--log",
+    "grids": "--grids",
+    "world": "--world",
+    "robot_radius": "--robot-radius",
 }
 
 
 def unused_flags(request: PlotRequest) -> list[str]:
     """The flags given that the figure drawn does not read (said, not silently ignored)."""
     uses = _USES[request.resolved_kind()]
+    unset = {f.name: f.default for f in fields(PlotRequest)}  # the value of a flag not given
     return [
         flag
-        for name, (flag, unset) in _FLAGS.items()
-        if name not in uses and getattr(request, name) != unset
+        for name, flag in _FLAGS.items()
+        if name not in uses and getattr(request, name) != unset[name]
     ]
 
 
