@@ -476,11 +476,12 @@ def load_training_stats(
     twice = repeated(  # the same transducer of the same log in two inputs
         [(f"{digest} {frame}", str(path)) for path in paths for digest, frame in _logged(path)]
     )
+    both: dict[tuple[str, str], str] = {}  # each pair of inputs once, with the first log shared
+    for key, first, later in twice:
+        both.setdefault((first, later), key)
     warnings += [
         f"{first} and {later} hold samples of one log (sha256 {key[:12]}…): they weigh twice"
-        for key, first, later in {
-            (first, later): (k, first, later) for k, first, later in twice
-        }.values()
+        for (first, later), key in both.items()
     ]
     return merged, sources, warnings
 

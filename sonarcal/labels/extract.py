@@ -28,7 +28,7 @@ from ..core.samples import Samples, SensorLimits, Transducer, file_sha256
 from ..core.trainstats import TrainingStats, merge_stats
 from ..errors import LogError
 from ..logs.contacts import ContactInterpreter, check_contact_type
-from ..logs.rosio import LogFile
+from ..logs.rosio import LOG_SUFFIXES, LogFile
 from ..logs.stream import LogStream, Window, read_logs
 from ..logs.tf import StaticTree
 from ..logs.topics import CONTACT_TOPIC, ODOM_TOPIC, RANGE_TOPIC
@@ -161,7 +161,7 @@ class RecordingTotals:
 
 def _is_data(path: str | None) -> bool:
     """Whether an input file holds log data (not a rosbag2 folder's metadata or a side file)."""
-    return path is not None and Path(path).suffix in (".mcap", ".db3", ".bag")
+    return path is not None and Path(path).suffix in LOG_SUFFIXES
 
 
 def _empty_contacts() -> Contacts:

@@ -8,10 +8,11 @@ from ._damage import Damage
 from ._source import TopicInfo
 from .batch import RawBatch
 from .cdr.decode import decode_fields, leaf_fields
-from .reader import LOG_SIGNATURES, LogFile, open_log, require_topics, topic_names
+from .reader import LOG_SIGNATURES, LOG_SUFFIXES, LogFile, open_log, require_topics, topic_names
 
 __all__ = [
     "LOG_SIGNATURES",
+    "LOG_SUFFIXES",
     "Damage",
     "LogFile",
     "RawBatch",

@@ -230,6 +230,8 @@ class LogFile:
 
 LOG_SIGNATURES = (MCAP_MAGIC, DB3_MAGIC, ROS1_MAGIC)
 """The first bytes of each kind of log file :func:`open_log` reads (MCAP, sqlite3, ROS 1 bag)."""
+LOG_SUFFIXES = (".mcap", ".db3", ".bag")
+"""The names those files end in (a rosbag2 folder's other files hold no messages)."""
 
 
 def open_log(path: str | Path) -> LogFile:
